@@ -1,0 +1,69 @@
+//! Garmin TCX (activities and courses): every `Trackpoint` with a `Position`;
+//! a positioned point without `AltitudeMeters` is an error.
+
+use crate::course::{CourseError, TrackPoint};
+use roxmltree::{Document, Node};
+
+fn child<'a, 'i>(node: Node<'a, 'i>, name: &str) -> Option<Node<'a, 'i>> {
+    node.children().find(|c| c.tag_name().name() == name)
+}
+
+fn number(node: Node, name: &str) -> Option<f64> {
+    child(node, name)?.text()?.trim().parse().ok()
+}
+
+pub fn read(bytes: &[u8]) -> Result<Vec<TrackPoint>, CourseError> {
+    let text = std::str::from_utf8(bytes).map_err(|_| CourseError::Unreadable("TCX: not UTF-8 text".into()))?;
+    let doc = Document::parse(text).map_err(|e| CourseError::Unreadable(format!("TCX: {e}")))?;
+    if doc.root_element().tag_name().name() != "TrainingCenterDatabase" {
+        return Err(CourseError::Unreadable("TCX: the root element is not TrainingCenterDatabase".into()));
+    }
+    doc.descendants()
+        .filter(|n| n.tag_name().name() == "Trackpoint")
+        .filter_map(|tp| child(tp, "Position").map(|pos| (tp, pos)))
+        .enumerate()
+        .map(|(index, (tp, pos))| {
+            let lat_deg = number(pos, "LatitudeDegrees");
+            let lon_deg = number(pos, "LongitudeDegrees");
+            let (Some(lat_deg), Some(lon_deg)) = (lat_deg, lon_deg) else {
+                return Err(CourseError::Unreadable(format!("TCX: trackpoint {index} has an unreadable position")));
+            };
+            let elevation_m = number(tp, "AltitudeMeters").ok_or(CourseError::MissingElevation { index })?;
+            Ok(TrackPoint { lat_deg, lon_deg, elevation_m })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tcx(points: &str) -> String {
+        format!(
+            r#"<?xml version="1.0"?><TrainingCenterDatabase xmlns="http://www.garmin.com/xmlschemas/TrainingCenterDatabase/v2"><Courses><Course><Track>{points}</Track></Course></Courses></TrainingCenterDatabase>"#
+        )
+    }
+
+    #[test]
+    fn reads_positioned_trackpoints_and_skips_the_rest() {
+        let doc = tcx(
+            "<Trackpoint><Position><LatitudeDegrees>45.0</LatitudeDegrees><LongitudeDegrees>13.0</LongitudeDegrees></Position><AltitudeMeters>10</AltitudeMeters></Trackpoint>\
+             <Trackpoint><AltitudeMeters>10</AltitudeMeters></Trackpoint>\
+             <Trackpoint><Position><LatitudeDegrees>45.001</LatitudeDegrees><LongitudeDegrees>13.0</LongitudeDegrees></Position><AltitudeMeters>11</AltitudeMeters></Trackpoint>",
+        );
+        let pts = read(doc.as_bytes()).unwrap();
+        assert_eq!(pts.len(), 2);
+        assert_eq!(pts[1].elevation_m, 11.0);
+    }
+
+    #[test]
+    fn a_positioned_point_without_altitude_is_named() {
+        let doc = tcx("<Trackpoint><Position><LatitudeDegrees>45</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position></Trackpoint>");
+        assert_eq!(read(doc.as_bytes()), Err(CourseError::MissingElevation { index: 0 }));
+    }
+
+    #[test]
+    fn other_xml_is_refused() {
+        assert!(matches!(read(b"<gpx/>"), Err(CourseError::Unreadable(_))));
+    }
+}

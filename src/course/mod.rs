@@ -1,0 +1,214 @@
+//! Courses (SPEC §3): what the rider rides, as a sequence of [`Section`]s of
+//! constant gradient, heading and rolling resistance, with bends at their ends.
+//!
+//! GPS tracks (GPX, TCX, FIT, JSON points) go through [`track`]: great-circle
+//! distances, resampling, elevation smoothing, gradient clipping, heading and
+//! curvature. Research segments and distance profiles are taken as given.
+
+pub mod formats;
+pub mod geo;
+pub mod summary;
+pub mod track;
+
+pub use summary::CourseSummary;
+pub use track::{TrackOptions, TrackPoint};
+
+use thiserror::Error;
+
+/// Gradients are clipped to ±30 % (SPEC §3).
+pub const MAX_ABS_GRADE: f64 = 0.30;
+
+/// Why a course could not be built.
+#[derive(Debug, Error, PartialEq)]
+pub enum CourseError {
+    #[error("the course file could not be read: {0}")]
+    Unreadable(String),
+    #[error("point {index} has no elevation")]
+    MissingElevation { index: usize },
+    #[error("the course has {count} usable point(s); at least 2 are needed")]
+    TooFewPoints { count: usize },
+    #[error("the course is {distance_m:.1} m long; at least 1 m is needed")]
+    TooShort { distance_m: f64 },
+    #[error("point {index} is not a valid position (lat {lat_deg}, lon {lon_deg})")]
+    BadPosition { index: usize, lat_deg: f64, lon_deg: f64 },
+}
+
+/// A stretch of road with constant properties.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Section {
+    pub start_m: f64,
+    pub length_m: f64,
+    /// Gradient as a fraction, positive uphill, within ±[`MAX_ABS_GRADE`].
+    pub grade: f64,
+    pub start_elevation_m: f64,
+    /// Direction of travel; `None` when the course does not say (then wind
+    /// cannot be resolved and the request layer refuses wind).
+    pub heading_deg: Option<f64>,
+    /// Rolling resistance here, overriding the rider's.
+    pub crr: Option<f64>,
+    /// Plan-view radius of the bend at this section's end, m.
+    pub end_corner_radius_m: Option<f64>,
+}
+
+impl Section {
+    pub fn end_m(&self) -> f64 {
+        self.start_m + self.length_m
+    }
+
+    /// Elevation at distance `s_m` within the section (linear).
+    pub fn elevation_at_m(&self, s_m: f64) -> f64 {
+        self.start_elevation_m + self.grade * (s_m - self.start_m)
+    }
+}
+
+/// One research segment (SPEC §3 JSON segments).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentSpec {
+    pub length_m: f64,
+    pub grade: f64,
+    pub heading_deg: Option<f64>,
+    pub crr: Option<f64>,
+    pub corner_radius_m: Option<f64>,
+}
+
+/// One point of a distance–elevation profile (SPEC §3 JSON profile).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProfilePoint {
+    pub distance_m: f64,
+    pub elevation_m: f64,
+    pub heading_deg: Option<f64>,
+}
+
+/// A course ready to ride: sections in order, plus its summary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Course {
+    sections: Vec<Section>,
+    summary: CourseSummary,
+}
+
+impl Course {
+    /// Builds a course from already-checked sections and the ascent of the raw
+    /// input (before smoothing) for the summary.
+    fn new(sections: Vec<Section>, raw_ascent_m: f64, smoothing_sigma_m: Option<f64>) -> Self {
+        let summary = CourseSummary::of(&sections, raw_ascent_m, smoothing_sigma_m);
+        Self { sections, summary }
+    }
+
+    /// A research course from segments, taken as given (no smoothing, corners
+    /// only where a segment names one). Segments must have positive length.
+    pub fn from_segments(segments: &[SegmentSpec]) -> Result<Self, CourseError> {
+        if segments.is_empty() {
+            return Err(CourseError::TooFewPoints { count: 0 });
+        }
+        let mut sections = Vec::with_capacity(segments.len());
+        let (mut start_m, mut elevation_m) = (0.0, 0.0);
+        for seg in segments {
+            let grade = seg.grade.clamp(-MAX_ABS_GRADE, MAX_ABS_GRADE);
+            sections.push(Section {
+                start_m,
+                length_m: seg.length_m,
+                grade,
+                start_elevation_m: elevation_m,
+                heading_deg: seg.heading_deg,
+                crr: seg.crr,
+                end_corner_radius_m: seg.corner_radius_m,
+            });
+            start_m += seg.length_m;
+            elevation_m += grade * seg.length_m;
+        }
+        let raw_ascent = summary::ascent_of(sections.iter().map(|s| s.start_elevation_m).chain([elevation_m]));
+        Ok(Self::new(sections, raw_ascent, None))
+    }
+
+    /// A course from a distance–elevation profile, taken as given: the
+    /// gradient between consecutive points is constant, a point's heading
+    /// holds until the next. Distances must increase strictly.
+    pub fn from_profile(points: &[ProfilePoint]) -> Result<Self, CourseError> {
+        if points.len() < 2 {
+            return Err(CourseError::TooFewPoints { count: points.len() });
+        }
+        let origin = points[0].distance_m;
+        let sections = points
+            .windows(2)
+            .map(|w| {
+                let length_m = w[1].distance_m - w[0].distance_m;
+                Section {
+                    start_m: w[0].distance_m - origin,
+                    length_m,
+                    grade: ((w[1].elevation_m - w[0].elevation_m) / length_m).clamp(-MAX_ABS_GRADE, MAX_ABS_GRADE),
+                    start_elevation_m: w[0].elevation_m,
+                    heading_deg: w[0].heading_deg,
+                    crr: None,
+                    end_corner_radius_m: None,
+                }
+            })
+            .collect();
+        let raw_ascent = summary::ascent_of(points.iter().map(|p| p.elevation_m));
+        Ok(Self::new(sections, raw_ascent, None))
+    }
+
+    /// A course from a GPS track (GPX, TCX, FIT or JSON points).
+    pub fn from_track(points: &[TrackPoint], options: &TrackOptions) -> Result<Self, CourseError> {
+        track::build(points, options)
+    }
+
+    pub fn sections(&self) -> &[Section] {
+        &self.sections
+    }
+
+    pub fn summary(&self) -> &CourseSummary {
+        &self.summary
+    }
+
+    pub fn distance_m(&self) -> f64 {
+        self.summary.distance_m
+    }
+
+    /// Distance-weighted mean elevation, m (where air density is taken when
+    /// only the weather, not the pressure, is known).
+    pub fn mean_elevation_m(&self) -> f64 {
+        let total: f64 = self.sections.iter().map(|s| s.length_m * (s.start_elevation_m + 0.5 * s.grade * s.length_m)).sum();
+        total / self.distance_m()
+    }
+
+    /// Whether every section knows its heading (needed to resolve wind).
+    pub fn has_headings(&self) -> bool {
+        self.sections.iter().all(|s| s.heading_deg.is_some())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seg(length_m: f64, grade: f64) -> SegmentSpec {
+        SegmentSpec { length_m, grade, heading_deg: Some(0.0), crr: None, corner_radius_m: None }
+    }
+
+    #[test]
+    fn research_segments_stack_elevation() {
+        let course = Course::from_segments(&[seg(1000.0, 0.05), seg(1000.0, -0.05)]).unwrap();
+        assert_eq!(course.sections()[1].start_m, 1000.0);
+        assert!((course.sections()[1].start_elevation_m - 50.0).abs() < 1e-12);
+        let s = course.summary();
+        assert_eq!(s.distance_m, 2000.0);
+        assert!((s.ascent_m - 50.0).abs() < 1e-9 && (s.descent_m - 50.0).abs() < 1e-9);
+        assert!((s.max_grade - 0.05).abs() < 1e-12);
+        assert!((course.mean_elevation_m() - 25.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn profile_gradients_come_from_consecutive_points() {
+        let p = |d, e| ProfilePoint { distance_m: d, elevation_m: e, heading_deg: None };
+        let course = Course::from_profile(&[p(0.0, 100.0), p(200.0, 110.0), p(300.0, 105.0)]).unwrap();
+        assert!((course.sections()[0].grade - 0.05).abs() < 1e-12);
+        assert!((course.sections()[1].grade + 0.05).abs() < 1e-12);
+        assert!(!course.has_headings());
+    }
+
+    #[test]
+    fn steep_segments_are_clipped_to_30_percent() {
+        let course = Course::from_segments(&[seg(100.0, 0.45)]).unwrap();
+        assert_eq!(course.sections()[0].grade, 0.30);
+    }
+}

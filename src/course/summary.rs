@@ -1,0 +1,67 @@
+//! The course summary of SPEC §3.
+
+use super::Section;
+use serde::Serialize;
+
+/// Distance, climbing and steepness of a course, and what smoothing did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CourseSummary {
+    pub distance_m: f64,
+    /// Sum of rises of the processed (smoothed, resampled) profile, m.
+    pub ascent_m: f64,
+    pub descent_m: f64,
+    /// Steepest uphill gradient (fraction), after clipping.
+    pub max_grade: f64,
+    /// Steepest downhill gradient (fraction, negative), after clipping.
+    pub min_grade: f64,
+    /// Ascent of the input points as given, before resampling and smoothing, m.
+    pub raw_ascent_m: f64,
+    /// `ascent_m − raw_ascent_m`: how much smoothing changed the climbing, m.
+    pub smoothing_ascent_change_m: f64,
+    /// Gaussian smoothing width used, m (absent: the profile was taken as given).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub smoothing_sigma_m: Option<f64>,
+    pub sections: usize,
+    /// Tightest bend, m (absent: no bend known).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_corner_radius_m: Option<f64>,
+}
+
+/// Total of the positive differences of a sequence of elevations, m.
+pub fn ascent_of(elevations: impl IntoIterator<Item = f64>) -> f64 {
+    let mut iter = elevations.into_iter();
+    let Some(mut prev) = iter.next() else { return 0.0 };
+    let mut total = 0.0;
+    for e in iter {
+        total += (e - prev).max(0.0);
+        prev = e;
+    }
+    total
+}
+
+impl CourseSummary {
+    pub(super) fn of(sections: &[Section], raw_ascent_m: f64, smoothing_sigma_m: Option<f64>) -> Self {
+        let distance_m = sections.last().map_or(0.0, Section::end_m);
+        let (mut ascent_m, mut descent_m) = (0.0, 0.0);
+        let (mut max_grade, mut min_grade) = (f64::NEG_INFINITY, f64::INFINITY);
+        for s in sections {
+            let rise = s.grade * s.length_m;
+            if rise > 0.0 { ascent_m += rise } else { descent_m -= rise }
+            max_grade = max_grade.max(s.grade);
+            min_grade = min_grade.min(s.grade);
+        }
+        let min_corner_radius_m = sections.iter().filter_map(|s| s.end_corner_radius_m).reduce(f64::min);
+        Self {
+            distance_m,
+            ascent_m,
+            descent_m,
+            max_grade,
+            min_grade,
+            raw_ascent_m,
+            smoothing_ascent_change_m: ascent_m - raw_ascent_m,
+            smoothing_sigma_m,
+            sections: sections.len(),
+            min_corner_radius_m,
+        }
+    }
+}

@@ -1,0 +1,16 @@
+//! velopace: optimal pacing for road time trials.
+//!
+//! The crate is a pure core (no I/O, no async) — [`course`], [`physics`],
+//! [`sim`] — wrapped by the request/plan documents of SPEC §5 and §7
+//! ([`request`], [`plan`]) that the CLI (and later the HTTP service) speak.
+//! Data flows one way: request → course + rider → simulation → plan → JSON.
+
+pub mod course;
+pub mod physics;
+pub mod plan;
+pub mod request;
+pub mod sim;
+pub mod strategy;
+
+/// Standard gravity (m/s²), as SPEC §2 fixes it.
+pub const G_MPS2: f64 = 9.806_65;

@@ -1,0 +1,214 @@
+//! Force terms of SPEC §2 and the distance-domain equation of motion
+//! m_eff · v · dv/ds = η·P/v − F_aero − F_roll − F_grav − F_bearing − F_brake.
+
+use super::rider::{DragModel, Rider};
+use crate::G_MPS2;
+
+/// Below this ground speed the propulsive force is capped at η·P / (1 m/s).
+pub const LOW_SPEED_CAP_MPS: f64 = 1.0;
+
+/// Road and wind at one place on the course, constant over an integration span.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadConditions {
+    /// sin(atan G), G the gradient (positive uphill).
+    pub sin_slope: f64,
+    /// cos(atan G).
+    pub cos_slope: f64,
+    pub crr: f64,
+    /// Wind component against the rider, m/s: w·cos(θ_from − ψ_heading).
+    pub headwind_mps: f64,
+    /// Wind component across the rider, m/s: w·sin(θ_from − ψ_heading).
+    pub crosswind_mps: f64,
+}
+
+impl RoadConditions {
+    /// Conditions for `grade` (fraction) with wind `wind_speed_mps` from
+    /// `wind_from_deg`, riding towards `heading_deg` (no heading: wind ignored).
+    pub fn new(grade: f64, crr: f64, heading_deg: Option<f64>, wind_speed_mps: f64, wind_from_deg: f64) -> Self {
+        let slope = grade.atan();
+        let (headwind_mps, crosswind_mps) = match heading_deg {
+            Some(heading) if wind_speed_mps != 0.0 => {
+                let rel = (wind_from_deg - heading).to_radians();
+                (wind_speed_mps * rel.cos(), wind_speed_mps * rel.sin())
+            }
+            _ => (0.0, 0.0),
+        };
+        Self { sin_slope: slope.sin(), cos_slope: slope.cos(), crr, headwind_mps, crosswind_mps }
+    }
+}
+
+/// The resistive forces (N) at one speed, each term of SPEC §2 separately.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceBreakdown {
+    pub aero_n: f64,
+    pub roll_n: f64,
+    pub grav_n: f64,
+    pub bearing_n: f64,
+}
+
+impl ForceBreakdown {
+    /// Sum of all resistive terms, N.
+    pub fn total_n(&self) -> f64 {
+        self.aero_n + self.roll_n + self.grav_n + self.bearing_n
+    }
+}
+
+/// A rider in a given air density, ready to evaluate forces quickly.
+#[derive(Debug, Clone)]
+pub struct ForceModel {
+    half_rho: f64,
+    mass_kg: f64,
+    effective_mass_kg: f64,
+    efficiency: f64,
+    bearing_losses: bool,
+    drag: DragModel,
+}
+
+impl ForceModel {
+    pub fn new(rider: &Rider, air_density_kg_m3: f64) -> Self {
+        Self {
+            half_rho: 0.5 * air_density_kg_m3,
+            mass_kg: rider.mass_kg,
+            effective_mass_kg: rider.effective_mass_kg(),
+            efficiency: rider.drivetrain_efficiency,
+            bearing_losses: rider.bearing_losses,
+            drag: rider.drag.clone(),
+        }
+    }
+
+    /// m + I_w / r_w², kg.
+    pub fn effective_mass_kg(&self) -> f64 {
+        self.effective_mass_kg
+    }
+
+    /// Every resistive force at ground speed `v_mps` in `road`.
+    #[inline]
+    pub fn resistance(&self, v_mps: f64, road: &RoadConditions) -> ForceBreakdown {
+        let air_mps = v_mps + road.headwind_mps;
+        let cda = match &self.drag {
+            DragModel::Constant { cda_m2 } => *cda_m2,
+            table => table.cda_m2(road.crosswind_mps.atan2(air_mps).to_degrees()),
+        };
+        let weight_n = self.mass_kg * G_MPS2;
+        ForceBreakdown {
+            aero_n: self.half_rho * cda * air_mps * air_mps.abs(),
+            roll_n: road.crr * weight_n * road.cos_slope,
+            grav_n: weight_n * road.sin_slope,
+            bearing_n: if self.bearing_losses { 0.091 + 0.0087 * v_mps } else { 0.0 },
+        }
+    }
+
+    /// Propulsive force at the wheel, η·P / max(v, 1 m/s), N.
+    #[inline]
+    pub fn propulsion_n(&self, power_w: f64, v_mps: f64) -> f64 {
+        self.efficiency * power_w / v_mps.max(LOW_SPEED_CAP_MPS)
+    }
+
+    /// Net accelerating force (N) with crank power `power_w`, before braking.
+    #[inline]
+    pub fn net_force_n(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> f64 {
+        self.propulsion_n(power_w, v_mps) - self.resistance(v_mps, road).total_n()
+    }
+
+    /// d(v²/2)/ds = net force / m_eff, m/s² — the distance-domain ODE.
+    #[inline]
+    pub fn kinetic_slope(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> f64 {
+        self.net_force_n(power_w, v_mps, road) / self.effective_mass_kg
+    }
+
+    /// Crank power (W) that holds ground speed `v_mps` in `road` while
+    /// changing kinetic energy at `kinetic_power_w` (W): (F·v + P_KE) / η.
+    pub fn crank_power_w(&self, v_mps: f64, road: &RoadConditions, kinetic_power_w: f64) -> f64 {
+        (self.resistance(v_mps, road).total_n() * v_mps + kinetic_power_w) / self.efficiency
+    }
+
+    /// Steady ground speed (m/s) at crank power `power_w` in `road`: the root
+    /// of η·P/max(v,1) = F(v). Zero when the power cannot overcome the
+    /// resistance at standstill (e.g. a climb too steep).
+    pub fn steady_speed_mps(&self, power_w: f64, road: &RoadConditions) -> f64 {
+        // The net force falls monotonically with speed whenever air moves
+        // against the rider, so bisection on [0, 200] m/s is robust.
+        let net = |v: f64| self.net_force_n(power_w, v, road);
+        if net(0.0) <= 0.0 {
+            return 0.0;
+        }
+        let (mut lo, mut hi) = (0.0_f64, 200.0_f64);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if net(mid) > 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+            if hi - lo < 1e-13 {
+                break;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Martin et al. (1998), worked example quoted in SPEC §2.
+    #[test]
+    fn martin_1998_worked_example_needs_213_w() {
+        let mut rider = Rider::with_defaults(90.0, 0.2565 + 0.0044);
+        rider.crr = 0.0032;
+        let model = ForceModel::new(&rider, 1.2234);
+        let road = RoadConditions::new(0.003, rider.crr, Some(340.0), 2.94, 310.0);
+        let v = 8.36;
+        let f = model.resistance(v, &road);
+        let kinetic_w = 0.5 * rider.effective_mass_kg() * (8.45_f64.powi(2) - 8.28_f64.powi(2)) / 56.42;
+        assert!((f.aero_n * v - 158.8).abs() < 0.15, "aero {}", f.aero_n * v);
+        assert!((f.roll_n * v - 23.6).abs() < 0.05, "roll {}", f.roll_n * v);
+        assert!((f.bearing_n * v - 1.37).abs() < 0.01, "bearing {}", f.bearing_n * v);
+        assert!((f.grav_n * v - 22.1).abs() < 0.05, "grav {}", f.grav_n * v);
+        assert!((kinetic_w - 2.305).abs() < 0.005, "ke {kinetic_w}");
+        let crank = model.crank_power_w(v, &road, kinetic_w);
+        assert!((crank - 213.0).abs() < 1.0, "crank {crank}");
+    }
+
+    /// On a flat windless road steady speed solves the cubic
+    /// ½ρCdA·v³ + 0.0087·v² + (Crr·m·g + 0.091)·v − η·P = 0.
+    #[test]
+    fn steady_flat_speed_is_the_root_of_the_power_cubic() {
+        let rider = Rider::with_defaults(80.0, 0.258);
+        let model = ForceModel::new(&rider, 1.225);
+        let road = RoadConditions::new(0.0, rider.crr, None, 0.0, 0.0);
+        let v = model.steady_speed_mps(289.0, &road);
+        // Closed form (Cardano) for a·v³ + b·v² + c·v + d = 0 with one real root.
+        let (a, b, c, d) = (0.5 * 1.225 * 0.258, 0.0087, 0.004 * 80.0 * G_MPS2 + 0.091, -0.976 * 289.0);
+        let (p, q) = ((3.0 * a * c - b * b) / (3.0 * a * a), (2.0 * b.powi(3) - 9.0 * a * b * c + 27.0 * a * a * d) / (27.0 * a.powi(3)));
+        let disc = (q * q / 4.0 + p.powi(3) / 27.0).sqrt();
+        let root = (-q / 2.0 + disc).cbrt() + (-q / 2.0 - disc).cbrt() - b / (3.0 * a);
+        assert!((v - root).abs() < 1e-6, "{v} vs {root}");
+    }
+
+    #[test]
+    fn headwind_raises_and_tailwind_lowers_aero_drag() {
+        let model = ForceModel::new(&Rider::with_defaults(80.0, 0.25), 1.225);
+        let calm = RoadConditions::new(0.0, 0.004, Some(0.0), 0.0, 0.0);
+        let head = RoadConditions::new(0.0, 0.004, Some(0.0), 3.0, 0.0);
+        let tail = RoadConditions::new(0.0, 0.004, Some(0.0), 3.0, 180.0);
+        let a = |r| model.resistance(10.0, &r).aero_n;
+        assert!(a(head) > a(calm) && a(calm) > a(tail));
+        assert!((a(head) - 0.5 * 1.225 * 0.25 * 169.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn tailwind_faster_than_rider_pushes() {
+        let model = ForceModel::new(&Rider::with_defaults(80.0, 0.25), 1.225);
+        let tail = RoadConditions::new(0.0, 0.004, Some(0.0), 8.0, 180.0);
+        assert!(model.resistance(5.0, &tail).aero_n < 0.0);
+    }
+
+    #[test]
+    fn propulsion_is_capped_below_one_metre_per_second() {
+        let model = ForceModel::new(&Rider::with_defaults(80.0, 0.25), 1.225);
+        assert_eq!(model.propulsion_n(300.0, 0.2), model.propulsion_n(300.0, 1.0));
+        assert!((model.propulsion_n(300.0, 2.0) - 0.976 * 150.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,27 @@
+//! The rider–bicycle–environment model of SPEC §2 (Martin et al. 1998 form).
+//!
+//! Everything here is a plain function of numbers already validated at the
+//! request boundary: no I/O, no allocation on the hot path.
+
+pub mod air;
+pub mod forces;
+pub mod rider;
+pub mod wind;
+
+pub use forces::{ForceBreakdown, ForceModel, RoadConditions};
+pub use rider::{DragModel, Rider};
+pub use wind::{Wind, WindPiece};
+
+/// The air the rider moves through: density and wind.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Environment {
+    pub air_density_kg_m3: f64,
+    pub wind: Wind,
+}
+
+impl Default for Environment {
+    /// Still air at the SPEC §2 default density.
+    fn default() -> Self {
+        Self { air_density_kg_m3: air::DEFAULT_AIR_DENSITY_KG_M3, wind: Wind::calm() }
+    }
+}

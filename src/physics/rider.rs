@@ -1,0 +1,128 @@
+//! Rider and bicycle parameters (SPEC §2 defaults).
+
+/// Default drivetrain efficiency (crank → rear wheel).
+pub const DEFAULT_DRIVETRAIN_EFFICIENCY: f64 = 0.976;
+/// Default rolling-resistance coefficient (23 mm clincher, smooth tarmac).
+pub const DEFAULT_CRR: f64 = 0.004;
+/// Default moment of inertia of both wheels, kg·m².
+pub const DEFAULT_WHEEL_INERTIA_KG_M2: f64 = 0.14;
+/// Default wheel radius, m.
+pub const DEFAULT_WHEEL_RADIUS_M: f64 = 0.311;
+/// Default largest lean angle in corners, degrees.
+pub const DEFAULT_MAX_LEAN_DEG: f64 = 40.0;
+/// Default largest braking deceleration before a corner, m/s².
+pub const DEFAULT_MAX_BRAKE_MPS2: f64 = 4.0;
+
+/// Aerodynamic drag area: constant, or a function of yaw angle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DragModel {
+    /// One CdA (m²) whatever the yaw.
+    Constant { cda_m2: f64 },
+    /// (yaw_deg, cda_m2) pairs sorted by increasing yaw ≥ 0, linearly
+    /// interpolated in |yaw| and held constant beyond the ends.
+    YawTable { points: Vec<(f64, f64)> },
+}
+
+impl DragModel {
+    /// CdA (m²) at the given yaw angle (degrees, sign ignored).
+    pub fn cda_m2(&self, yaw_deg: f64) -> f64 {
+        match self {
+            DragModel::Constant { cda_m2 } => *cda_m2,
+            DragModel::YawTable { points } => {
+                let yaw = yaw_deg.abs();
+                let idx = points.partition_point(|&(y, _)| y <= yaw);
+                if idx == 0 {
+                    return points[0].1;
+                }
+                if idx == points.len() {
+                    return points[points.len() - 1].1;
+                }
+                let (y0, c0) = points[idx - 1];
+                let (y1, c1) = points[idx];
+                c0 + (c1 - c0) * (yaw - y0) / (y1 - y0)
+            }
+        }
+    }
+
+    /// Whether CdA depends on yaw (then the crosswind matters too).
+    pub fn depends_on_yaw(&self) -> bool {
+        matches!(self, DragModel::YawTable { .. })
+    }
+}
+
+/// Everything about rider and machine the dynamics need. Built only from a
+/// validated request, so every number is finite and in range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rider {
+    /// Rider + bicycle mass, kg.
+    pub mass_kg: f64,
+    pub drag: DragModel,
+    pub crr: f64,
+    /// Fraction of crank power reaching the rear wheel.
+    pub drivetrain_efficiency: f64,
+    /// Both wheels' moment of inertia, kg·m².
+    pub wheel_inertia_kg_m2: f64,
+    pub wheel_radius_m: f64,
+    /// Whether the wheel-bearing friction term of SPEC §2 is included.
+    pub bearing_losses: bool,
+    /// Largest lean angle in a corner, degrees (sets corner speed limits).
+    pub max_lean_deg: f64,
+    /// Largest braking deceleration ahead of a corner, m/s².
+    pub max_brake_mps2: f64,
+}
+
+impl Rider {
+    /// A rider with the SPEC §2 defaults for everything but mass and CdA.
+    pub fn with_defaults(mass_kg: f64, cda_m2: f64) -> Self {
+        Self {
+            mass_kg,
+            drag: DragModel::Constant { cda_m2 },
+            crr: DEFAULT_CRR,
+            drivetrain_efficiency: DEFAULT_DRIVETRAIN_EFFICIENCY,
+            wheel_inertia_kg_m2: DEFAULT_WHEEL_INERTIA_KG_M2,
+            wheel_radius_m: DEFAULT_WHEEL_RADIUS_M,
+            bearing_losses: true,
+            max_lean_deg: DEFAULT_MAX_LEAN_DEG,
+            max_brake_mps2: DEFAULT_MAX_BRAKE_MPS2,
+        }
+    }
+
+    /// Effective inertial mass m + I_w / r_w², kg.
+    pub fn effective_mass_kg(&self) -> f64 {
+        self.mass_kg + self.wheel_inertia_kg_m2 / (self.wheel_radius_m * self.wheel_radius_m)
+    }
+
+    /// Highest speed (m/s) through a bend of plan-view radius `radius_m`:
+    /// v = sqrt(g · R · tan φ_max).
+    pub fn corner_speed_limit_mps(&self, radius_m: f64) -> f64 {
+        (crate::G_MPS2 * radius_m * self.max_lean_deg.to_radians().tan()).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yaw_table_interpolates_linearly_and_holds_at_the_ends() {
+        let drag = DragModel::YawTable { points: vec![(0.0, 0.25), (10.0, 0.23), (20.0, 0.22)] };
+        assert_eq!(drag.cda_m2(0.0), 0.25);
+        assert!((drag.cda_m2(5.0) - 0.24).abs() < 1e-12);
+        assert!((drag.cda_m2(-15.0) - 0.225).abs() < 1e-12);
+        assert_eq!(drag.cda_m2(45.0), 0.22);
+    }
+
+    #[test]
+    fn effective_mass_adds_wheel_inertia() {
+        let r = Rider::with_defaults(80.0, 0.25);
+        assert!((r.effective_mass_kg() - (80.0 + 0.14 / 0.311_f64.powi(2))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn corner_limit_at_40_degrees_lean() {
+        let r = Rider::with_defaults(80.0, 0.25);
+        let v = r.corner_speed_limit_mps(10.0);
+        assert!((v - (9.80665 * 10.0 * 40f64.to_radians().tan()).sqrt()).abs() < 1e-12);
+        assert!((v - 9.0712).abs() < 1e-3);
+    }
+}

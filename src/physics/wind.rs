@@ -1,0 +1,55 @@
+//! Wind: constant or piecewise along the course distance (SPEC §2).
+//! Directions are where the wind comes FROM, degrees clockwise from north.
+
+/// One stretch of wind, holding from `start_m` until the next piece starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindPiece {
+    pub start_m: f64,
+    pub speed_mps: f64,
+    pub from_deg: f64,
+}
+
+/// The wind field along the course. Pieces are sorted by `start_m`, the first
+/// starting at 0 (the request layer guarantees it).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Wind {
+    pieces: Vec<WindPiece>,
+}
+
+impl Wind {
+    /// No wind anywhere.
+    pub fn calm() -> Self {
+        Self { pieces: Vec::new() }
+    }
+
+    /// The same wind over the whole course.
+    pub fn constant(speed_mps: f64, from_deg: f64) -> Self {
+        Self::by_distance(vec![WindPiece { start_m: 0.0, speed_mps, from_deg }])
+    }
+
+    /// Piecewise wind; `pieces` must be sorted by strictly increasing `start_m`
+    /// with the first at 0.
+    pub fn by_distance(pieces: Vec<WindPiece>) -> Self {
+        debug_assert!(pieces.windows(2).all(|w| w[0].start_m < w[1].start_m));
+        Self { pieces }
+    }
+
+    /// The wind holding at distance `s_m` (calm before any piece).
+    pub fn at(&self, s_m: f64) -> WindPiece {
+        let idx = self.pieces.partition_point(|p| p.start_m <= s_m);
+        match idx {
+            0 => WindPiece { start_m: 0.0, speed_mps: 0.0, from_deg: 0.0 },
+            i => self.pieces[i - 1],
+        }
+    }
+
+    /// Distances at which the wind changes (the integrator never steps across).
+    pub fn breakpoints_m(&self) -> impl Iterator<Item = f64> + '_ {
+        self.pieces.iter().map(|p| p.start_m)
+    }
+
+    /// Whether any wind blows at all.
+    pub fn is_calm(&self) -> bool {
+        self.pieces.iter().all(|p| p.speed_mps == 0.0)
+    }
+}

@@ -1,0 +1,409 @@
+//! The integrator. Distance is cut into spans at every change of section,
+//! wind, distance-based power and cue boundary; within a span everything but
+//! speed is constant. Each span is crossed in RK4 steps on u = v²/2 (with
+//! elapsed time and ∫v ds as extra RK4 states), no longer than
+//! `max_step_m` nor `max_step_s` of riding. Speed above the braking envelope
+//! of the bends ahead is shed by braking; below 1 m/s at the start the ride
+//! is integrated in time instead (a standing start has 1/v = ∞ at s = 0).
+
+use super::PowerProfile;
+use crate::course::Course;
+use crate::physics::{Environment, ForceModel, RoadConditions, Rider};
+use thiserror::Error;
+
+/// Speed at which the rider is taken to have stalled (SPEC §2).
+pub const STALL_SPEED_MPS: f64 = 0.5;
+/// Below this start speed the first metres are integrated in time.
+const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
+/// Time step of the standing-start phase, s.
+const START_TIME_STEP_S: f64 = 0.02;
+const EPS_M: f64 = 1e-9;
+
+/// Integration controls.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    /// Longest step in distance, m (SPEC §2: at most 10 m).
+    pub max_step_m: f64,
+    /// Longest step in riding time, s (about 0.5 s).
+    pub max_step_s: f64,
+    /// Ground speed at the start line, m/s (0 = standing start).
+    pub start_speed_mps: f64,
+}
+
+impl SimOptions {
+    /// Default step bounds (10 m, 0.5 s) with the given start speed.
+    pub fn with_start_speed(start_speed_mps: f64) -> Self {
+        Self { max_step_m: 10.0, max_step_s: 0.5, start_speed_mps }
+    }
+}
+
+/// Why a ride could not be completed.
+#[derive(Debug, Clone, Error, PartialEq)]
+pub enum SimError {
+    #[error("the rider stalls (speed falls to 0.5 m/s) at {distance_m:.0} m, on a {grade_pct:.1} % gradient at {power_w:.0} W")]
+    Stall { distance_m: f64, power_w: f64, grade_pct: f64 },
+    #[error("the rider cannot get going at {distance_m:.0} m: {power_w:.0} W does not overcome the resistance at standstill")]
+    CannotStart { distance_m: f64, power_w: f64 },
+}
+
+/// One integration step: constant power, road and wind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    pub start_m: f64,
+    pub end_m: f64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub start_speed_mps: f64,
+    pub end_speed_mps: f64,
+    pub power_w: f64,
+    /// ∫ v² dt over the step (= ∫ v ds), m²/s — for the speed RMSE.
+    pub speed_sq_time: f64,
+    pub grade: f64,
+    pub end_elevation_m: f64,
+    /// Whether the rider was braking for a bend during this step.
+    pub braking: bool,
+}
+
+impl Step {
+    pub fn duration_s(&self) -> f64 {
+        self.end_s - self.start_s
+    }
+}
+
+/// A simulated ride: every step in order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ride {
+    pub steps: Vec<Step>,
+}
+
+impl Ride {
+    pub fn time_s(&self) -> f64 {
+        self.steps.last().map_or(0.0, |s| s.end_s)
+    }
+
+    pub fn distance_m(&self) -> f64 {
+        self.steps.last().map_or(0.0, |s| s.end_m)
+    }
+
+    /// Elapsed time (s) when the rider passes `s_m`, interpolated within a step.
+    pub fn elapsed_at_m(&self, s_m: f64) -> f64 {
+        let idx = self.steps.partition_point(|st| st.end_m < s_m);
+        match self.steps.get(idx) {
+            None => self.time_s(),
+            Some(st) if st.end_m - st.start_m <= 0.0 => st.start_s,
+            Some(st) => {
+                let f = ((s_m - st.start_m) / (st.end_m - st.start_m)).clamp(0.0, 1.0);
+                st.start_s + f * (st.end_s - st.start_s)
+            }
+        }
+    }
+}
+
+/// A stretch where road, wind and (distance-based) power are constant.
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    start_m: f64,
+    end_m: f64,
+    road: RoadConditions,
+    grade: f64,
+    section_start_m: f64,
+    section_start_elevation_m: f64,
+    /// Distance-based power here (None for a time-based profile).
+    power_w: Option<f64>,
+    /// Braking envelope at the span end, as u = v²/2 (∞: no bend ahead).
+    end_envelope_u: f64,
+}
+
+/// Where the rider is.
+#[derive(Debug, Clone, Copy)]
+struct State {
+    s: f64,
+    u: f64,
+    t: f64,
+}
+
+/// What a trial step would give.
+#[derive(Debug, Clone, Copy)]
+struct Trial {
+    h: f64,
+    u: f64,
+    dt: f64,
+    dq: f64,
+    braking: bool,
+}
+
+/// Simulates `power` over `course`. `breaks_m` are extra distances (cue
+/// boundaries) that no step may cross, so per-interval figures are exact.
+pub fn simulate(
+    course: &Course,
+    rider: &Rider,
+    env: &Environment,
+    power: &PowerProfile,
+    breaks_m: &[f64],
+    options: &SimOptions,
+) -> Result<Ride, SimError> {
+    let model = ForceModel::new(rider, env.air_density_kg_m3);
+    let spans = build_spans(course, rider, env, power, breaks_m);
+    let time_breaks: &[(f64, f64)] = match power {
+        PowerProfile::ByTime(p) => p,
+        PowerProfile::ByDistance(_) => &[],
+    };
+    let mut integrator = Integrator {
+        model: &model,
+        brake_mps2: rider.max_brake_mps2,
+        options,
+        time_breaks,
+        rolling: false,
+        steps: Vec::with_capacity(course.distance_m() as usize / 4 + spans.len()),
+    };
+    let first_envelope = spans.first().map_or(f64::INFINITY, |sp| integrator.envelope_u(sp, 0.0));
+    let start_u = (0.5 * options.start_speed_mps.powi(2)).min(first_envelope);
+    let mut state = State { s: 0.0, u: start_u, t: 0.0 };
+    for span in &spans {
+        state = integrator.cross(span, state)?;
+    }
+    Ok(Ride { steps: integrator.steps })
+}
+
+/// Cuts the course into spans and computes the braking envelope backwards.
+fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
+    let distance_m = course.distance_m();
+    let mut cuts: Vec<f64> = course.sections().iter().map(|s| s.start_m).collect();
+    cuts.extend(env.wind.breakpoints_m());
+    if let PowerProfile::ByDistance(p) = power {
+        cuts.extend(p.iter().map(|x| x.0));
+    }
+    cuts.extend_from_slice(breaks_m);
+    cuts.push(distance_m);
+    cuts.retain(|&c| c > EPS_M && c <= distance_m);
+    cuts.sort_by(f64::total_cmp);
+    cuts.dedup_by(|a, b| (*a - *b).abs() < 1e-6);
+
+    let sections = course.sections();
+    let mut spans = Vec::with_capacity(cuts.len());
+    let mut start_m = 0.0;
+    let mut si = 0;
+    for &end_m in &cuts {
+        let mid = 0.5 * (start_m + end_m);
+        while si + 1 < sections.len() && sections[si].end_m() <= mid {
+            si += 1;
+        }
+        let sec = &sections[si];
+        let wind = env.wind.at(start_m);
+        let power_w = match power {
+            PowerProfile::ByDistance(p) => {
+                let k = p.partition_point(|x| x.0 <= mid).max(1);
+                Some(p[k - 1].1)
+            }
+            PowerProfile::ByTime(_) => None,
+        };
+        spans.push(Span {
+            start_m,
+            end_m,
+            road: RoadConditions::new(sec.grade, sec.crr.unwrap_or(rider.crr), sec.heading_deg, wind.speed_mps, wind.from_deg),
+            grade: sec.grade,
+            section_start_m: sec.start_m,
+            section_start_elevation_m: sec.start_elevation_m,
+            power_w,
+            end_envelope_u: f64::INFINITY,
+        });
+        start_m = end_m;
+    }
+    // Backwards: the envelope at a span's end is the tighter of a bend there
+    // and what braking at max_brake from the next span's end allows.
+    let bend_u_at = |s_m: f64| -> f64 {
+        let idx = sections.partition_point(|sec| sec.end_m() < s_m - 1e-6);
+        match sections.get(idx) {
+            Some(sec) if (sec.end_m() - s_m).abs() < 1e-6 => sec
+                .end_corner_radius_m
+                .map_or(f64::INFINITY, |r| 0.5 * rider.corner_speed_limit_mps(r).powi(2)),
+            _ => f64::INFINITY,
+        }
+    };
+    let mut next_u = f64::INFINITY;
+    let mut next_len = 0.0;
+    for span in spans.iter_mut().rev() {
+        let reachable = next_u + rider.max_brake_mps2 * next_len;
+        span.end_envelope_u = bend_u_at(span.end_m).min(reachable);
+        next_u = span.end_envelope_u;
+        next_len = span.end_m - span.start_m;
+    }
+    spans
+}
+
+struct Integrator<'a> {
+    model: &'a ForceModel,
+    brake_mps2: f64,
+    options: &'a SimOptions,
+    time_breaks: &'a [(f64, f64)],
+    /// Whether the rider has reached 1 m/s (the standing-start phase is over).
+    rolling: bool,
+    steps: Vec<Step>,
+}
+
+impl Integrator<'_> {
+    /// Braking envelope (as u = v²/2) at distance `s` within `span`.
+    fn envelope_u(&self, span: &Span, s: f64) -> f64 {
+        span.end_envelope_u + self.brake_mps2 * (span.end_m - s)
+    }
+
+    /// Power at elapsed time `t` in `span`, and the next time it changes.
+    fn power_at(&self, span: &Span, t: f64) -> (f64, f64) {
+        match span.power_w {
+            Some(p) => (p, f64::INFINITY),
+            None => {
+                let k = self.time_breaks.partition_point(|x| x.0 <= t + 1e-12).max(1);
+                let next = self.time_breaks.get(k).map_or(f64::INFINITY, |x| x.0);
+                (self.time_breaks[k - 1].1, next)
+            }
+        }
+    }
+
+    /// Rides from `state` to the end of `span`.
+    fn cross(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
+        while span.end_m - state.s > EPS_M {
+            let (power_w, next_change_s) = self.power_at(span, state.t);
+            let v = (2.0 * state.u).sqrt();
+            self.rolling |= v >= TIME_DOMAIN_BELOW_MPS;
+            let trial = if !self.rolling {
+                self.time_step(span, state, power_w, next_change_s)?
+            } else {
+                self.distance_step(span, state, power_w, next_change_s)?
+            };
+            let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
+            let next = State { s: end_m, u: trial.u, t: state.t + trial.dt };
+            self.steps.push(Step {
+                start_m: state.s,
+                end_m,
+                start_s: state.t,
+                end_s: next.t,
+                start_speed_mps: v,
+                end_speed_mps: (2.0 * next.u).sqrt(),
+                power_w,
+                speed_sq_time: trial.dq,
+                grade: span.grade,
+                end_elevation_m: span.section_start_elevation_m + span.grade * (end_m - span.section_start_m),
+                braking: trial.braking,
+            });
+            state = next;
+        }
+        Ok(state)
+    }
+
+    /// One distance-domain step, shortened to land on a bend's envelope or
+    /// on the next change of a time-based power.
+    fn distance_step(&self, span: &Span, state: State, power_w: f64, next_change_s: f64) -> Result<Trial, SimError> {
+        let v = (2.0 * state.u).sqrt();
+        let h_max = (span.end_m - state.s).min(self.options.max_step_m).min(self.options.max_step_s * v);
+        let mut trial = self.limited_step(span, state, power_w, h_max)?;
+        if state.t + trial.dt > next_change_s + 1e-9 {
+            // Elapsed time grows almost linearly with distance: secant on h.
+            let target = next_change_s - state.t;
+            for _ in 0..30 {
+                let h = trial.h * target / trial.dt;
+                trial = self.limited_step(span, state, power_w, h)?;
+                if (trial.dt - target).abs() < 1e-10 {
+                    break;
+                }
+            }
+        }
+        Ok(trial)
+    }
+
+    /// A step of at most `h`, respecting the braking envelope.
+    fn limited_step(&self, span: &Span, state: State, power_w: f64, h: f64) -> Result<Trial, SimError> {
+        let free = self.rk4(span, state, power_w, h)?;
+        let env_end = self.envelope_u(span, state.s + h);
+        if free.u <= env_end {
+            return Ok(free);
+        }
+        let env_start = self.envelope_u(span, state.s);
+        if state.u >= env_start * (1.0 - 1e-12) {
+            return Ok(self.on_envelope(span, state.s, h));
+        }
+        // Below the envelope now, above it at the end: find where they meet.
+        let (mut lo, mut hi) = (0.0, h);
+        let mut best = None;
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            let t = self.rk4(span, state, power_w, mid)?;
+            if t.u <= self.envelope_u(span, state.s + mid) {
+                lo = mid;
+                best = Some(t);
+            } else {
+                hi = mid;
+            }
+            if hi - lo < 1e-9 {
+                break;
+            }
+        }
+        match best {
+            Some(t) if t.h > 0.0 => Ok(Trial { u: self.envelope_u(span, state.s + t.h).min(t.u), ..t }),
+            _ => Ok(self.on_envelope(span, state.s, h)),
+        }
+    }
+
+    /// Riding exactly on the braking envelope v² = c − 2·a·s: time and ∫v ds in closed form.
+    fn on_envelope(&self, span: &Span, s: f64, h: f64) -> Trial {
+        let a = self.brake_mps2;
+        let v0 = (2.0 * self.envelope_u(span, s)).sqrt();
+        let u1 = self.envelope_u(span, s + h);
+        let v1 = (2.0 * u1).sqrt();
+        Trial { h, u: u1, dt: (v0 - v1) / a, dq: (v0.powi(3) - v1.powi(3)) / (3.0 * a), braking: true }
+    }
+
+    /// Classical RK4 on (u, t, q) over distance h.
+    fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64) -> Result<Trial, SimError> {
+        let stall_u = 0.5 * STALL_SPEED_MPS * STALL_SPEED_MPS;
+        let stage = |u: f64| -> Result<(f64, f64), SimError> {
+            if u < stall_u {
+                return Err(SimError::Stall { distance_m: state.s + h, power_w, grade_pct: span.grade * 100.0 });
+            }
+            let v = (2.0 * u).sqrt();
+            Ok((self.model.kinetic_slope(power_w, v, &span.road), v))
+        };
+        let (k1, v1) = stage(state.u)?;
+        let (k2, v2) = stage(state.u + 0.5 * h * k1)?;
+        let (k3, v3) = stage(state.u + 0.5 * h * k2)?;
+        let (k4, v4) = stage(state.u + h * k3)?;
+        let u = state.u + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        stage(u)?;
+        let dt = h / 6.0 * (1.0 / v1 + 2.0 / v2 + 2.0 / v3 + 1.0 / v4);
+        let dq = h / 6.0 * (v1 + 2.0 * v2 + 2.0 * v3 + v4);
+        Ok(Trial { h, u, dt, dq, braking: false })
+    }
+
+    /// One time-domain RK4 step of the standing-start phase on (s, v, ∫v²dt),
+    /// shortened so it ends at the span end or the next power change.
+    fn time_step(&self, span: &Span, state: State, power_w: f64, next_change_s: f64) -> Result<Trial, SimError> {
+        let m = self.model.effective_mass_kg();
+        let accel = |v: f64| self.model.net_force_n(power_w, v, &span.road) / m;
+        let v0 = (2.0 * state.u).sqrt();
+        if accel(v0) <= 0.0 {
+            return Err(SimError::CannotStart { distance_m: state.s, power_w });
+        }
+        let step = |dt: f64| {
+            let (a1, a2) = (accel(v0), accel(v0 + 0.5 * dt * accel(v0)));
+            let vb = v0 + 0.5 * dt * a2;
+            let a3 = accel(vb);
+            let vc = v0 + dt * a3;
+            let a4 = accel(vc);
+            let va = v0 + 0.5 * dt * a1;
+            let v = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+            let ds = dt / 6.0 * (v0 + 2.0 * va + 2.0 * vb + vc);
+            let dq = dt / 6.0 * (v0 * v0 + 2.0 * va * va + 2.0 * vb * vb + vc * vc);
+            (v, ds, dq)
+        };
+        let mut dt = START_TIME_STEP_S.min(next_change_s - state.t).max(1e-9);
+        let remaining = span.end_m - state.s;
+        let (mut v, mut ds, mut dq) = step(dt);
+        for _ in 0..40 {
+            if ds <= remaining {
+                break;
+            }
+            dt *= remaining / ds;
+            (v, ds, dq) = step(dt);
+        }
+        Ok(Trial { h: ds.min(remaining), u: 0.5 * v * v, dt, dq, braking: false })
+    }
+}
