@@ -1,0 +1,261 @@
+//! The plan document of SPEC §5: predicted time, summary figures, the cue
+//! intervals exactly as ridden, the merged cues a rider hears, limit checks
+//! and the per-step profile for plotting.
+
+use crate::course::CourseSummary;
+use crate::request::{Limits, Problem};
+use crate::sim::{PowerTrace, Ride, RideMetrics};
+use serde::Serialize;
+
+/// Cue targets are rounded to this many watts.
+pub const CUE_ROUNDING_W: f64 = 5.0;
+/// A cue is announced this far before its start, m.
+pub const CUE_ANNOUNCE_AHEAD_M: f64 = 10.0;
+/// Mean gradient beyond which a cue's road is "climbing"/"descending".
+pub const TERRAIN_GRADE: f64 = 0.02;
+
+/// The answer to a plan request.
+#[derive(Debug, Clone, Serialize)]
+pub struct Plan {
+    /// How the powers were chosen: `evaluated` (given), `constant`, …
+    pub strategy: &'static str,
+    pub predicted_time_s: f64,
+    pub start_speed_mps: f64,
+    pub air_density_kg_m3: f64,
+    pub summary: RideMetrics,
+    pub course: CourseSummary,
+    /// Each limit of the request against what the plan does.
+    pub limits: Vec<LimitCheck>,
+    pub intervals: Vec<Interval>,
+    pub cues: Vec<Cue>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<Profile>,
+}
+
+/// One cue interval, exactly as ridden.
+#[derive(Debug, Clone, Serialize)]
+pub struct Interval {
+    pub index: usize,
+    pub start_m: f64,
+    pub end_m: f64,
+    /// Time-weighted mean power over the interval (the plan's power when it is per interval), W.
+    pub power_w: f64,
+    /// Interval length over time taken, m/s.
+    pub expected_speed_mps: f64,
+    /// Elapsed time at the interval's start, s.
+    pub expected_elapsed_s: f64,
+    pub grade: f64,
+}
+
+/// What the rider hears and sees: consecutive intervals whose targets round
+/// to the same 5 W, merged.
+#[derive(Debug, Clone, Serialize)]
+pub struct Cue {
+    pub start_m: f64,
+    pub end_m: f64,
+    pub announce_at_m: f64,
+    pub target_w: f64,
+    pub expected_elapsed_s: f64,
+    pub text: String,
+}
+
+/// One limit of the request and how the plan stands against it.
+#[derive(Debug, Clone, Serialize)]
+pub struct LimitCheck {
+    pub limit: &'static str,
+    pub value: f64,
+    pub actual: f64,
+    pub satisfied: bool,
+}
+
+/// Columns at every integration step end (plus the start), for plotting.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Profile {
+    pub distance_m: Vec<f64>,
+    pub elevation_m: Vec<f64>,
+    pub gradient: Vec<f64>,
+    pub power_w: Vec<f64>,
+    pub speed_mps: Vec<f64>,
+    pub elapsed_s: Vec<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub w_prime_balance_j: Option<Vec<f64>>,
+}
+
+impl Plan {
+    /// Assembles the plan for a simulated `ride` of `problem`.
+    pub fn new(problem: &Problem, strategy: &'static str, ride: &Ride, start_speed_mps: f64) -> Self {
+        let trace = PowerTrace::from_ride(ride);
+        let wp = problem.limits.w_prime.as_ref();
+        let summary = RideMetrics::of(ride, &trace, wp);
+        let intervals = intervals(problem, ride);
+        let cues = cues(&intervals, ride);
+        let limits = limit_checks(&problem.limits, &summary, ride, &intervals);
+        let profile = problem.options.include_profile.then(|| profile(problem, ride));
+        Self {
+            strategy,
+            predicted_time_s: summary.time_s,
+            start_speed_mps,
+            air_density_kg_m3: problem.environment.air_density_kg_m3,
+            summary,
+            course: problem.course.summary().clone(),
+            limits,
+            intervals,
+            cues,
+            profile,
+        }
+    }
+}
+
+fn intervals(problem: &Problem, ride: &Ride) -> Vec<Interval> {
+    let distance_m = problem.course.distance_m();
+    let width = problem.options.cue_interval_m;
+    let count = problem.options.interval_count(distance_m);
+    let mut out: Vec<Interval> = (0..count)
+        .map(|k| {
+            let start_m = k as f64 * width;
+            Interval {
+                index: k,
+                start_m,
+                end_m: if k + 1 == count { distance_m } else { (k + 1) as f64 * width },
+                power_w: 0.0,
+                expected_speed_mps: 0.0,
+                expected_elapsed_s: 0.0,
+                grade: 0.0,
+            }
+        })
+        .collect();
+    // Steps never cross a cue boundary, so each belongs to one interval.
+    let mut work = vec![0.0; count];
+    let mut time = vec![0.0; count];
+    let mut rise = vec![0.0; count];
+    for step in &ride.steps {
+        let k = (((step.start_m + step.end_m) * 0.5 / width) as usize).min(count - 1);
+        work[k] += step.power_w * step.duration_s();
+        time[k] += step.duration_s();
+        rise[k] += step.grade * (step.end_m - step.start_m);
+    }
+    for (k, iv) in out.iter_mut().enumerate() {
+        iv.power_w = if time[k] > 0.0 { work[k] / time[k] } else { 0.0 };
+        iv.expected_speed_mps = (iv.end_m - iv.start_m) / time[k];
+        iv.expected_elapsed_s = ride.elapsed_at_m(iv.start_m);
+        iv.grade = rise[k] / (iv.end_m - iv.start_m);
+    }
+    out
+}
+
+fn round_to(value: f64, step: f64) -> f64 {
+    (value / step).round() * step
+}
+
+fn cues(intervals: &[Interval], ride: &Ride) -> Vec<Cue> {
+    let mut out: Vec<Cue> = Vec::new();
+    let mut group: Vec<&Interval> = Vec::new();
+    let flush = |group: &mut Vec<&Interval>, out: &mut Vec<Cue>| {
+        let (Some(first), Some(last)) = (group.first(), group.last()) else { return };
+        let (start_m, end_m) = (first.start_m, last.end_m);
+        let target_w = round_to(first.power_w, CUE_ROUNDING_W);
+        let rise: f64 = group.iter().map(|i| i.grade * (i.end_m - i.start_m)).sum();
+        let grade = rise / (end_m - start_m);
+        let braking = ride.steps.iter().any(|s| s.braking && s.end_m > start_m && s.start_m < end_m);
+        let terrain = if grade > TERRAIN_GRADE {
+            "climbing"
+        } else if grade < -TERRAIN_GRADE {
+            "descending"
+        } else {
+            "flat"
+        };
+        let turn = if braking { ", turn ahead" } else { "" };
+        let metres = round_to(end_m - start_m, 10.0).max(10.0);
+        out.push(Cue {
+            start_m,
+            end_m,
+            announce_at_m: (start_m - CUE_ANNOUNCE_AHEAD_M).max(0.0),
+            target_w,
+            expected_elapsed_s: first.expected_elapsed_s,
+            text: format!("{target_w:.0} watts, {terrain}{turn}, for {metres:.0} metres"),
+        });
+        group.clear();
+    };
+    for iv in intervals {
+        if group.first().is_some_and(|g| round_to(g.power_w, CUE_ROUNDING_W) != round_to(iv.power_w, CUE_ROUNDING_W)) {
+            flush(&mut group, &mut out);
+        }
+        group.push(iv);
+    }
+    flush(&mut group, &mut out);
+    out
+}
+
+/// Relative slack when judging a limit met (floating point, not physics).
+const LIMIT_TOLERANCE: f64 = 1e-9;
+
+fn limit_checks(limits: &Limits, summary: &RideMetrics, ride: &Ride, intervals: &[Interval]) -> Vec<LimitCheck> {
+    let mut out = Vec::new();
+    let mut at_most = |limit: &'static str, value: Option<f64>, actual: f64| {
+        if let Some(value) = value {
+            out.push(LimitCheck { limit, value, actual, satisfied: actual <= value * (1.0 + LIMIT_TOLERANCE) + LIMIT_TOLERANCE });
+        }
+    };
+    at_most("mean_power_w", limits.mean_power_w, summary.mean_power_w);
+    at_most("work_j", limits.work_j, summary.work_j);
+    at_most("normalized_power_w", limits.normalized_power_w, summary.normalized_power_w);
+    at_most("max_power_w", limits.max_power_w, summary.max_power_w);
+    at_most("peak_30s_w", limits.peak_30s_w, summary.max_30s_power_w);
+    let largest_step = intervals.windows(2).map(|w| (w[1].power_w - w[0].power_w).abs()).fold(0.0, f64::max);
+    at_most("max_step_w", limits.max_step_w, largest_step);
+    if limits.min_power_w > 0.0 {
+        let lowest = ride.steps.iter().filter(|s| s.duration_s() > 0.0).map(|s| s.power_w).fold(f64::INFINITY, f64::min);
+        out.push(LimitCheck {
+            limit: "min_power_w",
+            value: limits.min_power_w,
+            actual: lowest,
+            satisfied: lowest >= limits.min_power_w * (1.0 - LIMIT_TOLERANCE),
+        });
+    }
+    if let (Some(_), Some(min_balance)) = (limits.w_prime, summary.min_w_prime_balance_j) {
+        out.push(LimitCheck { limit: "w_prime_balance_j", value: 0.0, actual: min_balance, satisfied: min_balance >= -1e-6 });
+    }
+    out
+}
+
+fn profile(problem: &Problem, ride: &Ride) -> Profile {
+    let n = ride.steps.len() + 1;
+    let mut p = Profile {
+        distance_m: Vec::with_capacity(n),
+        elevation_m: Vec::with_capacity(n),
+        gradient: Vec::with_capacity(n),
+        power_w: Vec::with_capacity(n),
+        speed_mps: Vec::with_capacity(n),
+        elapsed_s: Vec::with_capacity(n),
+        w_prime_balance_j: None,
+    };
+    if let Some(first) = ride.steps.first() {
+        let start_elevation = problem.course.sections().first().map_or(0.0, |s| s.start_elevation_m);
+        p.distance_m.push(0.0);
+        p.elevation_m.push(start_elevation);
+        p.gradient.push(first.grade);
+        p.power_w.push(first.power_w);
+        p.speed_mps.push(first.start_speed_mps);
+        p.elapsed_s.push(0.0);
+    }
+    for s in &ride.steps {
+        p.distance_m.push(s.end_m);
+        p.elevation_m.push(s.end_elevation_m);
+        p.gradient.push(s.grade);
+        p.power_w.push(s.power_w);
+        p.speed_mps.push(s.end_speed_mps);
+        p.elapsed_s.push(s.end_s);
+    }
+    if let Some(wp) = &problem.limits.w_prime {
+        // One balance per step boundary, steps of zero duration carrying the previous value.
+        let mut balance = wp.w_prime_j;
+        let mut col = Vec::with_capacity(n);
+        col.push(balance);
+        for s in &ride.steps {
+            balance = wp.step(balance, s.power_w, s.duration_s());
+            col.push(balance);
+        }
+        p.w_prime_balance_j = Some(col);
+    }
+    p
+}
