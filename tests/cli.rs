@@ -1,0 +1,126 @@
+//! The `velopace plan` command end to end: good requests print a plan, bad
+//! ones print one line naming the problem and exit with status 2.
+
+use std::io::Write;
+use std::process::{Command, Output, Stdio};
+
+fn velopace(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_velopace"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn plan_stdin(doc: &str) -> Output {
+    velopace(&["plan", "-"], doc)
+}
+
+/// The one stderr line of a refused request.
+fn refusal(out: &Output) -> String {
+    assert_eq!(out.status.code(), Some(2), "stdout: {}", String::from_utf8_lossy(&out.stdout));
+    assert!(out.stdout.is_empty());
+    let err = String::from_utf8(out.stderr.clone()).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    err
+}
+
+const RIDER: &str = r#""rider": {"mass_kg": 80, "cda_m2": 0.258}"#;
+const SEGMENTS: &str = r#""course": {"segments": [{"length_m": 2000, "grade": 0.02, "heading_deg": 0}]}"#;
+
+#[test]
+fn the_bundled_example_prints_a_plan() {
+    let out = velopace(&["plan", "examples/research-10km-constant.json"], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let t = plan["predicted_time_s"].as_f64().unwrap();
+    assert!(t > 900.0 && t < 1200.0, "{t}");
+    assert_eq!(plan["intervals"].as_array().unwrap().len(), 125);
+    assert!(plan["cues"].as_array().unwrap().len() >= 1);
+}
+
+#[test]
+fn every_bundled_course_can_be_ridden() {
+    for file in ["research-10km.json", "flat-40km-out-and-back.json", "porec-70.3-bike.gpx"] {
+        let doc = format!(r#"{{{RIDER}, "course": {{"file": "courses/{file}"}}, "power": {{"constant_w": 250}}, "options": {{"include_profile": false}}}}"#);
+        let out = plan_stdin(&doc);
+        assert!(out.status.success(), "{file}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+}
+
+#[test]
+fn the_constant_strategy_finds_the_largest_power_the_limits_allow() {
+    let doc = format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 300, "work_j": 60000}}, "options": {{"strategy": "constant"}}}}"#);
+    let out = plan_stdin(&doc);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let work = plan["summary"]["work_j"].as_f64().unwrap();
+    let power = plan["summary"]["mean_power_w"].as_f64().unwrap();
+    // The work limit binds (300 W for ~220 s would be ~66 kJ).
+    assert!((work - 60_000.0).abs() < 1.0, "{work}");
+    assert!(power < 300.0);
+    assert_eq!(plan["strategy"], "constant");
+}
+
+#[test]
+fn unknown_fields_are_named() {
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, {SEGMENTS}, "power": {{"constant_w": 250, "extra": 1}}}}"#)));
+    assert!(err.contains("/power/extra") && err.contains("unknown field"), "{err}");
+}
+
+#[test]
+fn nan_is_refused() {
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, {SEGMENTS}, "power": {{"constant_w": NaN}}}}"#)));
+    assert!(err.contains("/power/constant_w"), "{err}");
+}
+
+#[test]
+fn negative_mass_is_refused() {
+    let doc = format!(r#"{{"rider": {{"mass_kg": -80, "cda_m2": 0.258}}, {SEGMENTS}, "power": {{"constant_w": 250}}}}"#);
+    let err = refusal(&plan_stdin(&doc));
+    assert!(err.contains("/rider/mass_kg"), "{err}");
+}
+
+#[test]
+fn an_empty_course_is_refused() {
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, "course": {{"segments": []}}, "power": {{"constant_w": 250}}}}"#)));
+    assert!(err.contains("/course/segments"), "{err}");
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, "course": {{}}, "power": {{"constant_w": 250}}}}"#)));
+    assert!(err.contains("/course"), "{err}");
+}
+
+#[test]
+fn a_gpx_without_elevation_is_refused() {
+    let gpx = r#"<?xml version=\"1.0\"?><gpx version=\"1.1\" creator=\"t\" xmlns=\"http://www.topografix.com/GPX/1/1\"><trk><trkseg><trkpt lat=\"45\" lon=\"13\"></trkpt><trkpt lat=\"45.01\" lon=\"13\"></trkpt></trkseg></trk></gpx>"#;
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, "course": {{"gpx": "{gpx}"}}, "power": {{"constant_w": 250}}}}"#)));
+    assert!(err.contains("/course/gpx") && err.contains("no elevation"), "{err}");
+}
+
+#[test]
+fn a_stall_names_the_distance() {
+    let doc = format!(
+        r#"{{{RIDER}, "course": {{"segments": [{{"length_m": 400, "grade": 0}}, {{"length_m": 1000, "grade": 0.28}}]}}, "power": {{"constant_w": 120}}}}"#
+    );
+    let err = refusal(&plan_stdin(&doc));
+    assert!(err.contains("stalls") && err.contains(" m"), "{err}");
+}
+
+#[test]
+fn the_optimal_strategy_says_it_is_not_available_yet() {
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 300}}}}"#)));
+    assert!(err.contains("/options/strategy"), "{err}");
+}
+
+#[test]
+fn help_documents_the_request() {
+    let out = velopace(&["plan", "--help"], "");
+    let help = String::from_utf8(out.stdout).unwrap();
+    for word in ["mass_kg", "segments", "wind_from_deg", "per_interval_w", "strategy", "exits with status 2"] {
+        assert!(help.contains(word), "--help lacks {word}");
+    }
+}

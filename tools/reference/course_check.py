@@ -1,0 +1,82 @@
+#!/usr/bin/env python3
+"""Independent check of velopace's course pipeline (SPEC §3), written from the
+README's description only: great-circle distance of the raw points, raw
+ascent, and the ascent after resampling into n = round(D/10) equal steps and
+Gaussian smoothing (sigma 50 m, truncated at 3 sigma, renormalised at the
+ends). Prints the figures that tests/courses.rs asserts.
+
+Usage: python3 course_check.py FILE...   (needs `pip install fitparse` for .fit)
+"""
+import math
+import sys
+import xml.etree.ElementTree as ET
+
+R = 6371008.8
+
+
+def hav(a, b):
+    p1, p2 = math.radians(a[0]), math.radians(b[0])
+    dl = math.radians(b[1] - a[1])
+    h = math.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    return 2 * R * math.asin(min(1.0, math.sqrt(h)))
+
+
+def gpx_points(path):
+    root = ET.parse(path).getroot()
+    ns = root.tag.split('}')[0] + '}'
+    pts = root.iter(ns + 'trkpt')
+    out = []
+    for p in pts:
+        out.append((float(p.get('lat')), float(p.get('lon')), float(p.find(ns + 'ele').text)))
+    return out
+
+
+def fit_points(path):
+    import fitparse
+    out = []
+    for rec in fitparse.FitFile(path).get_messages('record'):
+        v = rec.get_values()
+        lat, lon = v.get('position_lat'), v.get('position_long')
+        ele = v.get('enhanced_altitude', v.get('altitude'))
+        if lat is None or lon is None:
+            continue
+        out.append((lat * 180 / 2**31, lon * 180 / 2**31, ele))
+    return out
+
+
+def check(path):
+    pts = gpx_points(path) if path.endswith('.gpx') else fit_points(path)
+    kept, cum = [pts[0]], [0.0]
+    for p in pts[1:]:
+        d = hav(kept[-1], p)
+        if d > 1e-3:
+            kept.append(p)
+            cum.append(cum[-1] + d)
+    dist = cum[-1]
+    ele = [p[2] for p in kept]
+    raw = sum(max(0.0, b - a) for a, b in zip(ele, ele[1:]))
+    n = max(1, round(dist / 10.0))
+    step = dist / n
+    res, j = [], 0
+    for i in range(n + 1):
+        s = dist if i == n else i * step
+        while j + 2 < len(cum) and cum[j + 1] < s:
+            j += 1
+        t = min(1.0, max(0.0, (s - cum[j]) / (cum[j + 1] - cum[j])))
+        res.append(ele[j] + t * (ele[j + 1] - ele[j]))
+    sigma = 50.0
+    half = max(1, math.ceil(3 * sigma / step))
+    w = [math.exp(-0.5 * (k * step / sigma) ** 2) for k in range(half + 1)]
+    sm = []
+    for i in range(len(res)):
+        lo, hi = max(0, i - half), min(len(res) - 1, i + half)
+        num = sum(w[abs(i - k)] * res[k] for k in range(lo, hi + 1))
+        den = sum(w[abs(i - k)] for k in range(lo, hi + 1))
+        sm.append(num / den)
+    grades = [max(-0.3, min(0.3, (b - a) / step)) for a, b in zip(sm, sm[1:])]
+    asc = sum(g * step for g in grades if g > 0)
+    print(f"{path}: points {len(pts)} kept {len(kept)} distance_m {dist:.3f} raw_ascent_m {raw:.3f} ascent_m {asc:.3f}")
+
+
+for f in sys.argv[1:]:
+    check(f)
