@@ -41,13 +41,19 @@ fn the_bundled_example_prints_a_plan() {
     let t = plan["predicted_time_s"].as_f64().unwrap();
     assert!(t > 900.0 && t < 1200.0, "{t}");
     assert_eq!(plan["intervals"].as_array().unwrap().len(), 125);
-    assert!(plan["cues"].as_array().unwrap().len() >= 1);
+    // One constant power: every interval rounds to 290 W, so one merged cue.
+    let cues = plan["cues"].as_array().unwrap();
+    assert_eq!(cues.len(), 1);
+    assert_eq!(cues[0]["target_w"], 290.0);
+    assert!(cues[0]["text"].as_str().unwrap().starts_with("290 watts"));
 }
 
 #[test]
 fn every_bundled_course_can_be_ridden() {
     for file in ["research-10km.json", "flat-40km-out-and-back.json", "porec-70.3-bike.gpx"] {
-        let doc = format!(r#"{{{RIDER}, "course": {{"file": "courses/{file}"}}, "power": {{"constant_w": 250}}, "options": {{"include_profile": false}}}}"#);
+        let doc = format!(
+            r#"{{{RIDER}, "course": {{"file": "courses/{file}"}}, "power": {{"constant_w": 250}}, "options": {{"include_profile": false}}}}"#
+        );
         let out = plan_stdin(&doc);
         assert!(out.status.success(), "{file}: {}", String::from_utf8_lossy(&out.stderr));
     }
@@ -55,7 +61,8 @@ fn every_bundled_course_can_be_ridden() {
 
 #[test]
 fn the_constant_strategy_finds_the_largest_power_the_limits_allow() {
-    let doc = format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 300, "work_j": 60000}}, "options": {{"strategy": "constant"}}}}"#);
+    let doc =
+        format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 300, "work_j": 60000}}, "options": {{"strategy": "constant"}}}}"#);
     let out = plan_stdin(&doc);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();

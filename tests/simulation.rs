@@ -2,7 +2,7 @@
 
 use velopace::G_MPS2;
 use velopace::course::{Course, SegmentSpec};
-use velopace::physics::{Environment, ForceModel, RoadConditions, Rider, Wind};
+use velopace::physics::{Environment, ForceModel, Rider, RoadConditions, Wind};
 use velopace::sim::{PowerProfile, SimError, SimOptions, simulate};
 
 fn seg(length_m: f64, grade: f64, heading_deg: f64) -> SegmentSpec {
@@ -111,7 +111,8 @@ fn headwind_slows_and_tailwind_speeds_the_rider() {
     // Steady state into the wind: η·P = v·(½ρCdA(v+w)² + Crr·m·g + 0.091 + 0.0087 v).
     let model = ForceModel::new(&r, 1.225);
     let v_head = model.steady_speed_mps(250.0, &RoadConditions::new(0.0, r.crr, Some(0.0), 4.0, 0.0));
-    let residual = 0.976 * 250.0 - v_head * (0.5 * 1.225 * 0.258 * (v_head + 4.0).powi(2) + 0.004 * 80.0 * G_MPS2 + 0.091 + 0.0087 * v_head);
+    let residual =
+        0.976 * 250.0 - v_head * (0.5 * 1.225 * 0.258 * (v_head + 4.0).powi(2) + 0.004 * 80.0 * G_MPS2 + 0.091 + 0.0087 * v_head);
     assert!(residual.abs() < 1e-6);
     let long_head = ride_time(&north, &r, &Environment { air_density_kg_m3: 1.225, wind: Wind::constant(4.0, 0.0) }, 250.0, v_head);
     assert!((long_head - 10_000.0 / v_head).abs() < 1e-6);
@@ -146,7 +147,8 @@ fn a_u_turn_costs_time_through_braking_and_reacceleration() {
 fn a_climb_too_steep_for_the_power_is_a_stall_naming_the_distance() {
     let r = rider();
     let wall = course(&[seg(500.0, 0.0, 0.0), seg(2000.0, 0.25, 0.0)]);
-    let err = simulate(&wall, &r, &Environment::default(), &PowerProfile::constant(100.0), &[], &SimOptions::with_start_speed(8.0)).unwrap_err();
+    let err =
+        simulate(&wall, &r, &Environment::default(), &PowerProfile::constant(100.0), &[], &SimOptions::with_start_speed(8.0)).unwrap_err();
     match err {
         SimError::Stall { distance_m, .. } => assert!(distance_m > 500.0 && distance_m < 700.0, "{distance_m}"),
         other => panic!("expected a stall, got {other:?}"),
@@ -174,7 +176,13 @@ fn power_by_time_switches_at_the_given_elapsed_times() {
     let power = PowerProfile::ByTime(vec![(0.0, 200.0), (60.0, 400.0), (120.0, 150.0)]);
     let ride = simulate(&flat, &r, &env, &power, &[], &SimOptions::with_start_speed(9.0)).unwrap();
     for s in &ride.steps {
-        let expected = if s.start_s < 60.0 - 1e-9 { 200.0 } else if s.start_s < 120.0 - 1e-9 { 400.0 } else { 150.0 };
+        let expected = if s.start_s < 60.0 - 1e-9 {
+            200.0
+        } else if s.start_s < 120.0 - 1e-9 {
+            400.0
+        } else {
+            150.0
+        };
         assert_eq!(s.power_w, expected, "step at {} s", s.start_s);
         assert!(!(s.start_s < 60.0 - 1e-9 && s.end_s > 60.0 + 1e-9), "a step crosses 60 s");
     }

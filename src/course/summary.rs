@@ -46,7 +46,11 @@ impl CourseSummary {
         let (mut max_grade, mut min_grade) = (f64::NEG_INFINITY, f64::INFINITY);
         for s in sections {
             let rise = s.grade * s.length_m;
-            if rise > 0.0 { ascent_m += rise } else { descent_m -= rise }
+            if rise > 0.0 {
+                ascent_m += rise
+            } else {
+                descent_m -= rise
+            }
             max_grade = max_grade.max(s.grade);
             min_grade = min_grade.min(s.grade);
         }

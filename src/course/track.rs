@@ -86,10 +86,8 @@ pub(super) fn build(points: &[TrackPoint], options: &TrackOptions) -> Result<Cou
     let step_m = distance_m / (nodes.len() - 1) as f64;
     let elevations: Vec<f64> = nodes.iter().map(|p| p.elevation_m).collect();
     let smoothed = gaussian_smooth(&elevations, step_m, options.smoothing_sigma_m);
-    let headings: Vec<f64> = nodes
-        .windows(2)
-        .map(|w| initial_bearing_deg(w[0].lat_deg, w[0].lon_deg, w[1].lat_deg, w[1].lon_deg))
-        .collect();
+    let headings: Vec<f64> =
+        nodes.windows(2).map(|w| initial_bearing_deg(w[0].lat_deg, w[0].lon_deg, w[1].lat_deg, w[1].lon_deg)).collect();
     let radii = bend_radii(&nodes, step_m);
 
     let mut sections = Vec::with_capacity(nodes.len() - 1);
@@ -191,9 +189,7 @@ mod tests {
     /// Points due north from (45, 13), `step_m` apart, elevation from `ele`.
     fn northward(n: usize, step_m: f64, ele: impl Fn(f64) -> f64) -> Vec<TrackPoint> {
         let dlat = (step_m / EARTH_RADIUS_M).to_degrees();
-        (0..n)
-            .map(|i| TrackPoint { lat_deg: 45.0 + i as f64 * dlat, lon_deg: 13.0, elevation_m: ele(i as f64 * step_m) })
-            .collect()
+        (0..n).map(|i| TrackPoint { lat_deg: 45.0 + i as f64 * dlat, lon_deg: 13.0, elevation_m: ele(i as f64 * step_m) }).collect()
     }
 
     #[test]

@@ -118,7 +118,11 @@ impl PlanRequest {
                 if self.limits.is_none() {
                     return Err(err("/limits", "limits are required to compute a plan (or give a power plan to evaluate)"));
                 }
-                if limits.mean_power_w.is_none() && limits.work_j.is_none() && limits.normalized_power_w.is_none() && limits.w_prime.is_none() {
+                if limits.mean_power_w.is_none()
+                    && limits.work_j.is_none()
+                    && limits.normalized_power_w.is_none()
+                    && limits.w_prime.is_none()
+                {
                     return Err(err("/limits", "give at least one of mean_power_w, work_j, normalized_power_w or cp_w with w_prime_j"));
                 }
                 Task::Strategy(strategy.unwrap_or(StrategyName::Optimal))
@@ -176,14 +180,8 @@ fn course_error(pointer: &str, e: CourseError) -> RequestError {
 }
 
 fn course(doc: &CourseDoc, files: FileLoader, base: &str) -> Result<Course, RequestError> {
-    let forms = [
-        doc.segments.is_some(),
-        doc.profile.is_some(),
-        doc.points.is_some(),
-        doc.gpx.is_some(),
-        doc.tcx.is_some(),
-        doc.file.is_some(),
-    ];
+    let forms =
+        [doc.segments.is_some(), doc.profile.is_some(), doc.points.is_some(), doc.gpx.is_some(), doc.tcx.is_some(), doc.file.is_some()];
     match forms.iter().filter(|&&f| f).count() {
         0 => return Err(err(base, "give one of segments, profile, points, gpx, tcx or file")),
         1 => {}
@@ -278,10 +276,14 @@ fn track_from(format: FileFormat, bytes: &[u8], options: &TrackOptions, pointer:
 }
 
 fn environment(doc: &EnvironmentDoc, course: &Course) -> Result<Environment, RequestError> {
-    let weather_given = doc.temperature_c.is_some() || doc.pressure_hpa.is_some() || doc.relative_humidity_pct.is_some() || doc.altitude_m.is_some();
+    let weather_given =
+        doc.temperature_c.is_some() || doc.pressure_hpa.is_some() || doc.relative_humidity_pct.is_some() || doc.altitude_m.is_some();
     let air_density_kg_m3 = match (doc.air_density_kg_m3, weather_given) {
         (Some(_), true) => {
-            return Err(err("/environment/air_density_kg_m3", "give air_density_kg_m3 or the weather (temperature, pressure, humidity, altitude), not both"));
+            return Err(err(
+                "/environment/air_density_kg_m3",
+                "give air_density_kg_m3 or the weather (temperature, pressure, humidity, altitude), not both",
+            ));
         }
         (Some(rho), false) => above("/environment/air_density_kg_m3", rho, 0.3, 1.6)?,
         (None, false) => air::DEFAULT_AIR_DENSITY_KG_M3,
@@ -331,13 +333,16 @@ fn environment(doc: &EnvironmentDoc, course: &Course) -> Result<Environment, Req
             within("/environment/wind_speed_mps", speed, 0.0, 50.0)?,
             within("/environment/wind_from_deg", from, 0.0, 360.0)?,
         ),
-        (None, Some(speed), None) if speed == 0.0 => Wind::calm(),
+        (None, Some(0.0), None) => Wind::calm(),
         (None, Some(_), None) => return Err(err("/environment/wind_from_deg", "required with wind_speed_mps")),
         (None, None, Some(_)) => return Err(err("/environment/wind_speed_mps", "required with wind_from_deg")),
         (None, None, None) => Wind::calm(),
     };
     if !wind.is_calm() && !course.has_headings() {
-        return Err(err("/course", "wind needs the direction of travel: give heading_deg for every segment or profile point, or a GPS course"));
+        return Err(err(
+            "/course",
+            "wind needs the direction of travel: give heading_deg for every segment or profile point, or a GPS course",
+        ));
     }
     Ok(Environment { air_density_kg_m3, wind })
 }
@@ -353,10 +358,9 @@ fn limits(doc: Option<&LimitsDoc>) -> Result<Limits, RequestError> {
         min_power_w: optional("/limits/min_power_w", doc.min_power_w, 0.0, MAX_POWER_W, 0.0)?,
         peak_30s_w: power("peak_30s_w", doc.peak_30s_w)?,
         w_prime: match (doc.cp_w, doc.w_prime_j) {
-            (Some(cp), Some(wp)) => Some(WPrime {
-                cp_w: above("/limits/cp_w", cp, 0.0, MAX_POWER_W)?,
-                w_prime_j: above("/limits/w_prime_j", wp, 0.0, 1e6)?,
-            }),
+            (Some(cp), Some(wp)) => {
+                Some(WPrime { cp_w: above("/limits/cp_w", cp, 0.0, MAX_POWER_W)?, w_prime_j: above("/limits/w_prime_j", wp, 0.0, 1e6)? })
+            }
             (Some(_), None) => return Err(err("/limits/w_prime_j", "required with cp_w")),
             (None, Some(_)) => return Err(err("/limits/cp_w", "required with w_prime_j")),
             (None, None) => None,
@@ -397,7 +401,12 @@ fn power_profile(doc: &PowerDoc, course: &Course, options: &PlanOptions) -> Resu
         if powers.len() != expected {
             return Err(err(
                 "/power/per_interval_w",
-                format!("needs one power per cue interval: {expected} for {:.0} m at {} m, got {}", course.distance_m(), options.cue_interval_m, powers.len()),
+                format!(
+                    "needs one power per cue interval: {expected} for {:.0} m at {} m, got {}",
+                    course.distance_m(),
+                    options.cue_interval_m,
+                    powers.len()
+                ),
             ));
         }
         for (i, &p) in powers.iter().enumerate() {

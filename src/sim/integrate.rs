@@ -8,7 +8,7 @@
 
 use super::PowerProfile;
 use crate::course::Course;
-use crate::physics::{Environment, ForceModel, RoadConditions, Rider};
+use crate::physics::{Environment, ForceModel, Rider, RoadConditions};
 use thiserror::Error;
 
 /// Speed at which the rider is taken to have stalled (SPEC §2).
@@ -214,9 +214,9 @@ fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerP
     let bend_u_at = |s_m: f64| -> f64 {
         let idx = sections.partition_point(|sec| sec.end_m() < s_m - 1e-6);
         match sections.get(idx) {
-            Some(sec) if (sec.end_m() - s_m).abs() < 1e-6 => sec
-                .end_corner_radius_m
-                .map_or(f64::INFINITY, |r| 0.5 * rider.corner_speed_limit_mps(r).powi(2)),
+            Some(sec) if (sec.end_m() - s_m).abs() < 1e-6 => {
+                sec.end_corner_radius_m.map_or(f64::INFINITY, |r| 0.5 * rider.corner_speed_limit_mps(r).powi(2))
+            }
             _ => f64::INFINITY,
         }
     };
@@ -367,7 +367,9 @@ impl Integrator<'_> {
         let (k3, v3) = stage(state.u + 0.5 * h * k2)?;
         let (k4, v4) = stage(state.u + h * k3)?;
         let u = state.u + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-        stage(u)?;
+        if u < stall_u {
+            return Err(SimError::Stall { distance_m: state.s + h, power_w, grade_pct: span.grade * 100.0 });
+        }
         let dt = h / 6.0 * (1.0 / v1 + 2.0 / v2 + 2.0 / v3 + 1.0 / v4);
         let dq = h / 6.0 * (v1 + 2.0 * v2 + 2.0 * v3 + v4);
         Ok(Trial { h, u, dt, dq, braking: false })

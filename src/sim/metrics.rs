@@ -81,7 +81,8 @@ impl PowerTrace {
         self.work_j[k] + self.powers_w[k] * (t - self.times_s[k])
     }
 
-    /// Mean of P over [max(0, t − 30 s), t].
+    /// Mean of P over [max(0, t − 30 s), t] (the tests' brute-force reference).
+    #[cfg(test)]
     fn rolling_mean_w(&self, t: f64) -> f64 {
         let start = (t - WINDOW_S).max(0.0);
         (self.work_at(t) - self.work_at(start)) / (t - start)
@@ -112,29 +113,61 @@ impl PowerTrace {
         }
         // Full windows: Pbar is linear between the knots t_i and t_i + 30.
         if total > WINDOW_S {
-            let knots = self.full_window_knots();
-            for w in knots.windows(2) {
-                let (y0, y1) = (self.rolling_mean_w(w[0]), self.rolling_mean_w(w[1]));
-                integral += (w[1] - w[0]) * (y0.powi(4) + y0.powi(3) * y1 + y0 * y0 * y1 * y1 + y0 * y1.powi(3) + y1.powi(4)) / 5.0;
+            for w in self.full_window_rolling_mean().windows(2) {
+                let ((t0, y0), (t1, y1)) = (w[0], w[1]);
+                integral += (t1 - t0) * (y0.powi(4) + y0.powi(3) * y1 + y0 * y0 * y1 * y1 + y0 * y1.powi(3) + y1.powi(4)) / 5.0;
             }
         }
         (integral / total).powf(0.25)
     }
 
-    /// Sorted knots of the full-window rolling mean in [30 s, T].
-    fn full_window_knots(&self) -> Vec<f64> {
+    /// The full-window rolling mean at its knots in [30 s, T] — the piece
+    /// boundaries t_i and t_i + 30 s, between which it is linear — found by
+    /// merging the two sorted knot lists and sweeping both window ends.
+    fn full_window_rolling_mean(&self) -> Vec<(f64, f64)> {
         let total = self.duration_s();
-        let mut knots: Vec<f64> = self
-            .times_s
-            .iter()
-            .flat_map(|&t| [t, t + WINDOW_S])
-            .filter(|&t| t > WINDOW_S && t < total)
-            .collect();
-        knots.push(WINDOW_S);
-        knots.push(total);
-        knots.sort_by(f64::total_cmp);
-        knots.dedup();
-        knots
+        let (ts, n) = (&self.times_s, self.times_s.len());
+        let (mut i, mut j) = (0, 0);
+        let (mut ahead, mut behind) = (0, 0);
+        let mut out: Vec<(f64, f64)> = Vec::with_capacity(2 * n + 2);
+        let push = |t: f64, out: &mut Vec<(f64, f64)>, ahead: &mut usize, behind: &mut usize| {
+            if t < WINDOW_S || t > total || out.last().is_some_and(|l| l.0 >= t) {
+                return;
+            }
+            let w_end = self.work_with_cursor(t, ahead);
+            let w_start = self.work_with_cursor(t - WINDOW_S, behind);
+            out.push((t, (w_end - w_start) / WINDOW_S));
+        };
+        push(WINDOW_S, &mut out, &mut ahead, &mut behind);
+        while i < n || j < n {
+            let a = if i < n { ts[i] } else { f64::INFINITY };
+            let b = if j < n { ts[j] + WINDOW_S } else { f64::INFINITY };
+            let t = if a <= b {
+                i += 1;
+                a
+            } else {
+                j += 1;
+                b
+            };
+            push(t, &mut out, &mut ahead, &mut behind);
+        }
+        push(total, &mut out, &mut ahead, &mut behind);
+        out
+    }
+
+    /// Cumulative work at `t` for non-decreasing `t` across calls sharing `cursor`.
+    fn work_with_cursor(&self, t: f64, cursor: &mut usize) -> f64 {
+        if t <= 0.0 {
+            return 0.0;
+        }
+        let last = self.powers_w.len();
+        while *cursor < last && self.times_s[*cursor + 1] <= t {
+            *cursor += 1;
+        }
+        if *cursor >= last {
+            return self.work_j();
+        }
+        self.work_j[*cursor] + self.powers_w[*cursor] * (t - self.times_s[*cursor])
     }
 
     /// Highest mean power over any full 30 s window (the whole ride's mean
@@ -144,7 +177,7 @@ impl PowerTrace {
         if total <= WINDOW_S {
             return if total > 0.0 { self.work_j() / total } else { 0.0 };
         }
-        self.full_window_knots().into_iter().map(|t| self.rolling_mean_w(t)).fold(f64::NEG_INFINITY, f64::max)
+        self.full_window_rolling_mean().into_iter().map(|(_, y)| y).fold(f64::NEG_INFINITY, f64::max)
     }
 
     pub fn max_power_w(&self) -> f64 {

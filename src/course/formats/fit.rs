@@ -32,9 +32,8 @@ pub fn read(bytes: &[u8]) -> Result<Vec<TrackPoint>, CourseError> {
         })
         .enumerate()
         .map(|(index, (r, lat_deg, lon_deg))| {
-            let elevation_m = field(r, "enhanced_altitude")
-                .or_else(|| field(r, "altitude"))
-                .ok_or(CourseError::MissingElevation { index })?;
+            let elevation_m =
+                field(r, "enhanced_altitude").or_else(|| field(r, "altitude")).ok_or(CourseError::MissingElevation { index })?;
             Ok(TrackPoint { lat_deg, lon_deg, elevation_m })
         })
         .collect()

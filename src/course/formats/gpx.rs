@@ -5,13 +5,8 @@ use crate::course::{CourseError, TrackPoint};
 
 pub fn read(bytes: &[u8]) -> Result<Vec<TrackPoint>, CourseError> {
     let doc = gpx::read(bytes).map_err(|e| CourseError::Unreadable(format!("GPX: {e}")))?;
-    let track_points: Vec<&gpx::Waypoint> =
-        doc.tracks.iter().flat_map(|t| t.segments.iter()).flat_map(|s| s.points.iter()).collect();
-    let points = if track_points.is_empty() {
-        doc.routes.iter().flat_map(|r| r.points.iter()).collect()
-    } else {
-        track_points
-    };
+    let track_points: Vec<&gpx::Waypoint> = doc.tracks.iter().flat_map(|t| t.segments.iter()).flat_map(|s| s.points.iter()).collect();
+    let points = if track_points.is_empty() { doc.routes.iter().flat_map(|r| r.points.iter()).collect() } else { track_points };
     points
         .into_iter()
         .enumerate()

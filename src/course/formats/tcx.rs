@@ -58,7 +58,9 @@ mod tests {
 
     #[test]
     fn a_positioned_point_without_altitude_is_named() {
-        let doc = tcx("<Trackpoint><Position><LatitudeDegrees>45</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position></Trackpoint>");
+        let doc = tcx(
+            "<Trackpoint><Position><LatitudeDegrees>45</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position></Trackpoint>",
+        );
         assert_eq!(read(doc.as_bytes()), Err(CourseError::MissingElevation { index: 0 }));
     }
 
