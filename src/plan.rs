@@ -45,6 +45,9 @@ pub struct Interval {
     /// Elapsed time at the interval's start, s.
     pub expected_elapsed_s: f64,
     pub grade: f64,
+    /// Whether the rider brakes for a bend within the interval.
+    #[serde(skip)]
+    pub braking: bool,
 }
 
 /// What the rider hears and sees: consecutive intervals whose targets round
@@ -88,7 +91,7 @@ impl Plan {
         let wp = problem.limits.w_prime.as_ref();
         let summary = RideMetrics::of(ride, &trace, wp);
         let intervals = intervals(problem, ride);
-        let cues = cues(&intervals, ride);
+        let cues = cues(&intervals);
         let limits = limit_checks(&problem.limits, &summary, ride, &intervals);
         let profile = problem.options.include_profile.then(|| profile(problem, ride));
         Self {
@@ -121,6 +124,7 @@ fn intervals(problem: &Problem, ride: &Ride) -> Vec<Interval> {
                 expected_speed_mps: 0.0,
                 expected_elapsed_s: 0.0,
                 grade: 0.0,
+                braking: false,
             }
         })
         .collect();
@@ -133,6 +137,7 @@ fn intervals(problem: &Problem, ride: &Ride) -> Vec<Interval> {
         work[k] += step.power_w * step.duration_s();
         time[k] += step.duration_s();
         rise[k] += step.grade * (step.end_m - step.start_m);
+        out[k].braking |= step.braking;
     }
     for (k, iv) in out.iter_mut().enumerate() {
         iv.power_w = if time[k] > 0.0 { work[k] / time[k] } else { 0.0 };
@@ -147,7 +152,7 @@ fn round_to(value: f64, step: f64) -> f64 {
     (value / step).round() * step
 }
 
-fn cues(intervals: &[Interval], ride: &Ride) -> Vec<Cue> {
+fn cues(intervals: &[Interval]) -> Vec<Cue> {
     let mut out: Vec<Cue> = Vec::new();
     let mut group: Vec<&Interval> = Vec::new();
     let flush = |group: &mut Vec<&Interval>, out: &mut Vec<Cue>| {
@@ -156,7 +161,7 @@ fn cues(intervals: &[Interval], ride: &Ride) -> Vec<Cue> {
         let target_w = round_to(first.power_w, CUE_ROUNDING_W);
         let rise: f64 = group.iter().map(|i| i.grade * (i.end_m - i.start_m)).sum();
         let grade = rise / (end_m - start_m);
-        let braking = ride.steps.iter().any(|s| s.braking && s.end_m > start_m && s.start_m < end_m);
+        let braking = group.iter().any(|i| i.braking);
         let terrain = if grade > TERRAIN_GRADE {
             "climbing"
         } else if grade < -TERRAIN_GRADE {
@@ -258,4 +263,40 @@ fn profile(problem: &Problem, ride: &Ride) -> Profile {
         p.w_prime_balance_j = Some(col);
     }
     p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn iv(index: usize, power_w: f64, grade: f64, braking: bool) -> Interval {
+        let start_m = index as f64 * 80.0;
+        Interval {
+            index,
+            start_m,
+            end_m: start_m + 80.0,
+            power_w,
+            expected_speed_mps: 10.0,
+            expected_elapsed_s: index as f64 * 8.0,
+            grade,
+            braking,
+        }
+    }
+
+    #[test]
+    fn intervals_rounding_to_the_same_5_w_merge_into_one_cue() {
+        let cues = cues(&[iv(0, 301.0, 0.05, false), iv(1, 298.0, 0.05, false), iv(2, 302.4, 0.04, false), iv(3, 250.0, -0.05, true)]);
+        assert_eq!(cues.len(), 2);
+        assert_eq!((cues[0].start_m, cues[0].end_m, cues[0].target_w), (0.0, 240.0, 300.0));
+        assert_eq!(cues[0].text, "300 watts, climbing, for 240 metres");
+        assert_eq!((cues[1].announce_at_m, cues[1].expected_elapsed_s), (230.0, 24.0));
+        assert_eq!(cues[1].text, "250 watts, descending, turn ahead, for 80 metres");
+    }
+
+    #[test]
+    fn the_first_cue_is_announced_at_the_start_line() {
+        let cues = cues(&[iv(0, 200.0, 0.0, false)]);
+        assert_eq!(cues[0].announce_at_m, 0.0);
+        assert_eq!(cues[0].text, "200 watts, flat, for 80 metres");
+    }
 }
