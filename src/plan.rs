@@ -21,6 +21,9 @@ pub struct Plan {
     pub strategy: &'static str,
     pub predicted_time_s: f64,
     pub start_speed_mps: f64,
+    /// The held target speed of a `steady_speed` plan, m/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target_speed_mps: Option<f64>,
     pub air_density_kg_m3: f64,
     pub summary: RideMetrics,
     pub course: CourseSummary,
@@ -98,6 +101,7 @@ impl Plan {
             strategy,
             predicted_time_s: summary.time_s,
             start_speed_mps,
+            target_speed_mps: None,
             air_density_kg_m3: problem.environment.air_density_kg_m3,
             summary,
             course: problem.course.summary().clone(),

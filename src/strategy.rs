@@ -4,7 +4,7 @@
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::Plan;
 use crate::request::{Problem, StrategyName, Task};
-use crate::sim::{PowerProfile, PowerTrace, Ride, SimError, SimOptions, simulate};
+use crate::sim::{PowerProfile, PowerTrace, Ride, RideMetrics, SimError, SimOptions, road_pieces, simulate};
 use thiserror::Error;
 
 /// Why no plan could be made for a valid request.
@@ -31,7 +31,14 @@ pub fn plan(problem: &Problem) -> Result<Plan, PlanError> {
             let (ride, start) = evaluate(problem, &PowerProfile::constant(power_w))?;
             Ok(Plan::new(problem, "constant", &ride, start))
         }
-        Task::Strategy(StrategyName::SteadySpeed) => Err(PlanError::NotAvailable("steady_speed")),
+        Task::Strategy(StrategyName::SteadySpeed) => {
+            let target_mps = steady_speed_target_mps(problem)?;
+            let profile = steady_speed_profile(problem, target_mps);
+            let (ride, start) = evaluate(problem, &profile)?;
+            let mut plan = Plan::new(problem, "steady_speed", &ride, start);
+            plan.target_speed_mps = Some(target_mps);
+            Ok(plan)
+        }
         Task::Strategy(StrategyName::Optimal) => Err(PlanError::NotAvailable("optimal")),
     }
 }
@@ -139,6 +146,80 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
             limit: if l.work_j.is_some() { "work_j" } else { "w_prime_j" },
             message: format!("even the lowest allowed power ({} W) does not meet it", l.min_power_w),
         }),
+        Err(e) => Err(PlanError::Ride(e)),
+    }
+}
+
+/// The `steady_speed` plan for `target_mps` (SPEC §4, the research's
+/// heuristic): in every stretch of constant road and wind, the crank power
+/// that holds the target speed there, clipped to [min_power_w, max_power_w];
+/// each cue interval gets the distance-weighted mean of its stretches.
+pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile {
+    let model = ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3);
+    let distance_m = problem.course.distance_m();
+    let width = problem.options.cue_interval_m;
+    let count = problem.options.interval_count(distance_m);
+    let breaks = problem.options.interval_breaks_m(distance_m);
+    let (lo, hi) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
+    let mut energy = vec![0.0; count];
+    for piece in road_pieces(&problem.course, &problem.rider, &problem.environment, &breaks) {
+        let k = ((0.5 * (piece.start_m + piece.end_m) / width) as usize).min(count - 1);
+        let hold_w = model.crank_power_w(target_mps, &piece.road, 0.0).clamp(lo, hi);
+        energy[k] += hold_w * (piece.end_m - piece.start_m);
+    }
+    let powers: Vec<f64> = energy
+        .iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let end = if k + 1 == count { distance_m } else { (k + 1) as f64 * width };
+            e / (end - k as f64 * width)
+        })
+        .collect();
+    PowerProfile::per_interval(width, &powers)
+}
+
+/// Whether a ride keeps the limits that a plan's shape does not already
+/// guarantee: mean, work, normalized and 30 s power, and W′ balance.
+fn keeps_limits(problem: &Problem, ride: &Ride) -> bool {
+    let l = &problem.limits;
+    let m = RideMetrics::of(ride, &PowerTrace::from_ride(ride), l.w_prime.as_ref());
+    l.mean_power_w.is_none_or(|v| m.mean_power_w <= v)
+        && l.work_j.is_none_or(|v| m.work_j <= v)
+        && l.normalized_power_w.is_none_or(|v| m.normalized_power_w <= v)
+        && l.peak_30s_w.is_none_or(|v| m.max_30s_power_w <= v)
+        && m.min_w_prime_balance_j.is_none_or(|b| b >= 0.0)
+}
+
+/// Lowest and highest target speeds searched by `steady_speed`, m/s.
+const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
+
+/// The highest target speed whose `steady_speed` plan keeps the limits,
+/// by bisection to 1e-9 m/s (so a binding mean-power limit is met exactly).
+pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
+    let fits = |v: f64| -> Result<bool, SimError> {
+        let (ride, _) = evaluate(problem, &steady_speed_profile(problem, v))?;
+        Ok(keeps_limits(problem, &ride))
+    };
+    let (mut lo, mut hi) = STEADY_SPEED_RANGE_MPS;
+    if matches!(fits(hi), Ok(true)) {
+        return Ok(hi);
+    }
+    let mut lo_fits = fits(lo);
+    if matches!(lo_fits, Ok(false)) {
+        return Err(PlanError::Infeasible { limit: "mean_power_w", message: format!("even a target of {lo} m/s breaks the limits") });
+    }
+    while hi - lo > 1e-9 {
+        let mid = 0.5 * (lo + hi);
+        match fits(mid) {
+            Ok(false) => hi = mid,
+            other => {
+                lo = mid;
+                lo_fits = other;
+            }
+        }
+    }
+    match lo_fits {
+        Ok(_) => Ok(lo),
         Err(e) => Err(PlanError::Ride(e)),
     }
 }

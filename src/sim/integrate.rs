@@ -165,22 +165,30 @@ pub fn simulate(
     Ok(Ride { steps: integrator.steps })
 }
 
-/// Cuts the course into spans and computes the braking envelope backwards.
-fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
+/// A stretch of the course where road and wind are constant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadPiece {
+    pub start_m: f64,
+    pub end_m: f64,
+    /// Index of the course section the piece lies in.
+    pub section: usize,
+    pub road: RoadConditions,
+}
+
+/// Cuts the course at every section and wind change and at `extra_cuts_m`,
+/// giving the road and wind of each piece.
+pub fn road_pieces(course: &Course, rider: &Rider, env: &Environment, extra_cuts_m: &[f64]) -> Vec<RoadPiece> {
     let distance_m = course.distance_m();
     let mut cuts: Vec<f64> = course.sections().iter().map(|s| s.start_m).collect();
     cuts.extend(env.wind.breakpoints_m());
-    if let PowerProfile::ByDistance(p) = power {
-        cuts.extend(p.iter().map(|x| x.0));
-    }
-    cuts.extend_from_slice(breaks_m);
+    cuts.extend_from_slice(extra_cuts_m);
     cuts.push(distance_m);
     cuts.retain(|&c| c > EPS_M && c <= distance_m);
     cuts.sort_by(f64::total_cmp);
     cuts.dedup_by(|a, b| (*a - *b).abs() < 1e-6);
 
     let sections = course.sections();
-    let mut spans = Vec::with_capacity(cuts.len());
+    let mut pieces = Vec::with_capacity(cuts.len());
     let mut start_m = 0.0;
     let mut si = 0;
     for &end_m in &cuts {
@@ -190,25 +198,44 @@ fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerP
         }
         let sec = &sections[si];
         let wind = env.wind.at(start_m);
-        let power_w = match power {
-            PowerProfile::ByDistance(p) => {
-                let k = p.partition_point(|x| x.0 <= mid).max(1);
-                Some(p[k - 1].1)
-            }
-            PowerProfile::ByTime(_) => None,
-        };
-        spans.push(Span {
-            start_m,
-            end_m,
-            road: RoadConditions::new(sec.grade, sec.crr.unwrap_or(rider.crr), sec.heading_deg, wind.speed_mps, wind.from_deg),
-            grade: sec.grade,
-            section_start_m: sec.start_m,
-            section_start_elevation_m: sec.start_elevation_m,
-            power_w,
-            end_envelope_u: f64::INFINITY,
-        });
+        let road = RoadConditions::new(sec.grade, sec.crr.unwrap_or(rider.crr), sec.heading_deg, wind.speed_mps, wind.from_deg);
+        pieces.push(RoadPiece { start_m, end_m, section: si, road });
         start_m = end_m;
     }
+    pieces
+}
+
+/// Cuts the course into spans and computes the braking envelope backwards.
+fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
+    let mut cuts = breaks_m.to_vec();
+    if let PowerProfile::ByDistance(p) = power {
+        cuts.extend(p.iter().map(|x| x.0));
+    }
+    let sections = course.sections();
+    let mut spans: Vec<Span> = road_pieces(course, rider, env, &cuts)
+        .into_iter()
+        .map(|piece| {
+            let mid = 0.5 * (piece.start_m + piece.end_m);
+            let sec = &sections[piece.section];
+            let power_w = match power {
+                PowerProfile::ByDistance(p) => {
+                    let k = p.partition_point(|x| x.0 <= mid).max(1);
+                    Some(p[k - 1].1)
+                }
+                PowerProfile::ByTime(_) => None,
+            };
+            Span {
+                start_m: piece.start_m,
+                end_m: piece.end_m,
+                road: piece.road,
+                grade: sec.grade,
+                section_start_m: sec.start_m,
+                section_start_elevation_m: sec.start_elevation_m,
+                power_w,
+                end_envelope_u: f64::INFINITY,
+            }
+        })
+        .collect();
     // Backwards: the envelope at a span's end is the tighter of a bend there
     // and what braking at max_brake from the next span's end allows.
     let bend_u_at = |s_m: f64| -> f64 {

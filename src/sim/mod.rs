@@ -5,7 +5,7 @@
 pub mod integrate;
 pub mod metrics;
 
-pub use integrate::{Ride, SimError, SimOptions, Step, simulate};
+pub use integrate::{Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
 pub use metrics::{PowerTrace, RideMetrics, WPrime};
 
 /// The rider's power as a function of distance or of elapsed time; each
