@@ -15,7 +15,9 @@ pub enum PlanError {
     /// The limits admit no plan; `limit` names the request field at fault.
     #[error("/limits/{limit}: {message}")]
     Infeasible { limit: &'static str, message: String },
-    #[error("/options/strategy: the {0} strategy is not available in this version; use \"constant\" or give a power plan")]
+    #[error(
+        "/options/strategy: the {0} strategy is not available in this version; use \"constant\" or \"steady_speed\", or give a power plan"
+    )]
     NotAvailable(&'static str),
 }
 
