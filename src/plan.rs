@@ -115,15 +115,14 @@ impl Plan {
 
 fn intervals(problem: &Problem, ride: &Ride) -> Vec<Interval> {
     let distance_m = problem.course.distance_m();
-    let width = problem.options.cue_interval_m;
     let count = problem.options.interval_count(distance_m);
     let mut out: Vec<Interval> = (0..count)
         .map(|k| {
-            let start_m = k as f64 * width;
+            let (start_m, end_m) = problem.options.interval_bounds_m(k, distance_m);
             Interval {
                 index: k,
                 start_m,
-                end_m: if k + 1 == count { distance_m } else { (k + 1) as f64 * width },
+                end_m,
                 power_w: 0.0,
                 expected_speed_mps: 0.0,
                 expected_elapsed_s: 0.0,
@@ -137,7 +136,7 @@ fn intervals(problem: &Problem, ride: &Ride) -> Vec<Interval> {
     let mut time = vec![0.0; count];
     let mut rise = vec![0.0; count];
     for step in &ride.steps {
-        let k = (((step.start_m + step.end_m) * 0.5 / width) as usize).min(count - 1);
+        let k = problem.options.interval_index((step.start_m + step.end_m) * 0.5, distance_m);
         work[k] += step.power_w * step.duration_s();
         time[k] += step.duration_s();
         rise[k] += step.grade * (step.end_m - step.start_m);

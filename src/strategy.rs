@@ -126,22 +126,11 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
         }
         _ => {}
     }
-    // Below the answer a power fits or stalls (a stall only says the answer,
-    // if any, lies higher); above it, it does not fit.
-    let (mut lo, mut hi) = (l.min_power_w, hi_cap);
-    let mut lo_fits = fits(lo);
-    if matches!(lo_fits, Ok(true) | Err(_)) {
-        while hi - lo > 1e-6 {
-            let mid = 0.5 * (lo + hi);
-            match fits(mid) {
-                Ok(false) => hi = mid,
-                other => {
-                    lo = mid;
-                    lo_fits = other;
-                }
-            }
-        }
-    }
+    let lo = l.min_power_w;
+    let (lo, lo_fits) = match fits(lo) {
+        Ok(false) => (lo, Ok(false)),
+        lo_fits => bisect_largest(lo, hi_cap, lo_fits, 1e-6, fits),
+    };
     match lo_fits {
         Ok(true) => Ok(lo),
         Ok(false) => Err(PlanError::Infeasible {
@@ -165,7 +154,7 @@ pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile 
     let (lo, hi) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
     let mut energy = vec![0.0; count];
     for piece in road_pieces(&problem.course, &problem.rider, &problem.environment, &breaks) {
-        let k = ((0.5 * (piece.start_m + piece.end_m) / width) as usize).min(count - 1);
+        let k = problem.options.interval_index(0.5 * (piece.start_m + piece.end_m), distance_m);
         let hold_w = model.crank_power_w(target_mps, &piece.road, 0.0).clamp(lo, hi);
         energy[k] += hold_w * (piece.end_m - piece.start_m);
     }
@@ -173,8 +162,8 @@ pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile 
         .iter()
         .enumerate()
         .map(|(k, e)| {
-            let end = if k + 1 == count { distance_m } else { (k + 1) as f64 * width };
-            e / (end - k as f64 * width)
+            let (start, end) = problem.options.interval_bounds_m(k, distance_m);
+            e / (end - start)
         })
         .collect();
     PowerProfile::per_interval(width, &powers)
@@ -202,15 +191,34 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
         let (ride, _) = evaluate(problem, &steady_speed_profile(problem, v))?;
         Ok(keeps_limits(problem, &ride))
     };
-    let (mut lo, mut hi) = STEADY_SPEED_RANGE_MPS;
+    let (lo, hi) = STEADY_SPEED_RANGE_MPS;
     if matches!(fits(hi), Ok(true)) {
         return Ok(hi);
     }
-    let mut lo_fits = fits(lo);
+    let lo_fits = fits(lo);
     if matches!(lo_fits, Ok(false)) {
         return Err(PlanError::Infeasible { limit: "mean_power_w", message: format!("even a target of {lo} m/s breaks the limits") });
     }
-    while hi - lo > 1e-9 {
+    let (lo, lo_fits) = bisect_largest(lo, hi, lo_fits, 1e-9, fits);
+    match lo_fits {
+        Ok(_) => Ok(lo),
+        Err(e) => Err(PlanError::Ride(e)),
+    }
+}
+
+/// Bisects [lo, hi] down to `tolerance` for the largest value that fits.
+/// Below the answer `fits` says `Ok(true)` or fails with a stall (which only
+/// says the answer, if any, lies higher); above it, `Ok(false)`. `lo_fits` is
+/// what `fits(lo)` said and must not be `Ok(false)`. Returns the final lower
+/// end and what `fits` said there.
+fn bisect_largest(
+    mut lo: f64,
+    mut hi: f64,
+    mut lo_fits: Result<bool, SimError>,
+    tolerance: f64,
+    fits: impl Fn(f64) -> Result<bool, SimError>,
+) -> (f64, Result<bool, SimError>) {
+    while hi - lo > tolerance {
         let mid = 0.5 * (lo + hi);
         match fits(mid) {
             Ok(false) => hi = mid,
@@ -220,8 +228,5 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
             }
         }
     }
-    match lo_fits {
-        Ok(_) => Ok(lo),
-        Err(e) => Err(PlanError::Ride(e)),
-    }
+    (lo, lo_fits)
 }

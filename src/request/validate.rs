@@ -66,6 +66,17 @@ impl PlanOptions {
         ((distance_m / self.cue_interval_m) - 1e-9).ceil().max(1.0) as usize
     }
 
+    /// Start and end (m) of cue interval `k` (0-based) on a course of `distance_m`.
+    pub fn interval_bounds_m(&self, k: usize, distance_m: f64) -> (f64, f64) {
+        let end = if k + 1 == self.interval_count(distance_m) { distance_m } else { (k + 1) as f64 * self.cue_interval_m };
+        (k as f64 * self.cue_interval_m, end)
+    }
+
+    /// The cue interval holding distance `s_m` on a course of `distance_m`.
+    pub fn interval_index(&self, s_m: f64, distance_m: f64) -> usize {
+        ((s_m / self.cue_interval_m) as usize).min(self.interval_count(distance_m) - 1)
+    }
+
     /// Interior cue boundaries, m.
     pub fn interval_breaks_m(&self, distance_m: f64) -> Vec<f64> {
         (1..self.interval_count(distance_m)).map(|k| k as f64 * self.cue_interval_m).collect()
