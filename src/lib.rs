@@ -6,6 +6,7 @@
 //! Data flows one way: request → course + rider → simulation → plan → JSON.
 
 pub mod course;
+pub mod optimize;
 pub mod physics;
 pub mod plan;
 pub mod request;

@@ -3,6 +3,7 @@
 //! and the per-step profile for plotting.
 
 use crate::course::CourseSummary;
+use crate::optimize::SolverReport;
 use crate::request::{Limits, Problem};
 use crate::sim::{PowerTrace, Ride, RideMetrics};
 use serde::Serialize;
@@ -33,6 +34,9 @@ pub struct Plan {
     pub cues: Vec<Cue>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub profile: Option<Profile>,
+    /// How the optimiser got there (optimal plans only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solver: Option<SolverReport>,
 }
 
 /// One cue interval, exactly as ridden.
@@ -109,6 +113,7 @@ impl Plan {
             intervals,
             cues,
             profile,
+            solver: None,
         }
     }
 }

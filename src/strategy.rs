@@ -1,10 +1,12 @@
 //! From a validated [`Problem`] to a [`Plan`]: evaluate a given power plan,
 //! or choose the powers by a strategy of SPEC §4.
 
+use crate::optimize::pacing::Row;
+use crate::optimize::{OptimiseError, optimise};
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::Plan;
-use crate::request::{Problem, StrategyName, Task};
-use crate::sim::{PowerProfile, PowerTrace, Ride, RideMetrics, SimError, SimOptions, road_pieces, simulate};
+use crate::request::{Limits, Problem, StrategyName, Task};
+use crate::sim::{PowerProfile, PowerTrace, Ride, RideMetrics, Shooter, SimError, SimOptions, road_pieces, simulate};
 use thiserror::Error;
 
 /// Why no plan could be made for a valid request.
@@ -15,10 +17,9 @@ pub enum PlanError {
     /// The limits admit no plan; `limit` names the request field at fault.
     #[error("/limits/{limit}: {message}")]
     Infeasible { limit: &'static str, message: String },
-    #[error(
-        "/options/strategy: the {0} strategy is not available in this version; use \"constant\" or \"steady_speed\", or give a power plan"
-    )]
-    NotAvailable(&'static str),
+    /// An iteration did not settle: a numerical failure, never a plan.
+    #[error("{what} did not converge; please report this request")]
+    NotConverged { what: &'static str },
 }
 
 /// Computes the plan the problem asks for.
@@ -41,7 +42,73 @@ pub fn plan(problem: &Problem) -> Result<Plan, PlanError> {
             plan.target_speed_mps = Some(target_mps);
             Ok(plan)
         }
-        Task::Strategy(StrategyName::Optimal) => Err(PlanError::NotAvailable("optimal")),
+        Task::Strategy(StrategyName::Optimal) => optimal_plan(problem),
+    }
+}
+
+/// The `optimal` plan (SPEC §4): SQP from the steady-speed plan (or, when
+/// that breaks a limit, the constant one). Without a given start speed the
+/// start is the flat steady speed at the plan's own mean power; the
+/// optimiser holds it fixed and the pair is iterated to a fixed point.
+fn optimal_plan(problem: &Problem) -> Result<Plan, PlanError> {
+    power_ceiling_w(&problem.limits)?;
+    let distance_m = problem.course.distance_m();
+    let count = problem.options.interval_count(distance_m);
+    let mut warm = match steady_speed_target_mps(problem) {
+        Ok(target) => steady_speed_powers(problem, target),
+        Err(steady_err) => match constant_power_w(problem) {
+            Ok(p) => vec![p; count],
+            Err(_) => return Err(steady_err),
+        },
+    };
+    let breaks = problem.options.interval_breaks_m(distance_m);
+    let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps: 0.0 };
+    let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &options);
+    let mut start = match problem.options.start_speed_mps {
+        Some(v0) => v0,
+        None => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
+    };
+    for _ in 0..START_SPEED_ROUNDS {
+        let optimum = optimise(&shooter, start, &problem.limits, &warm).map_err(|e| optimiser_error(problem, e))?;
+        let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &optimum.powers_w);
+        let ride = simulate_from(problem, &profile, start)?;
+        let trace = PowerTrace::from_ride(&ride);
+        let next_start = flat_steady_speed_mps(problem, trace.work_j() / trace.duration_s());
+        if problem.options.start_speed_mps.is_some() || (next_start - start).abs() < 1e-9 {
+            let mut plan = Plan::new(problem, "optimal", &ride, start);
+            plan.solver = Some(optimum.report);
+            return Ok(plan);
+        }
+        start = next_start;
+        warm = optimum.powers_w;
+    }
+    Err(PlanError::NotConverged { what: "the default start speed (flat steady speed at the plan's mean power)" })
+}
+
+/// Rounds of re-optimising with an updated default start speed.
+const START_SPEED_ROUNDS: usize = 20;
+
+/// Names the limit and the place behind an optimiser failure.
+fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
+    match err {
+        OptimiseError::Start(e) => PlanError::Ride(e),
+        OptimiseError::NotConverged { .. } => PlanError::NotConverged { what: "the optimiser" },
+        OptimiseError::Infeasible { row, interval } => {
+            let (start_m, end_m) = problem.options.interval_bounds_m(interval, problem.course.distance_m());
+            let limit = match row {
+                Row::MeanPower => "mean_power_w",
+                Row::Work => "work_j",
+                Row::MinPower(_) => "min_power_w",
+                Row::MaxPower(_) | Row::Continuity(_) => "max_power_w",
+                Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
+                Row::Balance(_) | Row::BalanceFloor(_) => "w_prime_j",
+                Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",
+            };
+            PlanError::Infeasible {
+                limit,
+                message: format!("cannot be met together with the other limits (first broken at {start_m:.0}–{end_m:.0} m)"),
+            }
+        }
     }
 }
 
@@ -96,13 +163,7 @@ const CONSTANT_SEARCH_CEILING_W: f64 = 2500.0;
 /// bisection to 1e-6 W.
 pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
     let l = &problem.limits;
-    let direct = [l.mean_power_w, l.normalized_power_w, l.peak_30s_w, l.max_power_w].into_iter().flatten().fold(f64::INFINITY, f64::min);
-    if l.min_power_w > direct {
-        return Err(PlanError::Infeasible {
-            limit: "min_power_w",
-            message: format!("{} W is above the {direct} W that the power limits allow", l.min_power_w),
-        });
-    }
+    let direct = power_ceiling_w(&problem.limits)?;
     let needs_search = l.work_j.is_some() || l.w_prime.is_some();
     // Whether a constant power meets the work and W′ limits (Err: stall).
     let fits = |p: f64| -> Result<bool, SimError> {
@@ -141,14 +202,32 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
     }
 }
 
+/// The lowest of the limits that no plan's mean power can exceed (mean,
+/// normalized, 30 s peak and max power) — an error naming `min_power_w` when
+/// the floor lies above it, since every plan's mean is at least the floor.
+fn power_ceiling_w(l: &Limits) -> Result<f64, PlanError> {
+    let ceiling = [l.mean_power_w, l.normalized_power_w, l.peak_30s_w, l.max_power_w].into_iter().flatten().fold(f64::INFINITY, f64::min);
+    if l.min_power_w > ceiling {
+        return Err(PlanError::Infeasible {
+            limit: "min_power_w",
+            message: format!("{} W is above the {ceiling} W that the power limits allow", l.min_power_w),
+        });
+    }
+    Ok(ceiling)
+}
+
 /// The `steady_speed` plan for `target_mps` (SPEC §4, the research's
 /// heuristic): in every stretch of constant road and wind, the crank power
 /// that holds the target speed there, clipped to [min_power_w, max_power_w];
 /// each cue interval gets the distance-weighted mean of its stretches.
 pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile {
+    PowerProfile::per_interval(problem.options.cue_interval_m, &steady_speed_powers(problem, target_mps))
+}
+
+/// The per-interval powers of [`steady_speed_profile`].
+pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
     let model = ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3);
     let distance_m = problem.course.distance_m();
-    let width = problem.options.cue_interval_m;
     let count = problem.options.interval_count(distance_m);
     let breaks = problem.options.interval_breaks_m(distance_m);
     let (lo, hi) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
@@ -158,15 +237,14 @@ pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile 
         let hold_w = model.crank_power_w(target_mps, &piece.road, 0.0).clamp(lo, hi);
         energy[k] += hold_w * (piece.end_m - piece.start_m);
     }
-    let powers: Vec<f64> = energy
+    energy
         .iter()
         .enumerate()
         .map(|(k, e)| {
             let (start, end) = problem.options.interval_bounds_m(k, distance_m);
             e / (end - start)
         })
-        .collect();
-    PowerProfile::per_interval(width, &powers)
+        .collect()
 }
 
 /// Whether a ride keeps the limits that a plan's shape does not already

@@ -118,9 +118,21 @@ fn a_stall_names_the_distance() {
 }
 
 #[test]
-fn the_optimal_strategy_says_it_is_not_available_yet() {
-    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 300}}}}"#)));
-    assert!(err.contains("/options/strategy"), "{err}");
+fn the_default_strategy_is_optimal_and_reports_its_solver() {
+    let out =
+        plan_stdin(&format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 300}}, "options": {{"include_profile": false}}}}"#));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(plan["strategy"], "optimal");
+    assert_eq!(plan["solver"]["converged"], true);
+    assert!(plan["solver"]["kkt_residual"].as_f64().unwrap() < 1e-6);
+    assert!((plan["summary"]["mean_power_w"].as_f64().unwrap() - 300.0).abs() < 1e-3);
+}
+
+#[test]
+fn a_floor_above_the_mean_is_refused_naming_it() {
+    let err = refusal(&plan_stdin(&format!(r#"{{{RIDER}, {SEGMENTS}, "limits": {{"mean_power_w": 250, "min_power_w": 260}}}}"#)));
+    assert!(err.contains(": /limits/min_power_w: 260 W is above"), "{err}");
 }
 
 #[test]

@@ -116,6 +116,33 @@ impl ForceModel {
         self.net_force_n(power_w, v_mps, road) / self.effective_mass_kg
     }
 
+    /// The distance-domain slope f = d(v²/2)/ds with its partial
+    /// derivatives (f, ∂f/∂v, ∂f/∂P) — for the optimiser's exact sensitivities.
+    #[inline]
+    pub fn kinetic_slope_derivs(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> (f64, f64, f64) {
+        let air_mps = v_mps + road.headwind_mps;
+        let (cda, d_cda_dv) = match &self.drag {
+            DragModel::Constant { cda_m2 } => (*cda_m2, 0.0),
+            table => {
+                let (cda, slope_per_deg) = table.cda_and_slope(road.crosswind_mps.atan2(air_mps).to_degrees());
+                let d_yaw_dv = -road.crosswind_mps / (air_mps * air_mps + road.crosswind_mps * road.crosswind_mps).max(1e-12);
+                (cda, slope_per_deg * d_yaw_dv.to_degrees())
+            }
+        };
+        let weight_n = self.mass_kg * G_MPS2;
+        let aero = self.half_rho * cda * air_mps * air_mps.abs();
+        let d_aero = self.half_rho * (d_cda_dv * air_mps * air_mps.abs() + 2.0 * cda * air_mps.abs());
+        let (bearing, d_bearing) = if self.bearing_losses { (0.091 + 0.0087 * v_mps, 0.0087) } else { (0.0, 0.0) };
+        let resist = aero + road.crr * weight_n * road.cos_slope + weight_n * road.sin_slope + bearing;
+        let (drive, d_drive_dv) = if v_mps > LOW_SPEED_CAP_MPS {
+            (self.efficiency * power_w / v_mps, -self.efficiency * power_w / (v_mps * v_mps))
+        } else {
+            (self.efficiency * power_w / LOW_SPEED_CAP_MPS, 0.0)
+        };
+        let m = self.effective_mass_kg;
+        ((drive - resist) / m, (d_drive_dv - d_aero - d_bearing) / m, self.efficiency / v_mps.max(LOW_SPEED_CAP_MPS) / m)
+    }
+
     /// Crank power (W) that holds ground speed `v_mps` in `road` while
     /// changing kinetic energy at `kinetic_power_w` (W): (F·v + P_KE) / η.
     pub fn crank_power_w(&self, v_mps: f64, road: &RoadConditions, kinetic_power_w: f64) -> f64 {
@@ -210,5 +237,24 @@ mod tests {
         let model = ForceModel::new(&Rider::with_defaults(80.0, 0.25), 1.225);
         assert_eq!(model.propulsion_n(300.0, 0.2), model.propulsion_n(300.0, 1.0));
         assert!((model.propulsion_n(300.0, 2.0) - 0.976 * 150.0).abs() < 1e-12);
+    }
+
+    /// The analytic partial derivatives match central differences, with a
+    /// yaw table, a quartering wind and bearing losses.
+    #[test]
+    fn slope_derivatives_match_finite_differences() {
+        let mut rider = Rider::with_defaults(78.0, 0.25);
+        rider.drag = DragModel::YawTable { points: vec![(0.0, 0.25), (10.0, 0.235), (20.0, 0.23)] };
+        let model = ForceModel::new(&rider, 1.2);
+        let road = RoadConditions::new(0.03, 0.004, Some(90.0), 4.0, 130.0);
+        for &(p, v) in &[(280.0, 9.0), (150.0, 4.5), (0.0, 15.0), (300.0, 0.8)] {
+            let (f, dv, dp) = model.kinetic_slope_derivs(p, v, &road);
+            assert!((f - model.kinetic_slope(p, v, &road)).abs() < 1e-12);
+            let h = 1e-6;
+            let fd_v = (model.kinetic_slope(p, v + h, &road) - model.kinetic_slope(p, v - h, &road)) / (2.0 * h);
+            let fd_p = (model.kinetic_slope(p + h, v, &road) - model.kinetic_slope(p - h, v, &road)) / (2.0 * h);
+            assert!((dv - fd_v).abs() < 1e-6 * (1.0 + fd_v.abs()), "∂f/∂v {dv} vs {fd_v} at {p} W, {v} m/s");
+            assert!((dp - fd_p).abs() < 1e-8, "∂f/∂P {dp} vs {fd_p}");
+        }
     }
 }

@@ -44,6 +44,25 @@ impl DragModel {
         }
     }
 
+    /// CdA (m²) at `yaw_deg` and its slope dCdA/d(yaw_deg) (m² per degree;
+    /// the slope of the piece the yaw lies in, 0 beyond the table's ends).
+    pub fn cda_and_slope(&self, yaw_deg: f64) -> (f64, f64) {
+        match self {
+            DragModel::Constant { cda_m2 } => (*cda_m2, 0.0),
+            DragModel::YawTable { points } => {
+                let yaw = yaw_deg.abs();
+                let idx = points.partition_point(|&(y, _)| y <= yaw);
+                if idx == 0 || idx == points.len() {
+                    return (self.cda_m2(yaw), 0.0);
+                }
+                let (y0, c0) = points[idx - 1];
+                let (y1, c1) = points[idx];
+                let slope = (c1 - c0) / (y1 - y0);
+                (c0 + slope * (yaw - y0), slope * yaw_deg.signum())
+            }
+        }
+    }
+
     /// Whether CdA depends on yaw (then the crosswind matters too).
     pub fn depends_on_yaw(&self) -> bool {
         matches!(self, DragModel::YawTable { .. })

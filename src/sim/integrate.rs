@@ -101,25 +101,32 @@ impl Ride {
 
 /// A stretch where road, wind and (distance-based) power are constant.
 #[derive(Debug, Clone, Copy)]
-struct Span {
-    start_m: f64,
-    end_m: f64,
+pub(super) struct Span {
+    pub(super) start_m: f64,
+    pub(super) end_m: f64,
     road: RoadConditions,
     grade: f64,
     section_start_m: f64,
     section_start_elevation_m: f64,
     /// Distance-based power here (None for a time-based profile).
-    power_w: Option<f64>,
+    pub(super) power_w: Option<f64>,
     /// Braking envelope at the span end, as u = v²/2 (∞: no bend ahead).
     end_envelope_u: f64,
 }
 
+impl Span {
+    /// The same span ridden at a fixed power.
+    pub(super) fn with_power(&self, power_w: f64) -> Self {
+        Self { power_w: Some(power_w), ..*self }
+    }
+}
+
 /// Where the rider is.
 #[derive(Debug, Clone, Copy)]
-struct State {
-    s: f64,
-    u: f64,
-    t: f64,
+pub(super) struct State {
+    pub(super) s: f64,
+    pub(super) u: f64,
+    pub(super) t: f64,
 }
 
 /// What a trial step would give.
@@ -130,6 +137,29 @@ struct Trial {
     dt: f64,
     dq: f64,
     braking: bool,
+    /// The tangent after the step, when sensitivities are tracked.
+    tangent: Option<Tangent>,
+}
+
+/// Derivatives of u = v²/2 and of elapsed time with respect to the two
+/// seeds of an interval: its start speed and its power.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct Tangent {
+    pub(super) u: [f64; 2],
+    pub(super) t: [f64; 2],
+}
+
+/// One RK4 stage: the slope of u, the speed, and their tangents.
+struct Stage {
+    k: f64,
+    v: f64,
+    dk: [f64; 2],
+    /// Tangent of dt/ds = 1/v.
+    dg: [f64; 2],
+}
+
+fn axpy(x: [f64; 2], a: f64, y: [f64; 2]) -> [f64; 2] {
+    [x[0] + a * y[0], x[1] + a * y[1]]
 }
 
 /// Simulates `power` over `course`. `breaks_m` are extra distances (cue
@@ -154,6 +184,9 @@ pub fn simulate(
         options,
         time_breaks,
         rolling: false,
+        record: true,
+        tangent: None,
+        used_time_domain: false,
         steps: Vec::with_capacity(course.distance_m() as usize / 4 + spans.len()),
     };
     let first_envelope = spans.first().map_or(f64::INFINITY, |sp| integrator.envelope_u(sp, 0.0));
@@ -206,7 +239,7 @@ pub fn road_pieces(course: &Course, rider: &Rider, env: &Environment, extra_cuts
 }
 
 /// Cuts the course into spans and computes the braking envelope backwards.
-fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
+pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
     let mut cuts = breaks_m.to_vec();
     if let PowerProfile::ByDistance(p) = power {
         cuts.extend(p.iter().map(|x| x.0));
@@ -258,19 +291,25 @@ fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerP
     spans
 }
 
-struct Integrator<'a> {
-    model: &'a ForceModel,
-    brake_mps2: f64,
-    options: &'a SimOptions,
-    time_breaks: &'a [(f64, f64)],
+pub(super) struct Integrator<'a> {
+    pub(super) model: &'a ForceModel,
+    pub(super) brake_mps2: f64,
+    pub(super) options: &'a SimOptions,
+    pub(super) time_breaks: &'a [(f64, f64)],
     /// Whether the rider has reached 1 m/s (the standing-start phase is over).
-    rolling: bool,
-    steps: Vec<Step>,
+    pub(super) rolling: bool,
+    /// Whether steps are kept (not when only the end state is wanted).
+    pub(super) record: bool,
+    /// Sensitivities of the state to the seeds, when tracked.
+    pub(super) tangent: Option<Tangent>,
+    /// Whether any time-domain (standing-start) step was taken; those carry no tangent.
+    pub(super) used_time_domain: bool,
+    pub(super) steps: Vec<Step>,
 }
 
 impl Integrator<'_> {
     /// Braking envelope (as u = v²/2) at distance `s` within `span`.
-    fn envelope_u(&self, span: &Span, s: f64) -> f64 {
+    pub(super) fn envelope_u(&self, span: &Span, s: f64) -> f64 {
         span.end_envelope_u + self.brake_mps2 * (span.end_m - s)
     }
 
@@ -287,18 +326,26 @@ impl Integrator<'_> {
     }
 
     /// Rides from `state` to the end of `span`.
-    fn cross(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
+    pub(super) fn cross(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
         while span.end_m - state.s > EPS_M {
             let (power_w, next_change_s) = self.power_at(span, state.t);
             let v = (2.0 * state.u).sqrt();
             self.rolling |= v >= TIME_DOMAIN_BELOW_MPS;
             let trial = if !self.rolling {
+                self.used_time_domain = true;
                 self.time_step(span, state, power_w, next_change_s)?
             } else {
                 self.distance_step(span, state, power_w, next_change_s)?
             };
+            if trial.tangent.is_some() {
+                self.tangent = trial.tangent;
+            }
             let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
             let next = State { s: end_m, u: trial.u, t: state.t + trial.dt };
+            if !self.record {
+                state = next;
+                continue;
+            }
             self.steps.push(Step {
                 start_m: state.s,
                 end_m,
@@ -365,7 +412,12 @@ impl Integrator<'_> {
             }
         }
         match best {
-            Some(t) if t.h > 0.0 => Ok(Trial { u: self.envelope_u(span, state.s + t.h).min(t.u), ..t }),
+            // Clamped onto the envelope, u no longer depends on the seeds;
+            // the meeting point's own shift cancels in t (both sides have the same 1/v).
+            Some(t) if t.h > 0.0 => {
+                let tangent = t.tangent.map(|tg| Tangent { u: [0.0; 2], ..tg });
+                Ok(Trial { u: self.envelope_u(span, state.s + t.h).min(t.u), tangent, ..t })
+            }
             _ => Ok(self.on_envelope(span, state.s, h)),
         }
     }
@@ -376,30 +428,47 @@ impl Integrator<'_> {
         let v0 = (2.0 * self.envelope_u(span, s)).sqrt();
         let u1 = self.envelope_u(span, s + h);
         let v1 = (2.0 * u1).sqrt();
-        Trial { h, u: u1, dt: (v0 - v1) / a, dq: (v0.powi(3) - v1.powi(3)) / (3.0 * a), braking: true }
+        let tangent = self.tangent.map(|tg| Tangent { u: [0.0; 2], ..tg });
+        Trial { h, u: u1, dt: (v0 - v1) / a, dq: (v0.powi(3) - v1.powi(3)) / (3.0 * a), braking: true, tangent }
     }
 
-    /// Classical RK4 on (u, t, q) over distance h.
+    /// Classical RK4 on (u, t, q) over distance h; with a tangent, also the
+    /// RK4 scheme's own derivatives (the discrete map differentiated exactly,
+    /// the step length held fixed).
     fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64) -> Result<Trial, SimError> {
         let stall_u = 0.5 * STALL_SPEED_MPS * STALL_SPEED_MPS;
-        let stage = |u: f64| -> Result<(f64, f64), SimError> {
+        let stage = |u: f64, du: [f64; 2]| -> Result<Stage, SimError> {
             if u < stall_u {
                 return Err(SimError::Stall { distance_m: state.s + h, power_w, grade_pct: span.grade * 100.0 });
             }
             let v = (2.0 * u).sqrt();
-            Ok((self.model.kinetic_slope(power_w, v, &span.road), v))
+            if self.tangent.is_none() {
+                return Ok(Stage { k: self.model.kinetic_slope(power_w, v, &span.road), v, dk: [0.0; 2], dg: [0.0; 2] });
+            }
+            let (k, dk_dv, dk_dp) = self.model.kinetic_slope_derivs(power_w, v, &span.road);
+            let (dk_du, dg_du) = (dk_dv / v, -1.0 / (v * v * v));
+            Ok(Stage { k, v, dk: [dk_du * du[0], dk_du * du[1] + dk_dp], dg: [dg_du * du[0], dg_du * du[1]] })
         };
-        let (k1, v1) = stage(state.u)?;
-        let (k2, v2) = stage(state.u + 0.5 * h * k1)?;
-        let (k3, v3) = stage(state.u + 0.5 * h * k2)?;
-        let (k4, v4) = stage(state.u + h * k3)?;
-        let u = state.u + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        let du0 = self.tangent.map_or([0.0; 2], |tg| tg.u);
+        let s1 = stage(state.u, du0)?;
+        let s2 = stage(state.u + 0.5 * h * s1.k, axpy(du0, 0.5 * h, s1.dk))?;
+        let s3 = stage(state.u + 0.5 * h * s2.k, axpy(du0, 0.5 * h, s2.dk))?;
+        let s4 = stage(state.u + h * s3.k, axpy(du0, h, s3.dk))?;
+        let u = state.u + h / 6.0 * (s1.k + 2.0 * s2.k + 2.0 * s3.k + s4.k);
         if u < stall_u {
             return Err(SimError::Stall { distance_m: state.s + h, power_w, grade_pct: span.grade * 100.0 });
         }
-        let dt = h / 6.0 * (1.0 / v1 + 2.0 / v2 + 2.0 / v3 + 1.0 / v4);
-        let dq = h / 6.0 * (v1 + 2.0 * v2 + 2.0 * v3 + v4);
-        Ok(Trial { h, u, dt, dq, braking: false })
+        let dt = h / 6.0 * (1.0 / s1.v + 2.0 / s2.v + 2.0 / s3.v + 1.0 / s4.v);
+        let dq = h / 6.0 * (s1.v + 2.0 * s2.v + 2.0 * s3.v + s4.v);
+        let tangent = self.tangent.map(|tg| {
+            let weighted = |f: fn(&Stage) -> [f64; 2]| {
+                let (a, b, c, d) = (f(&s1), f(&s2), f(&s3), f(&s4));
+                [h / 6.0 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]), h / 6.0 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1])]
+            };
+            let (du, dtt) = (weighted(|s| s.dk), weighted(|s| s.dg));
+            Tangent { u: [tg.u[0] + du[0], tg.u[1] + du[1]], t: [tg.t[0] + dtt[0], tg.t[1] + dtt[1]] }
+        });
+        Ok(Trial { h, u, dt, dq, braking: false, tangent })
     }
 
     /// One time-domain RK4 step of the standing-start phase on (s, v, ∫v²dt),
@@ -433,6 +502,6 @@ impl Integrator<'_> {
             dt *= remaining / ds;
             (v, ds, dq) = step(dt);
         }
-        Ok(Trial { h: ds.min(remaining), u: 0.5 * v * v, dt, dq, braking: false })
+        Ok(Trial { h: ds.min(remaining), u: 0.5 * v * v, dt, dq, braking: false, tangent: None })
     }
 }

@@ -4,9 +4,11 @@
 
 pub mod integrate;
 pub mod metrics;
+pub mod shooting;
 
 pub use integrate::{Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
 pub use metrics::{PowerTrace, RideMetrics, WPrime};
+pub use shooting::{IntervalMap, Shooter};
 
 /// The rider's power as a function of distance or of elapsed time; each
 /// power holds from its start until the next one starts.

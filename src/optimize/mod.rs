@@ -1,0 +1,111 @@
+//! The `optimal` strategy of SPEC §4: the cue-interval powers that minimise
+//! the finishing time under the rider's limits, by SQP on a
+//! multiple-shooting formulation ([`pacing`]) whose QPs clarabel solves.
+
+pub mod pacing;
+pub mod qp;
+pub mod sqp;
+
+use crate::request::Limits;
+use crate::sim::{Shooter, SimError};
+use pacing::{PacingNlp, Row};
+use serde::Serialize;
+use thiserror::Error;
+
+/// KKT residual (scaled units: seconds, 100 W, m/s, kJ) at which the SQP stops.
+pub const KKT_TOLERANCE: f64 = 1e-7;
+/// Most SQP iterations before giving up.
+pub const MAX_ITERATIONS: usize = 300;
+
+/// How the optimiser reached its answer (the plan's solver facts).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SolverReport {
+    /// Always "sqp": SQP over multiple shooting, QPs by clarabel.
+    pub method: &'static str,
+    pub iterations: usize,
+    pub converged: bool,
+    /// First-order optimality measure at the answer: the largest of the
+    /// Lagrangian gradient, the constraint violation and the
+    /// complementarity, in scaled units (s, 100 W, m/s, kJ).
+    pub kkt_residual: f64,
+    /// Interior-point iterations of clarabel over all QPs.
+    pub qp_iterations: u32,
+    pub variables: usize,
+    pub constraints: usize,
+}
+
+/// The optimal powers for one start speed.
+#[derive(Debug, Clone)]
+pub struct Optimum {
+    pub powers_w: Vec<f64>,
+    pub report: SolverReport,
+}
+
+/// Why the optimiser gave no plan.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum OptimiseError {
+    #[error(transparent)]
+    Start(#[from] SimError),
+    /// The limits cannot all be met; `row` is the worst-violated one at the
+    /// closest point the optimiser found.
+    #[error("the limits cannot all be met ({row:?} violated)")]
+    Infeasible { row: Row, interval: usize },
+    #[error("the optimiser did not converge in {iterations} iterations (KKT residual {kkt_residual:.1e})")]
+    NotConverged { iterations: usize, kkt_residual: f64 },
+}
+
+/// Minimises the finishing time from `warm_powers_w` (one per interval, a
+/// plan that rides without stalling; feasibility is not required).
+pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_powers_w: &[f64]) -> Result<Optimum, OptimiseError> {
+    let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits);
+    let start = nlp.consistent_point(warm_powers_w)?;
+    let x0 = nlp.pack(&start);
+    let settings = sqp::Settings { max_iterations: MAX_ITERATIONS, tolerance: KKT_TOLERANCE };
+    let n = x0.len();
+    let outcome = sqp::solve(&mut nlp, x0, &settings).ok_or(OptimiseError::Start(SimError::Stall {
+        distance_m: 0.0,
+        power_w: 0.0,
+        grade_pct: 0.0,
+    }))?;
+    let report = SolverReport {
+        method: "sqp",
+        iterations: outcome.iterations,
+        converged: outcome.status == sqp::Status::Converged,
+        kkt_residual: outcome.kkt_residual,
+        qp_iterations: outcome.qp_iterations,
+        variables: n,
+        constraints: nlp.rows().len(),
+    };
+    match outcome.status {
+        sqp::Status::Converged => Ok(Optimum { powers_w: nlp.unpack(&outcome.x).powers_w, report }),
+        sqp::Status::Infeasible => {
+            let n_eq = sqp::Nlp::equality_count(&nlp);
+            let (worst, _) = outcome
+                .constraints
+                .iter()
+                .enumerate()
+                .map(|(r, &c)| (r, if r < n_eq { c.abs() } else { c }))
+                .fold((0, f64::NEG_INFINITY), |best, cur| if cur.1 > best.1 { cur } else { best });
+            let row = nlp.rows()[worst];
+            Err(OptimiseError::Infeasible { row, interval: row_interval(row) })
+        }
+        sqp::Status::NotConverged => {
+            Err(OptimiseError::NotConverged { iterations: outcome.iterations, kkt_residual: outcome.kkt_residual })
+        }
+    }
+}
+
+/// The interval a constraint row is about (0 for whole-ride rows).
+fn row_interval(row: Row) -> usize {
+    match row {
+        Row::Continuity(i)
+        | Row::Balance(i)
+        | Row::MinPower(i)
+        | Row::MaxPower(i)
+        | Row::StepUp(i)
+        | Row::StepDown(i)
+        | Row::PeakFrom(i) => i,
+        Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
+        Row::MeanPower | Row::Work => 0,
+    }
+}

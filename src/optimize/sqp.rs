@@ -1,0 +1,229 @@
+//! Sequential quadratic programming for a smooth NLP
+//! min f(x) s.t. c_E(x) = 0, c_I(x) ≤ 0: each iteration linearises the
+//! constraints, takes the step of a convex QP (solved by clarabel) and
+//! globalises it with a backtracking line search on the ℓ1 merit function
+//! f + ρ(Σ|c_E| + Σ max(0, c_I)).
+
+use super::qp::{self, QpFailure, Triplets};
+
+/// An NLP as the SQP sees it. Constraints come equality rows first, then
+/// inequality rows (≤ 0).
+pub trait Nlp {
+    fn dimension(&self) -> usize;
+    fn equality_count(&self) -> usize;
+    fn inequality_count(&self) -> usize;
+    /// Objective and constraint values at `x`; `None` outside the model's
+    /// domain (a trial point where the rider would stall).
+    fn values(&mut self, x: &[f64]) -> Option<Values>;
+    /// Values with first derivatives at `x`.
+    fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)>;
+    /// Upper triangle of a positive-definite model of the Hessian of the
+    /// Lagrangian f + zᵀc at `x`, z = `multipliers`.
+    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets;
+}
+
+/// Objective and constraint values.
+#[derive(Debug, Clone)]
+pub struct Values {
+    pub objective: f64,
+    pub constraints: Vec<f64>,
+}
+
+/// First derivatives: ∇f and the constraint Jacobian.
+#[derive(Debug, Clone)]
+pub struct Derivatives {
+    pub gradient: Vec<f64>,
+    pub jacobian: Triplets,
+}
+
+/// SQP controls.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    pub max_iterations: usize,
+    /// Stop when the KKT residual (see [`kkt_residual`]) falls below this.
+    pub tolerance: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self { max_iterations: 200, tolerance: 1e-6 }
+    }
+}
+
+/// How the SQP ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// The KKT residual is below the tolerance.
+    Converged,
+    /// The linearised constraints admit no step: the limits cannot be met from here.
+    Infeasible,
+    /// Out of iterations, or no step decreased the merit function.
+    NotConverged,
+}
+
+/// The SQP's answer and the facts about how it was reached.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub status: Status,
+    pub x: Vec<f64>,
+    pub multipliers: Vec<f64>,
+    /// Constraint values at `x`.
+    pub constraints: Vec<f64>,
+    pub iterations: usize,
+    pub qp_iterations: u32,
+    pub kkt_residual: f64,
+}
+
+/// The first-order optimality measure: the largest of the Lagrangian's
+/// gradient ‖∇f + Jᵀz‖∞, the constraint violation and the complementarity
+/// max |z_i·c_i| over the inequalities, all in the NLP's own scaling.
+pub fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, multipliers: &[f64]) -> f64 {
+    let mut grad = derivatives.gradient.clone();
+    derivatives.jacobian.mul_transpose_add(multipliers, &mut grad);
+    let stationarity = grad.iter().fold(0.0_f64, |m, g| m.max(g.abs()));
+    feasibility_violation(n_eq, &values.constraints)
+        .max(stationarity)
+        .max(values.constraints[n_eq..].iter().zip(&multipliers[n_eq..]).fold(0.0_f64, |m, (c, z)| m.max((c * z.max(0.0)).abs())))
+}
+
+/// Largest violation of any constraint.
+pub fn feasibility_violation(n_eq: usize, constraints: &[f64]) -> f64 {
+    let eq = constraints[..n_eq].iter().fold(0.0_f64, |m, c| m.max(c.abs()));
+    constraints[n_eq..].iter().fold(eq, |m, &c| m.max(c))
+}
+
+/// ℓ1 sum of violations.
+fn violation_l1(n_eq: usize, constraints: &[f64]) -> f64 {
+    constraints[..n_eq].iter().map(|c| c.abs()).sum::<f64>() + constraints[n_eq..].iter().map(|c| c.max(0.0)).sum::<f64>()
+}
+
+/// Armijo constant of the line search.
+const ARMIJO: f64 = 1e-4;
+/// Smallest step length tried.
+const MIN_STEP: f64 = 1e-10;
+
+/// Runs the SQP from `x0`, which must lie in the model's domain.
+pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
+    let (n, n_eq) = (nlp.dimension(), nlp.equality_count());
+    let m = n_eq + nlp.inequality_count();
+    let mut x = x0;
+    let mut multipliers = vec![0.0; m];
+    let mut penalty = 1.0_f64;
+    let mut qp_iterations = 0;
+    let (mut values, mut derivs) = nlp.derivatives(&x)?;
+    let outcome = |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual| Outcome {
+        status,
+        x,
+        multipliers,
+        constraints: values.constraints,
+        iterations,
+        qp_iterations,
+        kkt_residual,
+    };
+    for iteration in 0..settings.max_iterations {
+        let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
+        if iteration > 0 && residual < settings.tolerance {
+            return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual));
+        }
+        let hessian = nlp.hessian(&x, &multipliers);
+        let rhs: Vec<f64> = values.constraints.iter().map(|c| -c).collect();
+        let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
+            Ok(qp) => qp,
+            Err(QpFailure::Infeasible) => {
+                return Some(outcome(Status::Infeasible, x, multipliers, values, iteration, qp_iterations, residual));
+            }
+            Err(QpFailure::Other(_)) => {
+                return Some(outcome(Status::NotConverged, x, multipliers, values, iteration, qp_iterations, residual));
+            }
+        };
+        qp_iterations += qp.iterations;
+        let largest = qp.multipliers.iter().fold(0.0_f64, |m, z| m.max(z.abs()));
+        penalty = penalty.max(1.5 * largest + 1e-6);
+        let merit = |v: &Values| v.objective + penalty * violation_l1(n_eq, &v.constraints);
+        let here = merit(&values);
+        let slope = dot(&derivs.gradient, &qp.step) - penalty * violation_l1(n_eq, &values.constraints);
+        let mut alpha = 1.0;
+        let accepted = loop {
+            let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
+            if let Some(v) = nlp.values(&trial) {
+                if merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
+                    break Some(trial);
+                }
+            }
+            alpha *= 0.5;
+            if alpha < MIN_STEP {
+                break None;
+            }
+        };
+        let Some(next) = accepted else {
+            return Some(outcome(Status::NotConverged, x, multipliers, values, iteration, qp_iterations, residual));
+        };
+        x = next;
+        multipliers = qp.multipliers;
+        (values, derivs) = nlp.derivatives(&x)?;
+    }
+    let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
+    let status = if residual < settings.tolerance { Status::Converged } else { Status::NotConverged };
+    Some(outcome(status, x, multipliers, values, settings.max_iterations, qp_iterations, residual))
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rosenbrock-like: min (1 − x)² + 10(y − x²)² s.t. x² + y² ≤ 1.
+    /// Optimum on the circle, by a fine scan of the arc: x = 0.788742, y = 0.614724.
+    struct Disk;
+
+    impl Nlp for Disk {
+        fn dimension(&self) -> usize {
+            2
+        }
+        fn equality_count(&self) -> usize {
+            0
+        }
+        fn inequality_count(&self) -> usize {
+            1
+        }
+        fn values(&mut self, x: &[f64]) -> Option<Values> {
+            Some(Values {
+                objective: (1.0 - x[0]).powi(2) + 10.0 * (x[1] - x[0] * x[0]).powi(2),
+                constraints: vec![x[0] * x[0] + x[1] * x[1] - 1.0],
+            })
+        }
+        fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
+            let r = x[1] - x[0] * x[0];
+            let gradient = vec![-2.0 * (1.0 - x[0]) - 40.0 * x[0] * r, 20.0 * r];
+            let mut jacobian = Triplets::default();
+            jacobian.push(0, 0, 2.0 * x[0]);
+            jacobian.push(0, 1, 2.0 * x[1]);
+            Some((self.values(x)?, Derivatives { gradient, jacobian }))
+        }
+        fn hessian(&mut self, x: &[f64], z: &[f64]) -> Triplets {
+            let r = x[1] - x[0] * x[0];
+            let (hxx, hxy, hyy) = (2.0 - 40.0 * r + 80.0 * x[0] * x[0] + 2.0 * z[0], -40.0 * x[0], 20.0 + 2.0 * z[0]);
+            // Convexify by shifting the diagonal when the 2×2 block is indefinite.
+            let trace_half = 0.5 * (hxx + hyy);
+            let lowest = trace_half - (0.25 * (hxx - hyy).powi(2) + hxy * hxy).sqrt();
+            let shift = if lowest < 1e-3 { 1e-3 - lowest } else { 0.0 };
+            let mut h = Triplets::default();
+            h.push(0, 0, hxx + shift);
+            h.push(0, 1, hxy);
+            h.push(1, 1, hyy + shift);
+            h
+        }
+    }
+
+    #[test]
+    fn finds_the_constrained_minimum() {
+        let out = solve(&mut Disk, vec![0.0, 0.0], &Settings::default()).expect("domain");
+        assert_eq!(out.status, Status::Converged, "{out:?}");
+        assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
+        assert!(out.multipliers[0] > 0.0);
+        assert!(out.kkt_residual < 1e-6);
+    }
+}
