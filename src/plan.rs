@@ -26,6 +26,10 @@ pub struct Plan {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub target_speed_mps: Option<f64>,
     pub air_density_kg_m3: f64,
+    /// The baseline strategies for the same rider, course and limits, and
+    /// the time this plan saves on each (strategy plans only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub baselines: Vec<Baseline>,
     pub summary: RideMetrics,
     pub course: CourseSummary,
     /// Each limit of the request against what the plan does.
@@ -37,6 +41,17 @@ pub struct Plan {
     /// How the optimiser got there (optimal plans only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverReport>,
+}
+
+/// A baseline strategy's predicted time and what the plan saves on it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Baseline {
+    pub strategy: &'static str,
+    pub predicted_time_s: f64,
+    /// Baseline time minus the plan's time, s (positive: the plan is faster).
+    pub time_saved_s: f64,
+    /// The saving as a percentage of the baseline time.
+    pub time_saved_pct: f64,
 }
 
 /// One cue interval, exactly as ridden.
@@ -107,6 +122,7 @@ impl Plan {
             start_speed_mps,
             target_speed_mps: None,
             air_density_kg_m3: problem.environment.air_density_kg_m3,
+            baselines: Vec::new(),
             summary,
             course: problem.course.summary().clone(),
             limits,

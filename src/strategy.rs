@@ -4,7 +4,7 @@
 use crate::optimize::pacing::Row;
 use crate::optimize::{OptimiseError, optimise};
 use crate::physics::{ForceModel, RoadConditions};
-use crate::plan::Plan;
+use crate::plan::{Baseline, Plan};
 use crate::request::{Limits, Problem, StrategyName, Task};
 use crate::sim::{PowerProfile, PowerTrace, Ride, RideMetrics, Shooter, SimError, SimOptions, road_pieces, simulate};
 use thiserror::Error;
@@ -17,6 +17,9 @@ pub enum PlanError {
     /// The limits admit no plan; `limit` names the request field at fault.
     #[error("/limits/{limit}: {message}")]
     Infeasible { limit: &'static str, message: String },
+    /// A limit the chosen strategy cannot honour yet (refused, never ignored).
+    #[error("/limits/{limit}: {message}")]
+    Unsupported { limit: &'static str, message: &'static str },
     /// An iteration did not settle: a numerical failure, never a plan.
     #[error("{what} did not converge; please report this request")]
     NotConverged { what: &'static str },
@@ -29,20 +32,71 @@ pub fn plan(problem: &Problem) -> Result<Plan, PlanError> {
             let (ride, start) = evaluate(problem, profile)?;
             Ok(Plan::new(problem, "evaluated", &ride, start))
         }
-        Task::Strategy(StrategyName::Constant) => {
-            let power_w = constant_power_w(problem)?;
-            let (ride, start) = evaluate(problem, &PowerProfile::constant(power_w))?;
-            Ok(Plan::new(problem, "constant", &ride, start))
-        }
-        Task::Strategy(StrategyName::SteadySpeed) => {
-            let target_mps = steady_speed_target_mps(problem)?;
-            let profile = steady_speed_profile(problem, target_mps);
-            let (ride, start) = evaluate(problem, &profile)?;
-            let mut plan = Plan::new(problem, "steady_speed", &ride, start);
-            plan.target_speed_mps = Some(target_mps);
+        Task::Strategy(name) => {
+            check_climbable(problem)?;
+            let baselines = Baselines::of(problem);
+            let mut plan = match name {
+                StrategyName::Constant => {
+                    let (ride, start) = evaluate(problem, &PowerProfile::constant(baselines.constant_w.clone()?))?;
+                    Plan::new(problem, "constant", &ride, start)
+                }
+                StrategyName::SteadySpeed => {
+                    let target_mps = baselines.steady_target_mps.clone()?;
+                    let (ride, start) = evaluate(problem, &steady_speed_profile(problem, target_mps))?;
+                    let mut plan = Plan::new(problem, "steady_speed", &ride, start);
+                    plan.target_speed_mps = Some(target_mps);
+                    plan
+                }
+                StrategyName::Optimal => optimal_plan(problem, &baselines)?,
+            };
+            plan.baselines = baselines.compared_with(problem, plan.predicted_time_s);
             Ok(plan)
         }
-        Task::Strategy(StrategyName::Optimal) => optimal_plan(problem),
+    }
+}
+
+/// Riding flat out at `max_power_w` is the fastest any plan can go up every
+/// climb; if even that stalls, no plan exists — say so, and where.
+fn check_climbable(problem: &Problem) -> Result<(), PlanError> {
+    let Some(max_w) = problem.limits.max_power_w else { return Ok(()) };
+    match evaluate(problem, &PowerProfile::constant(max_w)) {
+        Err(SimError::Stall { distance_m, grade_pct, .. }) => Err(PlanError::Infeasible {
+            limit: "max_power_w",
+            message: format!("{max_w} W does not get the rider up the {grade_pct:.1} % gradient: the rider stalls at {distance_m:.0} m"),
+        }),
+        Err(e) => Err(PlanError::Ride(e)),
+        Ok(_) => Ok(()),
+    }
+}
+
+/// The two baseline strategies of SPEC §4, worked out once per request.
+struct Baselines {
+    constant_w: Result<f64, PlanError>,
+    steady_target_mps: Result<f64, PlanError>,
+}
+
+impl Baselines {
+    fn of(problem: &Problem) -> Self {
+        Self { constant_w: constant_power_w(problem), steady_target_mps: steady_speed_target_mps(problem) }
+    }
+
+    /// Each baseline that meets the limits, with its time and what `time_s` saves on it.
+    fn compared_with(&self, problem: &Problem, time_s: f64) -> Vec<Baseline> {
+        let mut out = Vec::new();
+        let mut add = |strategy: &'static str, profile: Option<PowerProfile>| {
+            if let Some(Ok((ride, _))) = profile.map(|p| evaluate(problem, &p)) {
+                let base = ride.time_s();
+                out.push(Baseline {
+                    strategy,
+                    predicted_time_s: base,
+                    time_saved_s: base - time_s,
+                    time_saved_pct: 100.0 * (base - time_s) / base,
+                });
+            }
+        };
+        add("constant", self.constant_w.clone().ok().map(PowerProfile::constant));
+        add("steady_speed", self.steady_target_mps.clone().ok().map(|v| steady_speed_profile(problem, v)));
+        out
     }
 }
 
@@ -50,16 +104,26 @@ pub fn plan(problem: &Problem) -> Result<Plan, PlanError> {
 /// that breaks a limit, the constant one). Without a given start speed the
 /// start is the flat steady speed at the plan's own mean power; the
 /// optimiser holds it fixed and the pair is iterated to a fixed point.
-fn optimal_plan(problem: &Problem) -> Result<Plan, PlanError> {
+fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanError> {
     power_ceiling_w(&problem.limits)?;
+    if problem.limits.normalized_power_w.is_some() {
+        return Err(PlanError::Unsupported {
+            limit: "normalized_power_w",
+            message: "the optimal strategy does not take a normalized-power limit yet; use steady_speed or constant, or give mean_power_w",
+        });
+    }
+    if problem.limits.w_prime.is_some() {
+        return Err(PlanError::Unsupported {
+            limit: "cp_w",
+            message: "the optimal strategy does not take a CP/W′ limit yet; use steady_speed or constant",
+        });
+    }
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
-    let mut warm = match steady_speed_target_mps(problem) {
-        Ok(target) => steady_speed_powers(problem, target),
-        Err(steady_err) => match constant_power_w(problem) {
-            Ok(p) => vec![p; count],
-            Err(_) => return Err(steady_err),
-        },
+    let mut warm = match (&baselines.steady_target_mps, &baselines.constant_w) {
+        (Ok(target), _) => steady_speed_powers(problem, *target),
+        (Err(_), Ok(p)) => vec![*p; count],
+        (Err(steady_err), Err(_)) => return Err(steady_err.clone()),
     };
     let breaks = problem.options.interval_breaks_m(distance_m);
     let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps: 0.0 };
@@ -99,7 +163,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
                 Row::MeanPower => "mean_power_w",
                 Row::Work => "work_j",
                 Row::MinPower(_) => "min_power_w",
-                Row::MaxPower(_) | Row::Continuity(_) => "max_power_w",
+                Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::Energy(_) => "max_power_w",
                 Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
                 Row::Balance(_) | Row::BalanceFloor(_) => "w_prime_j",
                 Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",

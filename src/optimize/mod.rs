@@ -2,6 +2,7 @@
 //! the finishing time under the rider's limits, by SQP on a
 //! multiple-shooting formulation ([`pacing`]) whose QPs clarabel solves.
 
+pub mod convexify;
 pub mod pacing;
 pub mod qp;
 pub mod sqp;
@@ -98,7 +99,9 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
 /// The interval a constraint row is about (0 for whole-ride rows).
 fn row_interval(row: Row) -> usize {
     match row {
-        Row::Continuity(i)
+        Row::Speed(i)
+        | Row::Clock(i)
+        | Row::Energy(i)
         | Row::Balance(i)
         | Row::MinPower(i)
         | Row::MaxPower(i)

@@ -1,15 +1,16 @@
 //! The pacing problem of SPEC §4 as an NLP in multiple-shooting form.
 //!
-//! Variables: the power of every cue interval (in units of 100 W), the speed
-//! at every interior cue boundary, and — with a CP/W′ pair — the W′ balance
-//! at every boundary (kJ). Each interval is ridden on its own by the
-//! [`Shooter`]; continuity of speed and of W′ balance are equality rows, so
-//! every Jacobian row touches a few neighbouring intervals and the QPs are
-//! sparse and banded. Time-trace limits (mean power, work, 30 s peaks) are
-//! functions of the interval durations τ_k and powers P_k.
+//! Variables: the power of every cue interval and, at every cue boundary,
+//! the speed, the elapsed time, the work done and (with a CP/W′ pair) the
+//! W′ balance. Each interval is ridden on its own by the [`Shooter`], which
+//! gives its end speed and duration with exact derivatives; the boundary
+//! states are tied together by equality rows. The objective is the finish
+//! time t_K and every limit is a short row in a few neighbouring boundary
+//! states — mean power is e_K − M·t_K ≤ 0, a 30 s window reads e and t at
+//! its two ends — so the Jacobian and the Hessian are sparse and banded.
 
 use super::qp::Triplets;
-use super::sqp::{Derivatives, Nlp, Values};
+use super::sqp::{Derivatives, HessianModel, Nlp, Values};
 use crate::request::Limits;
 use crate::sim::metrics::WINDOW_S;
 use crate::sim::{IntervalMap, Shooter, SimError, WPrime};
@@ -18,19 +19,23 @@ use crate::sim::{IntervalMap, Shooter, SimError, WPrime};
 pub const POWER_SCALE_W: f64 = 100.0;
 /// W′ balance variables are in kJ.
 const BALANCE_SCALE_J: f64 = 1000.0;
-/// The work row is divided by this power (W), so it reads in seconds.
-const WORK_SCALE_W: f64 = 300.0;
-/// Smallest curvature kept in each interval's Hessian block (scaled units).
+/// Work variables are in units of this many joules (seconds at 300 W).
+const WORK_SCALE_J: f64 = 300.0;
+/// Smallest curvature kept in the positive-definite stand-in Hessian.
 const MIN_CURVATURE: f64 = 1e-4;
 /// Finite-difference steps for the second derivatives of an interval map.
 const HESSIAN_STEP_MPS: f64 = 1e-5;
 const HESSIAN_STEP_W: f64 = 1e-3;
 
-/// Which limit a constraint row stands for, and where (interval or boundary index).
+/// Which limit or link a constraint row stands for, and where (interval or boundary index).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Row {
-    /// Speed at boundary k + 1 equals the end speed of interval k.
-    Continuity(usize),
+    /// Speed at boundary k + 1 is the end speed of interval k.
+    Speed(usize),
+    /// Time at boundary k + 1 is the time at k plus interval k's duration.
+    Clock(usize),
+    /// Work at boundary k + 1 is the work at k plus interval k's.
+    Energy(usize),
     /// W′ balance at boundary k + 1 follows from interval k.
     Balance(usize),
     MeanPower,
@@ -47,13 +52,37 @@ pub enum Row {
     PeakTo(usize),
 }
 
-/// How one trace row depends on interval m: ∂/∂τ_m, ∂/∂P_m and ∂²/∂τ_m∂P_m.
-#[derive(Debug, Clone, Copy)]
-struct Partial {
-    interval: usize,
-    d_tau: f64,
-    d_power: f64,
-    d_tau_power: f64,
+/// Which state a variable is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Var {
+    Power(usize),
+    Speed(usize),
+    Time(usize),
+    Work(usize),
+    Balance(usize),
+}
+
+/// One row's value and first and second partial derivatives in physical
+/// units, before scaling.
+#[derive(Debug, Default)]
+struct RowTerms {
+    value: f64,
+    first: Vec<(Var, f64)>,
+    second: Vec<(Var, Var, f64)>,
+}
+
+impl RowTerms {
+    fn new(value: f64) -> Self {
+        Self { value, ..Self::default() }
+    }
+    fn d(mut self, var: Var, partial: f64) -> Self {
+        self.first.push((var, partial));
+        self
+    }
+    fn dd(mut self, a: Var, b: Var, partial: f64) -> Self {
+        self.second.push((a, b, partial));
+        self
+    }
 }
 
 /// The pacing NLP for one problem and one start speed.
@@ -64,26 +93,37 @@ pub struct PacingNlp<'a> {
     limits: Limits,
     rows: Vec<Row>,
     n_eq: usize,
+    /// Whether work states exist (needed by mean, work and 30 s limits).
+    has_work: bool,
     /// Interval maps at the last point whose derivatives were taken.
     maps: Vec<IntervalMap>,
-    /// Trace partials at that point, per row (already divided by the row's scale).
-    partials: Vec<(usize, Partial)>,
+    /// Explicit second partials of the rows at that point: (row, a, b, value), scaled.
+    second: Vec<(usize, usize, usize, f64)>,
 }
 
-/// A point of the NLP in physical units.
+/// A point of the NLP in physical units; index k is boundary k (0 = start).
 #[derive(Debug, Clone)]
 pub struct Point {
     pub powers_w: Vec<f64>,
-    /// Speed at every boundary 0..K−1 (the start speed first).
+    /// Speeds at boundaries 0..K−1.
     pub speeds_mps: Vec<f64>,
-    /// W′ balance at boundaries 1..K (empty without CP/W′).
+    /// Elapsed times at boundaries 0..=K.
+    pub times_s: Vec<f64>,
+    /// Work done by boundaries 0..=K (empty when not tracked).
+    pub work_j: Vec<f64>,
+    /// W′ balance at boundaries 0..=K (empty without CP/W′).
     pub balances_j: Vec<f64>,
 }
 
 impl<'a> PacingNlp<'a> {
     pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits) -> Self {
         let k = shooter.interval_count();
-        let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Continuity).collect();
+        let has_work = limits.mean_power_w.is_some() || limits.work_j.is_some() || limits.peak_30s_w.is_some();
+        let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Speed).collect();
+        rows.extend((0..k).map(Row::Clock));
+        if has_work {
+            rows.extend((0..k).map(Row::Energy));
+        }
         if limits.w_prime.is_some() {
             rows.extend((0..k).map(Row::Balance));
         }
@@ -108,7 +148,7 @@ impl<'a> PacingNlp<'a> {
             rows.extend((0..k).map(Row::PeakFrom));
             rows.extend((1..=k).map(Row::PeakTo));
         }
-        Self { shooter, intervals: k, start_speed_mps, limits, rows, n_eq, maps: Vec::new(), partials: Vec::new() }
+        Self { shooter, intervals: k, start_speed_mps, limits, rows, n_eq, has_work, maps: Vec::new(), second: Vec::new() }
     }
 
     /// What each constraint row stands for.
@@ -116,70 +156,182 @@ impl<'a> PacingNlp<'a> {
         &self.rows
     }
 
-    fn v_col(&self, k: usize) -> usize {
-        self.intervals + k - 1
+    /// Column of a variable; `None` for the fixed start states (boundary 0).
+    fn col(&self, var: Var) -> Option<usize> {
+        let k = self.intervals;
+        let work_base = 2 * k - 1 + k;
+        let balance_base = work_base + if self.has_work { k } else { 0 };
+        match var {
+            Var::Power(i) => Some(i),
+            Var::Speed(0) | Var::Time(0) | Var::Work(0) | Var::Balance(0) => None,
+            Var::Speed(n) => Some(k + n - 1),
+            Var::Time(n) => Some(2 * k - 1 + n - 1),
+            Var::Work(n) => Some(work_base + n - 1),
+            Var::Balance(n) => Some(balance_base + n - 1),
+        }
     }
 
-    fn b_col(&self, k: usize) -> usize {
-        2 * self.intervals - 1 + k - 1
+    /// Physical units of one scaled variable.
+    fn unit(var: Var) -> f64 {
+        match var {
+            Var::Power(_) => POWER_SCALE_W,
+            Var::Speed(_) | Var::Time(_) => 1.0,
+            Var::Work(_) => WORK_SCALE_J,
+            Var::Balance(_) => BALANCE_SCALE_J,
+        }
     }
 
     /// The variable vector of a point.
     pub fn pack(&self, point: &Point) -> Vec<f64> {
         let mut x: Vec<f64> = point.powers_w.iter().map(|p| p / POWER_SCALE_W).collect();
         x.extend_from_slice(&point.speeds_mps[1..]);
-        x.extend(point.balances_j.iter().map(|b| b / BALANCE_SCALE_J));
+        x.extend_from_slice(&point.times_s[1..]);
+        if self.has_work {
+            x.extend(point.work_j[1..].iter().map(|w| w / WORK_SCALE_J));
+        }
+        if self.limits.w_prime.is_some() {
+            x.extend(point.balances_j[1..].iter().map(|b| b / BALANCE_SCALE_J));
+        }
         x
     }
 
     /// The point of a variable vector.
     pub fn unpack(&self, x: &[f64]) -> Point {
         let k = self.intervals;
-        let mut speeds_mps = vec![self.start_speed_mps];
-        speeds_mps.extend_from_slice(&x[k..2 * k - 1]);
-        Point {
-            powers_w: x[..k].iter().map(|p| p * POWER_SCALE_W).collect(),
-            speeds_mps,
-            balances_j: x[2 * k - 1..].iter().map(|b| b * BALANCE_SCALE_J).collect(),
+        let with_start = |first: f64, slice: &[f64], unit: f64| {
+            let mut v = vec![first];
+            v.extend(slice.iter().map(|s| s * unit));
+            v
+        };
+        let mut at = 2 * k - 1;
+        let speeds_mps = with_start(self.start_speed_mps, &x[k..at], 1.0);
+        let times_s = with_start(0.0, &x[at..at + k], 1.0);
+        at += k;
+        let work_j = if self.has_work {
+            at += k;
+            with_start(0.0, &x[at - k..at], WORK_SCALE_J)
+        } else {
+            Vec::new()
+        };
+        let balances_j = match &self.limits.w_prime {
+            Some(wp) => with_start(wp.w_prime_j, &x[at..at + k], BALANCE_SCALE_J),
+            None => Vec::new(),
+        };
+        Point { powers_w: x[..k].iter().map(|p| p * POWER_SCALE_W).collect(), speeds_mps, times_s, work_j, balances_j }
+    }
+
+    /// The consistent point for `powers_w`: every state by riding the intervals in order.
+    pub fn consistent_point(&self, powers_w: &[f64]) -> Result<Point, SimError> {
+        let k = self.intervals;
+        let (mut speeds_mps, mut times_s, mut work_j) = (vec![self.start_speed_mps], vec![0.0], vec![0.0]);
+        let mut balances_j = self.limits.w_prime.map(|wp| vec![wp.w_prime_j]).unwrap_or_default();
+        let mut v = self.start_speed_mps;
+        for (i, &p) in powers_w.iter().enumerate() {
+            let (end, tau) = self.shooter.interval_end(i, v, p)?;
+            v = end;
+            if i + 1 < k {
+                speeds_mps.push(v);
+            }
+            times_s.push(times_s[i] + tau);
+            work_j.push(work_j[i] + p * tau);
+            if let Some(wp) = &self.limits.w_prime {
+                balances_j.push(wp.step(balances_j[i], p, tau));
+            }
+        }
+        if !self.has_work {
+            work_j.clear();
+        }
+        Ok(Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j })
+    }
+
+    /// Row scale: rows read in seconds, 100 W, m/s or kJ.
+    fn row_scale(row: Row) -> f64 {
+        match row {
+            Row::Speed(_) | Row::Clock(_) => 1.0,
+            Row::Energy(_) | Row::Work => WORK_SCALE_J,
+            Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
+            Row::MeanPower => 1.0,
+            Row::MinPower(_) | Row::MaxPower(_) | Row::StepUp(_) | Row::StepDown(_) | Row::PeakFrom(_) | Row::PeakTo(_) => POWER_SCALE_W,
         }
     }
 
-    /// A consistent point for `powers_w`: speeds and balances by riding the
-    /// intervals in order.
-    pub fn consistent_point(&self, powers_w: &[f64]) -> Result<Point, SimError> {
-        let mut speeds_mps = vec![self.start_speed_mps];
-        let mut taus = Vec::with_capacity(self.intervals);
-        for (k, &p) in powers_w.iter().enumerate() {
-            let (v, tau) = self.shooter.interval_end(k, speeds_mps[k], p)?;
-            taus.push(tau);
-            if k + 1 < self.intervals {
-                speeds_mps.push(v);
+    /// A row's terms at `point` given the interval maps.
+    fn row_terms(&self, row: Row, pt: &Point, maps: &[IntervalMap]) -> RowTerms {
+        use Var::{Balance, Power, Speed, Time, Work};
+        let k = self.intervals;
+        let l = &self.limits;
+        match row {
+            Row::Speed(i) => {
+                let m = &maps[i];
+                RowTerms::new(m.end_speed_mps - pt.speeds_mps[i + 1])
+                    .d(Power(i), m.d_end_speed[1])
+                    .d(Speed(i), m.d_end_speed[0])
+                    .d(Speed(i + 1), -1.0)
+            }
+            Row::Clock(i) => {
+                let m = &maps[i];
+                RowTerms::new(pt.times_s[i] + m.duration_s - pt.times_s[i + 1])
+                    .d(Time(i), 1.0)
+                    .d(Time(i + 1), -1.0)
+                    .d(Power(i), m.d_duration[1])
+                    .d(Speed(i), m.d_duration[0])
+            }
+            Row::Energy(i) => {
+                let (m, p) = (&maps[i], pt.powers_w[i]);
+                RowTerms::new(pt.work_j[i] + p * m.duration_s - pt.work_j[i + 1])
+                    .d(Work(i), 1.0)
+                    .d(Work(i + 1), -1.0)
+                    .d(Power(i), m.duration_s + p * m.d_duration[1])
+                    .d(Speed(i), p * m.d_duration[0])
+            }
+            Row::Balance(i) => {
+                let wp = l.w_prime.unwrap_or(WPrime { cp_w: 0.0, w_prime_j: 1.0 });
+                let tau = pt.times_s[i + 1] - pt.times_s[i];
+                let s = balance_step(&wp, pt.balances_j[i], pt.powers_w[i], tau);
+                RowTerms::new(s.value - pt.balances_j[i + 1])
+                    .d(Balance(i), s.d_balance)
+                    .d(Balance(i + 1), -1.0)
+                    .d(Power(i), s.d_power)
+                    .d(Time(i + 1), s.d_tau)
+                    .d(Time(i), -s.d_tau)
+                    .dd(Power(i), Time(i + 1), s.d_tau_power)
+                    .dd(Power(i), Time(i), -s.d_tau_power)
+            }
+            Row::MeanPower => {
+                let m = l.mean_power_w.unwrap_or(0.0);
+                RowTerms::new((pt.work_j[k] - m * pt.times_s[k]) / m).d(Work(k), 1.0 / m).d(Time(k), -1.0)
+            }
+            Row::Work => RowTerms::new(pt.work_j[k] - l.work_j.unwrap_or(0.0)).d(Work(k), 1.0),
+            Row::MinPower(i) => RowTerms::new(l.min_power_w - pt.powers_w[i]).d(Power(i), -1.0),
+            Row::MaxPower(i) => RowTerms::new(pt.powers_w[i] - l.max_power_w.unwrap_or(0.0)).d(Power(i), 1.0),
+            Row::StepUp(i) | Row::StepDown(i) => {
+                let sign = if matches!(row, Row::StepUp(_)) { 1.0 } else { -1.0 };
+                RowTerms::new(sign * (pt.powers_w[i] - pt.powers_w[i - 1]) - l.max_step_w.unwrap_or(0.0))
+                    .d(Power(i), sign)
+                    .d(Power(i - 1), -sign)
+            }
+            Row::BalanceFloor(n) => RowTerms::new(-pt.balances_j[n]).d(Balance(n), -1.0),
+            Row::PeakFrom(n) | Row::PeakTo(n) => {
+                let limit = l.peak_30s_w.unwrap_or(0.0);
+                let window = if matches!(row, Row::PeakFrom(_)) { window_from(pt, n) } else { window_to(pt, n) };
+                match window {
+                    Some(mut terms) => {
+                        terms.value -= limit;
+                        terms
+                    }
+                    // A window that does not fit in the ride: covered by the one at the finish.
+                    None => RowTerms::new(-limit),
+                }
             }
         }
-        let balances_j = match &self.limits.w_prime {
-            Some(wp) => {
-                let mut b = wp.w_prime_j;
-                powers_w
-                    .iter()
-                    .zip(&taus)
-                    .map(|(&p, &tau)| {
-                        b = wp.step(b, p, tau);
-                        b
-                    })
-                    .collect()
-            }
-            None => Vec::new(),
-        };
-        Ok(Point { powers_w: powers_w.to_vec(), speeds_mps, balances_j })
     }
 
     /// Values (and with `track`, derivatives) at `x`; `None` where the rider stalls.
     fn evaluate(&mut self, x: &[f64], track: bool) -> Option<(Values, Option<Derivatives>)> {
-        let point = self.unpack(x);
-        let k = self.intervals;
-        let mut maps = Vec::with_capacity(k);
-        for i in 0..k {
-            let (v, p) = (point.speeds_mps[i], point.powers_w[i]);
+        let pt = self.unpack(x);
+        let mut maps = Vec::with_capacity(self.intervals);
+        for i in 0..self.intervals {
+            let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
             if !(v.is_finite() && p.is_finite()) || p < 0.0 {
                 return None;
             }
@@ -191,196 +343,121 @@ impl<'a> PacingNlp<'a> {
             };
             maps.push(map);
         }
-        let tau: Vec<f64> = maps.iter().map(|m| m.duration_s).collect();
-        let objective: f64 = tau.iter().sum();
         let mut constraints = Vec::with_capacity(self.rows.len());
         let mut jacobian = Triplets::default();
-        let mut partials = Vec::new();
-        let node_times = cumulative(&tau);
-        for (r, row) in self.rows.iter().enumerate() {
-            let (value, trace) = match *row {
-                Row::Continuity(i) => {
-                    if track {
-                        let m = &maps[i];
-                        jacobian.push(r, i, m.d_end_speed[1] * POWER_SCALE_W);
-                        if i > 0 {
-                            jacobian.push(r, self.v_col(i), m.d_end_speed[0]);
-                        }
-                        jacobian.push(r, self.v_col(i + 1), -1.0);
-                    }
-                    (maps[i].end_speed_mps - point.speeds_mps[i + 1], Vec::new())
+        let mut second = Vec::new();
+        for (r, &row) in self.rows.iter().enumerate() {
+            let terms = self.row_terms(row, &pt, &maps);
+            let scale = Self::row_scale(row);
+            constraints.push(terms.value / scale);
+            if !track {
+                continue;
+            }
+            for (var, partial) in terms.first {
+                if let Some(c) = self.col(var) {
+                    jacobian.push(r, c, partial * Self::unit(var) / scale);
                 }
-                Row::Balance(i) => {
-                    let wp = self.limits.w_prime.as_ref().copied()?;
-                    let b0 = if i == 0 { wp.w_prime_j } else { point.balances_j[i - 1] };
-                    let (value, d_b, partial) = balance_step(&wp, b0, point.powers_w[i], tau[i], i);
-                    if track && i > 0 {
-                        jacobian.push(r, self.b_col(i), d_b);
-                    }
-                    if track {
-                        jacobian.push(r, self.b_col(i + 1), -1.0);
-                    }
-                    ((value - point.balances_j[i]) / BALANCE_SCALE_J, vec![scaled(partial, BALANCE_SCALE_J)])
-                }
-                Row::MeanPower => {
-                    let m = self.limits.mean_power_w?;
-                    let value = point.powers_w.iter().zip(&tau).map(|(p, t)| (p / m - 1.0) * t).sum();
-                    let parts = (0..k)
-                        .map(|i| Partial { interval: i, d_tau: point.powers_w[i] / m - 1.0, d_power: tau[i] / m, d_tau_power: 1.0 / m })
-                        .collect();
-                    (value, parts)
-                }
-                Row::Work => {
-                    let w = self.limits.work_j?;
-                    let value = (point.powers_w.iter().zip(&tau).map(|(p, t)| p * t).sum::<f64>() - w) / WORK_SCALE_W;
-                    let parts = (0..k)
-                        .map(|i| Partial {
-                            interval: i,
-                            d_tau: point.powers_w[i] / WORK_SCALE_W,
-                            d_power: tau[i] / WORK_SCALE_W,
-                            d_tau_power: 1.0 / WORK_SCALE_W,
-                        })
-                        .collect();
-                    (value, parts)
-                }
-                Row::MinPower(i) => {
-                    jacobian.push(r, i, -1.0);
-                    ((self.limits.min_power_w - point.powers_w[i]) / POWER_SCALE_W, Vec::new())
-                }
-                Row::MaxPower(i) => {
-                    jacobian.push(r, i, 1.0);
-                    ((point.powers_w[i] - self.limits.max_power_w?) / POWER_SCALE_W, Vec::new())
-                }
-                Row::StepUp(i) | Row::StepDown(i) => {
-                    let sign = if matches!(row, Row::StepUp(_)) { 1.0 } else { -1.0 };
-                    jacobian.push(r, i, sign);
-                    jacobian.push(r, i - 1, -sign);
-                    ((sign * (point.powers_w[i] - point.powers_w[i - 1]) - self.limits.max_step_w?) / POWER_SCALE_W, Vec::new())
-                }
-                Row::BalanceFloor(i) => {
-                    jacobian.push(r, self.b_col(i), -1.0);
-                    (-point.balances_j[i - 1] / BALANCE_SCALE_J, Vec::new())
-                }
-                Row::PeakFrom(i) | Row::PeakTo(i) => {
-                    let limit = self.limits.peak_30s_w?;
-                    let (mean_w, parts) = if matches!(row, Row::PeakFrom(_)) {
-                        window_from(&node_times, &tau, &point.powers_w, i)
-                    } else {
-                        window_to(&node_times, &tau, &point.powers_w, i)
-                    };
-                    ((mean_w - limit) / POWER_SCALE_W, parts.into_iter().map(|p| scaled(p, POWER_SCALE_W)).collect())
-                }
-            };
-            constraints.push(value);
-            if track {
-                for p in trace {
-                    let m = &maps[p.interval];
-                    jacobian.push(r, p.interval, (p.d_power + p.d_tau * m.d_duration[1]) * POWER_SCALE_W);
-                    if p.interval > 0 {
-                        jacobian.push(r, self.v_col(p.interval), p.d_tau * m.d_duration[0]);
-                    }
-                    partials.push((r, p));
+            }
+            for (a, b, partial) in terms.second {
+                if let (Some(ca), Some(cb)) = (self.col(a), self.col(b)) {
+                    second.push((r, ca, cb, partial * Self::unit(a) * Self::unit(b) / scale));
                 }
             }
         }
-        let values = Values { objective, constraints };
+        let values = Values { objective: pt.times_s[self.intervals], constraints };
         if !track {
             return Some((values, None));
         }
         let mut gradient = vec![0.0; self.dimension()];
-        for (i, m) in maps.iter().enumerate() {
-            gradient[i] = m.d_duration[1] * POWER_SCALE_W;
-            if i > 0 {
-                gradient[self.v_col(i)] = m.d_duration[0];
-            }
+        if let Some(c) = self.col(Var::Time(self.intervals)) {
+            gradient[c] = 1.0;
         }
         self.maps = maps;
-        self.partials = partials;
+        self.second = second;
         Some((values, Some(Derivatives { gradient, jacobian })))
     }
 }
 
-/// A trace partial divided by the row's scale.
-fn scaled(p: Partial, scale: f64) -> Partial {
-    Partial { d_tau: p.d_tau / scale, d_power: p.d_power / scale, d_tau_power: p.d_tau_power / scale, ..p }
+/// The W′ balance after one interval and its partials.
+#[derive(Debug, Clone, Copy)]
+struct BalanceStep {
+    value: f64,
+    d_balance: f64,
+    d_power: f64,
+    d_tau: f64,
+    d_tau_power: f64,
 }
 
-/// Boundary times t_0 = 0, t_1, …, t_K.
-fn cumulative(tau: &[f64]) -> Vec<f64> {
-    let mut t = Vec::with_capacity(tau.len() + 1);
-    t.push(0.0);
-    let mut acc = 0.0;
-    for &x in tau {
-        acc += x;
-        t.push(acc);
-    }
-    t
-}
-
-/// The W′ balance after interval `i` from `b0`: the value, ∂/∂b0, and the
-/// partial in τ and P (SPEC §4: linear above CP, exact exponential below).
-fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64, i: usize) -> (f64, f64, Partial) {
+/// The W′ balance after `tau` s at `p` W from `b0` (SPEC §4: linear
+/// depletion above CP, exact exponential recovery at or below it).
+fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64) -> BalanceStep {
     if p > wp.cp_w {
-        let value = b0 - (p - wp.cp_w) * tau;
-        (value, 1.0, Partial { interval: i, d_tau: -(p - wp.cp_w), d_power: -tau, d_tau_power: -1.0 })
+        BalanceStep { value: b0 - (p - wp.cp_w) * tau, d_balance: 1.0, d_power: -tau, d_tau: -(p - wp.cp_w), d_tau_power: -1.0 }
     } else {
         let deficit = wp.w_prime_j - b0;
         let rate = (wp.cp_w - p) / wp.w_prime_j;
         let e = (-rate * tau).exp();
-        let value = wp.w_prime_j - deficit * e;
-        let partial = Partial {
-            interval: i,
-            d_tau: deficit * e * rate,
+        BalanceStep {
+            value: wp.w_prime_j - deficit * e,
+            d_balance: e,
             d_power: -deficit * e * tau / wp.w_prime_j,
+            d_tau: deficit * e * rate,
             d_tau_power: deficit / wp.w_prime_j * e * (rate * tau - 1.0),
-        };
-        (value, e, partial)
+        }
     }
 }
 
-/// Mean power over [t_i, t_i + 30 s] and its partials. A window that would
-/// run past the finish reads 0 W: the window ending at the finish covers it.
-fn window_from(t: &[f64], tau: &[f64], p: &[f64], i: usize) -> (f64, Vec<Partial>) {
-    let k = tau.len();
-    let end = t[i] + WINDOW_S;
-    if end > t[k] {
-        return (0.0, Vec::new());
+/// Mean power over [t_n, t_n + 30 s]: (e_j + P_j·(t_n + 30 − t_j) − e_n)/30
+/// with j the interval the window ends in. `None` past the finish.
+fn window_from(pt: &Point, n: usize) -> Option<RowTerms> {
+    use Var::{Power, Time, Work};
+    let k = pt.powers_w.len();
+    let end = pt.times_s[n] + WINDOW_S;
+    if end > pt.times_s[k] {
+        return None;
     }
-    // j: the interval in which the window ends.
-    let j = (t.partition_point(|&x| x <= end) - 1).min(k - 1);
-    let covered: f64 = tau[i..j].iter().sum();
-    let mut work = p[j] * (WINDOW_S - covered);
-    let mut parts = Vec::with_capacity(j - i + 1);
-    for m in i..j {
-        work += p[m] * tau[m];
-        parts.push(Partial { interval: m, d_tau: (p[m] - p[j]) / WINDOW_S, d_power: tau[m] / WINDOW_S, d_tau_power: 1.0 / WINDOW_S });
-    }
-    parts.push(Partial { interval: j, d_tau: 0.0, d_power: (WINDOW_S - covered) / WINDOW_S, d_tau_power: 0.0 });
-    (work / WINDOW_S, parts)
+    let j = (pt.times_s.partition_point(|&t| t <= end) - 1).clamp(n, k - 1);
+    let (pj, into) = (pt.powers_w[j], end - pt.times_s[j]);
+    let value = (pt.work_j[j] + pj * into - pt.work_j[n]) / WINDOW_S;
+    Some(
+        RowTerms::new(value)
+            .d(Work(j), 1.0 / WINDOW_S)
+            .d(Work(n), -1.0 / WINDOW_S)
+            .d(Power(j), into / WINDOW_S)
+            .d(Time(n), pj / WINDOW_S)
+            .d(Time(j), -pj / WINDOW_S)
+            .dd(Power(j), Time(n), 1.0 / WINDOW_S)
+            .dd(Power(j), Time(j), -1.0 / WINDOW_S),
+    )
 }
 
-/// Mean power over [t_j − 30 s, t_j] and its partials (0 W before 30 s of riding).
-fn window_to(t: &[f64], tau: &[f64], p: &[f64], j: usize) -> (f64, Vec<Partial>) {
-    let start = t[j] - WINDOW_S;
-    if start < 0.0 {
-        return (0.0, Vec::new());
+/// Mean power over [t_n − 30 s, t_n]: (e_n − e_i − P_i·(t_n − 30 − t_i))/30
+/// with i the interval the window starts in. `None` before 30 s of riding.
+fn window_to(pt: &Point, n: usize) -> Option<RowTerms> {
+    use Var::{Power, Time, Work};
+    let start = pt.times_s[n] - WINDOW_S;
+    if start < 0.0 || n == 0 {
+        return None;
     }
-    // i: the interval in which the window starts.
-    let i = (t.partition_point(|&x| x <= start) - 1).min(j - 1);
-    let covered: f64 = tau[i + 1..j].iter().sum();
-    let mut work = p[i] * (WINDOW_S - covered);
-    let mut parts = Vec::with_capacity(j - i);
-    parts.push(Partial { interval: i, d_tau: 0.0, d_power: (WINDOW_S - covered) / WINDOW_S, d_tau_power: 0.0 });
-    for m in i + 1..j {
-        work += p[m] * tau[m];
-        parts.push(Partial { interval: m, d_tau: (p[m] - p[i]) / WINDOW_S, d_power: tau[m] / WINDOW_S, d_tau_power: 1.0 / WINDOW_S });
-    }
-    (work / WINDOW_S, parts)
+    let i = (pt.times_s.partition_point(|&t| t <= start) - 1).min(n - 1);
+    let (pi, into) = (pt.powers_w[i], start - pt.times_s[i]);
+    let value = (pt.work_j[n] - pt.work_j[i] - pi * into) / WINDOW_S;
+    Some(
+        RowTerms::new(value)
+            .d(Work(n), 1.0 / WINDOW_S)
+            .d(Work(i), -1.0 / WINDOW_S)
+            .d(Power(i), -into / WINDOW_S)
+            .d(Time(n), -pi / WINDOW_S)
+            .d(Time(i), pi / WINDOW_S)
+            .dd(Power(i), Time(n), -1.0 / WINDOW_S)
+            .dd(Power(i), Time(i), 1.0 / WINDOW_S),
+    )
 }
 
 impl Nlp for PacingNlp<'_> {
     fn dimension(&self) -> usize {
-        2 * self.intervals - 1 + if self.limits.w_prime.is_some() { self.intervals } else { 0 }
+        let k = self.intervals;
+        3 * k - 1 + if self.has_work { k } else { 0 } + if self.limits.w_prime.is_some() { k } else { 0 }
     }
 
     fn equality_count(&self) -> usize {
@@ -395,77 +472,127 @@ impl Nlp for PacingNlp<'_> {
         self.evaluate(x, false).map(|(v, _)| v)
     }
 
+    /// Clock rows start at 1: each second of an interval is a second of the
+    /// finish time (the exact multipliers when no limit binds).
+    fn initial_multipliers(&self) -> Vec<f64> {
+        self.rows.iter().map(|r| if matches!(r, Row::Clock(_)) { 1.0 } else { 0.0 }).collect()
+    }
+
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
         let (values, derivs) = self.evaluate(x, true)?;
         Some((values, derivs?))
     }
 
-    /// Per interval, the exact Hessian of the Lagrangian in (v_k, P_k) from
-    /// the second derivatives of τ_k and of the end speed (forward
-    /// differences of the exact first derivatives) and the trace rows' own
-    /// τ–P curvature; couplings between intervals through the 30 s windows
-    /// are left out. Each 2×2 block is made positive definite by lifting its
-    /// eigenvalues to a small floor.
-    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
+    /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k.
+    fn band_position(&self) -> Vec<usize> {
         let k = self.intervals;
-        let point = self.unpack(x);
-        let mut w_tau = vec![1.0; k];
-        let mut w_speed = vec![0.0; k];
-        let mut w_cross = vec![0.0; k];
-        for (r, row) in self.rows.iter().enumerate() {
-            if let Row::Continuity(i) = row {
-                w_speed[*i] = multipliers[r];
+        let mut key = vec![0; self.dimension()];
+        for n in 0..=k {
+            let mut vars = vec![Var::Time(n)];
+            if n < k {
+                vars.extend([Var::Power(n), Var::Speed(n)]);
+            }
+            if self.has_work {
+                vars.push(Var::Work(n));
+            }
+            if self.limits.w_prime.is_some() {
+                vars.push(Var::Balance(n));
+            }
+            for var in vars {
+                if let Some(c) = self.col(var) {
+                    let slot = match var {
+                        Var::Power(_) => 0,
+                        Var::Speed(_) => 1,
+                        Var::Time(_) => 2,
+                        Var::Work(_) => 3,
+                        Var::Balance(_) => 4,
+                    };
+                    key[c] = 5 * n + slot;
+                }
             }
         }
-        for (r, p) in &self.partials {
-            w_tau[p.interval] += multipliers[*r] * p.d_tau;
-            w_cross[p.interval] += multipliers[*r] * p.d_tau_power;
+        let mut order: Vec<usize> = (0..key.len()).collect();
+        order.sort_by_key(|&v| key[v]);
+        let mut position = vec![0; key.len()];
+        for (place, &v) in order.iter().enumerate() {
+            position[v] = place;
         }
-        let mut h = Triplets::default();
+        position
+    }
+
+    /// The exact Hessian of the Lagrangian: per interval, the second
+    /// derivatives of end speed and duration (forward differences of the
+    /// exact first derivatives) weighted by the multipliers of the Speed,
+    /// Clock and Energy rows, plus the rows' explicit bilinear terms. The
+    /// stand-in lifts each interval block's eigenvalues to a floor.
+    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> HessianModel {
+        let k = self.intervals;
+        let pt = self.unpack(x);
+        let (mut z_speed, mut z_clock, mut z_energy) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        for (r, row) in self.rows.iter().enumerate() {
+            match *row {
+                Row::Speed(i) => z_speed[i] = multipliers[r],
+                Row::Clock(i) => z_clock[i] = multipliers[r],
+                Row::Energy(i) => z_energy[i] = multipliers[r] / WORK_SCALE_J,
+                _ => {}
+            }
+        }
+        let (mut exact, mut convex) = (Triplets::default(), Triplets::default());
+        let mut push_both = |a: usize, b: usize, v: f64| {
+            exact.push(a.min(b), a.max(b), v);
+            convex.push(a.min(b), a.max(b), v);
+        };
+        for &(r, a, b, v) in &self.second {
+            let z = multipliers[r];
+            // Each partial is one entry of the symmetric Hessian, kept in the upper triangle.
+            push_both(a, b, z * v);
+        }
+        let (mut exact, mut convex) = (exact, convex);
         for i in 0..k {
-            let (v, p) = (point.speeds_mps[i], point.powers_w[i]);
+            let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
             let base = self.maps[i];
             let by_power = self.shooter.ride_interval(i, v, p + HESSIAN_STEP_W).unwrap_or(base);
             let by_speed = if i > 0 { self.shooter.ride_interval(i, v + HESSIAN_STEP_MPS, p).unwrap_or(base) } else { base };
-            // Second derivatives of τ and of the end speed, [vv, vP, PP].
+            // Second derivatives [vv, vP, PP] of a map output.
             let second = |f: fn(&IntervalMap) -> [f64; 2]| {
                 let (g, gp, gv) = (f(&base), f(&by_power), f(&by_speed));
                 let vv = (gv[0] - g[0]) / HESSIAN_STEP_MPS;
                 let pp = (gp[1] - g[1]) / HESSIAN_STEP_W;
-                let vp = 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / HESSIAN_STEP_MPS);
+                let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / HESSIAN_STEP_MPS) } else { 0.0 };
                 [vv, vp, pp]
             };
             let (tau2, speed2) = (second(|m| m.d_duration), second(|m| m.d_end_speed));
-            let g = base.d_duration;
+            // Weight on ∇²τ: Clock plus Energy (P·τ); Energy adds P–τ cross terms.
+            let w_tau = z_clock[i] + z_energy[i] * p;
             let mut block = [0.0; 3];
             for (n, b) in block.iter_mut().enumerate() {
-                *b = w_tau[i] * tau2[n] + w_speed[i] * speed2[n];
+                *b = w_tau * tau2[n] + z_speed[i] * speed2[n];
             }
-            // w_cross · (∇τ e_Pᵀ + e_P ∇τᵀ).
-            block[1] += w_cross[i] * g[0];
-            block[2] += 2.0 * w_cross[i] * g[1];
-            // To scaled variables (v in m/s, P in units of 100 W).
+            block[1] += z_energy[i] * base.d_duration[0];
+            block[2] += 2.0 * z_energy[i] * base.d_duration[1];
             let (vv, vp, pp) = (block[0], block[1] * POWER_SCALE_W, block[2] * POWER_SCALE_W * POWER_SCALE_W);
-            if i == 0 {
-                h.push(i, i, pp.max(MIN_CURVATURE));
+            let pc = i;
+            let Some(vc) = self.col(Var::Speed(i)) else {
+                exact.push(pc, pc, pp);
+                convex.push(pc, pc, pp.max(MIN_CURVATURE));
                 continue;
-            }
+            };
             let [a, b, c] = lift_eigenvalues(vv, vp, pp, MIN_CURVATURE);
-            let (pc, vc) = (i, self.v_col(i));
-            h.push(pc.min(vc), pc.max(vc), b);
-            h.push(pc, pc, c);
-            h.push(vc, vc, a);
-        }
-        for i in 1..=k {
-            if self.limits.w_prime.is_some() {
-                h.push(self.b_col(i), self.b_col(i), MIN_CURVATURE);
+            for (h, [a, b, c]) in [(&mut exact, [vv, vp, pp]), (&mut convex, [a, b, c])] {
+                h.push(pc.min(vc), pc.max(vc), b);
+                h.push(pc, pc, c);
+                h.push(vc, vc, a);
             }
         }
-        h
+        // The time, work and balance states enter only linearly or bilinearly:
+        // a small floor keeps the stand-in definite.
+        for c in 2 * k - 1..self.dimension() {
+            convex.push(c, c, MIN_CURVATURE);
+        }
+        HessianModel { exact, convex }
     }
 }
 
-/// The symmetric 2×2 [[a, b], [b, c]] with eigenvalues below `floor` raised to it.
 fn lift_eigenvalues(a: f64, b: f64, c: f64, floor: f64) -> [f64; 3] {
     let mean = 0.5 * (a + c);
     let radius = (0.25 * (a - c).powi(2) + b * b).sqrt();
@@ -498,31 +625,52 @@ mod tests {
         assert!((mean + radius - 3.0).abs() < 1e-12 && (mean - radius - 0.1).abs() < 1e-12);
     }
 
+    fn point(tau: &[f64], p: &[f64]) -> Point {
+        let (mut times_s, mut work_j) = (vec![0.0], vec![0.0]);
+        for (t, w) in tau.iter().zip(p) {
+            times_s.push(times_s[times_s.len() - 1] + t);
+            work_j.push(work_j[work_j.len() - 1] + t * w);
+        }
+        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new() }
+    }
+
+    /// Window means agree with the brute-force mean of the trace, and their
+    /// first partials with central differences in the boundary states.
     #[test]
-    fn window_partials_match_finite_differences() {
-        let tau = vec![7.0, 9.0, 6.0, 8.5, 12.0, 5.0];
-        let p = vec![300.0, 250.0, 400.0, 200.0, 350.0, 280.0];
+    fn windows_read_the_trace_and_have_the_right_partials() {
+        let tau = [7.0, 9.0, 6.0, 8.5, 12.0, 5.0];
+        let p = [300.0, 250.0, 400.0, 200.0, 350.0, 280.0];
+        let pt = point(&tau, &p);
+        let work_at = |t: f64| {
+            let i = (pt.times_s.partition_point(|&x| x <= t) - 1).min(p.len() - 1);
+            pt.work_j[i] + p[i] * (t - pt.times_s[i])
+        };
+        for n in 0..=6 {
+            if let Some(w) = window_from(&pt, n) {
+                let t = pt.times_s[n];
+                assert!((w.value - (work_at(t + 30.0) - work_at(t)) / 30.0).abs() < 1e-9, "from {n}");
+            }
+            if let Some(w) = window_to(&pt, n) {
+                let t = pt.times_s[n];
+                assert!((w.value - (work_at(t) - work_at(t - 30.0)) / 30.0).abs() < 1e-9, "to {n}");
+            }
+        }
         let h = 1e-6;
-        for (which, index) in [(0, 0), (0, 1), (0, 2), (1, 5), (1, 6), (1, 4)] {
-            let f = |tau: &[f64], p: &[f64]| {
-                let t = cumulative(tau);
-                if which == 0 { window_from(&t, tau, p, index) } else { window_to(&t, tau, p, index) }
-            };
-            let (_, parts) = f(&tau, &p);
-            for part in parts {
-                let m = part.interval;
-                let mut tu = tau.clone();
-                tu[m] += h;
-                let mut td = tau.clone();
-                td[m] -= h;
-                let mut pu = p.clone();
-                pu[m] += h;
-                let mut pd = p.clone();
-                pd[m] -= h;
-                let dt = (f(&tu, &p).0 - f(&td, &p).0) / (2.0 * h);
-                let dp = (f(&tau, &pu).0 - f(&tau, &pd).0) / (2.0 * h);
-                assert!((dt - part.d_tau).abs() < 1e-5, "window {which}/{index} ∂τ_{m}: {} vs {dt}", part.d_tau);
-                assert!((dp - part.d_power).abs() < 1e-5, "window {which}/{index} ∂P_{m}: {} vs {dp}", part.d_power);
+        for (from, n) in [(true, 0), (true, 1), (true, 2), (false, 5), (false, 6), (false, 4)] {
+            let eval = |pt: &Point| if from { window_from(pt, n) } else { window_to(pt, n) }.expect("window").value;
+            for (var, partial) in if from { window_from(&pt, n) } else { window_to(&pt, n) }.expect("window").first {
+                let nudge = |d: f64| {
+                    let mut q = pt.clone();
+                    match var {
+                        Var::Power(i) => q.powers_w[i] += d,
+                        Var::Time(i) => q.times_s[i] += d,
+                        Var::Work(i) => q.work_j[i] += d,
+                        _ => unreachable!(),
+                    }
+                    eval(&q)
+                };
+                let fd = (nudge(h) - nudge(-h)) / (2.0 * h);
+                assert!((fd - partial).abs() < 1e-5, "window {from}/{n} {var:?}: {partial} vs {fd}");
             }
         }
     }
@@ -532,13 +680,13 @@ mod tests {
         let wp = WPrime { cp_w: 280.0, w_prime_j: 18_000.0 };
         let h = 1e-6;
         for &(b0, p, tau) in &[(15_000.0, 350.0, 8.0), (9_000.0, 200.0, 12.0)] {
-            let (_, d_b, part) = balance_step(&wp, b0, p, tau, 0);
-            let f = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau, 0).0;
-            assert!((d_b - (f(b0 + h, p, tau) - f(b0 - h, p, tau)) / (2.0 * h)).abs() < 1e-5);
-            assert!((part.d_power - (f(b0, p + h, tau) - f(b0, p - h, tau)) / (2.0 * h)).abs() < 1e-4);
-            assert!((part.d_tau - (f(b0, p, tau + h) - f(b0, p, tau - h)) / (2.0 * h)).abs() < 1e-4);
-            let cross = (balance_step(&wp, b0, p + h, tau, 0).2.d_tau - balance_step(&wp, b0, p - h, tau, 0).2.d_tau) / (2.0 * h);
-            assert!((part.d_tau_power - cross).abs() < 1e-5, "{} vs {cross}", part.d_tau_power);
+            let s = balance_step(&wp, b0, p, tau);
+            let f = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau).value;
+            assert!((s.d_balance - (f(b0 + h, p, tau) - f(b0 - h, p, tau)) / (2.0 * h)).abs() < 1e-5);
+            assert!((s.d_power - (f(b0, p + h, tau) - f(b0, p - h, tau)) / (2.0 * h)).abs() < 1e-4);
+            assert!((s.d_tau - (f(b0, p, tau + h) - f(b0, p, tau - h)) / (2.0 * h)).abs() < 1e-4);
+            let cross = (balance_step(&wp, b0, p + h, tau).d_tau - balance_step(&wp, b0, p - h, tau).d_tau) / (2.0 * h);
+            assert!((s.d_tau_power - cross).abs() < 1e-5, "{} vs {cross}", s.d_tau_power);
         }
     }
 }

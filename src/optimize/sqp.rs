@@ -4,6 +4,7 @@
 //! globalises it with a backtracking line search on the ℓ1 merit function
 //! f + ρ(Σ|c_E| + Σ max(0, c_I)).
 
+use super::convexify;
 use super::qp::{self, QpFailure, Triplets};
 
 /// An NLP as the SQP sees it. Constraints come equality rows first, then
@@ -17,9 +18,24 @@ pub trait Nlp {
     fn values(&mut self, x: &[f64]) -> Option<Values>;
     /// Values with first derivatives at `x`.
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)>;
-    /// Upper triangle of a positive-definite model of the Hessian of the
-    /// Lagrangian f + zᵀc at `x`, z = `multipliers`.
-    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets;
+    /// Multiplier estimates to start from (the first Hessian uses them).
+    fn initial_multipliers(&self) -> Vec<f64> {
+        vec![0.0; self.equality_count() + self.inequality_count()]
+    }
+    /// The Hessian of the Lagrangian f + zᵀc at `x`, z = `multipliers`.
+    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> HessianModel;
+    /// Each variable's place in an ordering that makes the Hessian and the
+    /// equality rows banded.
+    fn band_position(&self) -> Vec<usize>;
+}
+
+/// Two models of the Lagrangian's Hessian, upper triangles: the exact one
+/// (possibly indefinite), made convex by [`convexify::augment`] when it can
+/// be, and a positive-definite stand-in for when it cannot.
+#[derive(Debug, Clone)]
+pub struct HessianModel {
+    pub exact: Triplets,
+    pub convex: Triplets,
 }
 
 /// Objective and constraint values.
@@ -97,6 +113,10 @@ fn violation_l1(n_eq: usize, constraints: &[f64]) -> f64 {
     constraints[..n_eq].iter().map(|c| c.abs()).sum::<f64>() + constraints[n_eq..].iter().map(|c| c.max(0.0)).sum::<f64>()
 }
 
+/// An inequality counts as active for the Hessian model when its multiplier
+/// exceeds this and its value lies within `ACTIVE_SLACK` of zero.
+const ACTIVE_MULTIPLIER: f64 = 1e-8;
+const ACTIVE_SLACK: f64 = 1e-3;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
 /// Smallest step length tried.
@@ -107,10 +127,11 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     let (n, n_eq) = (nlp.dimension(), nlp.equality_count());
     let m = n_eq + nlp.inequality_count();
     let mut x = x0;
-    let mut multipliers = vec![0.0; m];
+    let mut multipliers = nlp.initial_multipliers();
     let mut penalty = 1.0_f64;
     let mut qp_iterations = 0;
     let (mut values, mut derivs) = nlp.derivatives(&x)?;
+    let position = nlp.band_position();
     let outcome = |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual| Outcome {
         status,
         x,
@@ -125,7 +146,15 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         if iteration > 0 && residual < settings.tolerance {
             return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual));
         }
-        let hessian = nlp.hessian(&x, &multipliers);
+        let model = nlp.hessian(&x, &multipliers);
+        // Rows whose linearisation the step keeps: equalities, and inequalities
+        // active now with a positive multiplier.
+        let augmented: Vec<bool> =
+            (0..m).map(|r| r < n_eq || (multipliers[r] > ACTIVE_MULTIPLIER && values.constraints[r] > -ACTIVE_SLACK)).collect();
+        let (hessian, rho) = match convexify::augment(n, &model.exact, &derivs.jacobian, &augmented, &position) {
+            Some(aug) => (aug.upper, aug.rho),
+            None => (model.convex, 0.0),
+        };
         let rhs: Vec<f64> = values.constraints.iter().map(|c| -c).collect();
         let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
             Ok(qp) => qp,
@@ -137,6 +166,18 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             }
         };
         qp_iterations += qp.iterations;
+        let mut qp = qp;
+        // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
+        if rho > 0.0 {
+            let mut jd = vec![0.0; m];
+            derivs.jacobian.mul_add(&qp.step, &mut jd);
+            for r in (0..m).filter(|&r| augmented[r]) {
+                qp.multipliers[r] += rho * jd[r];
+                if r >= n_eq {
+                    qp.multipliers[r] = qp.multipliers[r].max(0.0);
+                }
+            }
+        }
         let largest = qp.multipliers.iter().fold(0.0_f64, |m, z| m.max(z.abs()));
         penalty = penalty.max(1.5 * largest + 1e-6);
         let merit = |v: &Values| v.objective + penalty * violation_l1(n_eq, &v.constraints);
@@ -203,18 +244,25 @@ mod tests {
             jacobian.push(0, 1, 2.0 * x[1]);
             Some((self.values(x)?, Derivatives { gradient, jacobian }))
         }
-        fn hessian(&mut self, x: &[f64], z: &[f64]) -> Triplets {
+        fn band_position(&self) -> Vec<usize> {
+            vec![0, 1]
+        }
+        fn hessian(&mut self, x: &[f64], z: &[f64]) -> HessianModel {
             let r = x[1] - x[0] * x[0];
             let (hxx, hxy, hyy) = (2.0 - 40.0 * r + 80.0 * x[0] * x[0] + 2.0 * z[0], -40.0 * x[0], 20.0 + 2.0 * z[0]);
             // Convexify by shifting the diagonal when the 2×2 block is indefinite.
             let trace_half = 0.5 * (hxx + hyy);
             let lowest = trace_half - (0.25 * (hxx - hyy).powi(2) + hxy * hxy).sqrt();
             let shift = if lowest < 1e-3 { 1e-3 - lowest } else { 0.0 };
-            let mut h = Triplets::default();
-            h.push(0, 0, hxx + shift);
-            h.push(0, 1, hxy);
-            h.push(1, 1, hyy + shift);
-            h
+            let mut convex = Triplets::default();
+            convex.push(0, 0, hxx + shift);
+            convex.push(0, 1, hxy);
+            convex.push(1, 1, hyy + shift);
+            let mut exact = Triplets::default();
+            exact.push(0, 0, hxx);
+            exact.push(0, 1, hxy);
+            exact.push(1, 1, hyy);
+            HessianModel { exact, convex }
         }
     }
 

@@ -1,0 +1,180 @@
+//! The `optimal` strategy of SPEC §4: the plan is a true optimum of the
+//! discretised problem, reproduces the research case, and reports its solver.
+
+use velopace::plan::Plan;
+use velopace::request::{Problem, parse};
+use velopace::sim::{PowerProfile, PowerTrace, RideMetrics};
+use velopace::strategy::{evaluate, plan};
+
+const RESEARCH_RIDER: &str = r#"{"mass_kg": 80, "cda_m2": 0.258, "crr": 0.004, "drivetrain_efficiency": 1.0, "bearing_losses": false}"#;
+
+fn problem(course: &str, limits: &str, options: &str) -> Problem {
+    let doc = format!(
+        r#"{{"rider": {RESEARCH_RIDER}, "course": {course}, "environment": {{"air_density_kg_m3": 1.22}},
+            "limits": {limits}, "options": {{"include_profile": false {options}}}}}"#
+    );
+    parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap()
+}
+
+/// The research course: 10 × 1 km alternating +5 % / −5 %.
+fn research() -> String {
+    let segs: Vec<String> =
+        (0..10).map(|i| format!(r#"{{"length_m": 1000, "grade": {}, "heading_deg": 0}}"#, if i % 2 == 0 { 0.05 } else { -0.05 })).collect();
+    format!(r#"{{"segments": [{}]}}"#, segs.join(","))
+}
+
+const RESEARCH_LIMITS: &str = r#"{"mean_power_w": 289, "max_power_w": 318, "min_power_w": 260}"#;
+
+fn optimal(problem: &Problem) -> Plan {
+    let plan = plan(problem).unwrap();
+    assert_eq!(plan.strategy, "optimal");
+    let solver = plan.solver.as_ref().unwrap();
+    assert!(solver.converged && solver.kkt_residual < 1e-6, "{solver:?}");
+    plan
+}
+
+fn powers(plan: &Plan) -> Vec<f64> {
+    plan.intervals.iter().map(|i| i.power_w).collect()
+}
+
+/// Time and metrics of a per-interval power plan, from the plan's own start speed.
+fn ride(problem: &Problem, powers: &[f64]) -> RideMetrics {
+    let (ride, _) = evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, powers)).unwrap();
+    RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), None)
+}
+
+/// The published case: 289 W constant is 1048.0 s here (1047 s published);
+/// the optimum under mean 289 W within 260–318 W is 1026.72 s, saving 21.3 s.
+#[test]
+fn reproduces_the_research_course() {
+    let p = problem(&research(), RESEARCH_LIMITS, "");
+    let plan = optimal(&p);
+    assert!((plan.predicted_time_s - 1026.72).abs() < 0.01, "{}", plan.predicted_time_s);
+    assert!((plan.summary.mean_power_w - 289.0).abs() < 1e-6);
+    let constant = plan.baselines.iter().find(|b| b.strategy == "constant").unwrap();
+    assert!((constant.predicted_time_s - 1048.02).abs() < 0.01, "{constant:?}");
+    assert!((constant.time_saved_s - 21.30).abs() < 0.01, "{constant:?}");
+    let steady = plan.baselines.iter().find(|b| b.strategy == "steady_speed").unwrap();
+    assert!(steady.time_saved_s > 4.0, "{steady:?}");
+    // Climbs at the ceiling, descents at the floor.
+    let p = powers(&plan);
+    assert!((p[5] - 318.0).abs() < 1e-6 && (p[18] - 260.0).abs() < 1e-6, "{:?}", &p[..20]);
+}
+
+/// No small feasible shift of power between two intervals — the second
+/// re-set so the mean stays at its limit, both inside the bounds — is faster.
+#[test]
+fn no_feasible_pair_perturbation_is_faster() {
+    let course = r#"{"segments": [{"length_m": 700, "grade": 0.0}, {"length_m": 900, "grade": 0.04}, {"length_m": 800, "grade": -0.03}, {"length_m": 600, "grade": 0.01}]}"#;
+    let p = problem(course, r#"{"mean_power_w": 280, "max_power_w": 360, "min_power_w": 150}"#, "");
+    let plan = optimal(&p);
+    let best = powers(&plan);
+    let base = ride(&p, &best).time_s;
+    assert!((base - plan.predicted_time_s).abs() < 1e-9);
+    let n = best.len();
+    let mut tried = 0;
+    for i in 0..n {
+        for j in [(i + 3) % n, (i + 11) % n, (i + 20) % n] {
+            for delta in [-4.0, -0.5, 0.5, 4.0] {
+                let mut trial = best.clone();
+                trial[i] += delta;
+                if !(150.0..=360.0).contains(&trial[i]) {
+                    continue;
+                }
+                // Secant on P_j for mean power = 280 W.
+                let mean_err = |pj: f64| {
+                    let mut t = trial.clone();
+                    t[j] = pj;
+                    ride(&p, &t).mean_power_w - 280.0
+                };
+                let (mut a, mut b) = (best[j] - delta, best[j] - 1.5 * delta);
+                let (mut fa, mut fb) = (mean_err(a), mean_err(b));
+                for _ in 0..30 {
+                    if (fb - fa).abs() < 1e-14 {
+                        break;
+                    }
+                    let c = b - fb * (b - a) / (fb - fa);
+                    (a, fa, b) = (b, fb, c);
+                    fb = mean_err(b);
+                    if fb.abs() < 1e-10 {
+                        break;
+                    }
+                }
+                trial[j] = b;
+                if !(150.0..=360.0).contains(&trial[j]) || fb.abs() > 1e-8 {
+                    continue;
+                }
+                let t = ride(&p, &trial).time_s;
+                assert!(t >= base - 1e-6, "shifting {delta} W to interval {i} from {j} is faster: {t} < {base}");
+                tried += 1;
+            }
+        }
+    }
+    assert!(tried > 50, "only {tried} feasible perturbations");
+}
+
+/// Flat, windless, only a mean-power limit: the optimum is constant power,
+/// except at the ends — the last metres are coasted, since speed at the
+/// line is wasted and coasting lowers the time-weighted mean, and the first
+/// intervals settle from the given start speed.
+#[test]
+fn on_a_flat_windless_road_the_optimum_is_constant_power() {
+    let flat = r#"{"segments": [{"length_m": 6000, "grade": 0}]}"#;
+    let plan = optimal(&problem(flat, r#"{"mean_power_w": 300}"#, ""));
+    let n = plan.intervals.len();
+    let interior = &plan.intervals[8..n - 8];
+    let level = interior[0].power_w;
+    for iv in interior {
+        assert!((iv.power_w - level).abs() < 0.5, "interval {}: {} W vs {level} W", iv.index, iv.power_w);
+    }
+    assert!(plan.intervals[n - 1].power_w < 1e-6, "the last interval is coasted");
+    let constant = plan.baselines.iter().find(|b| b.strategy == "constant").unwrap();
+    assert!(constant.time_saved_s > 0.0 && constant.time_saved_pct < 1.0, "{constant:?}");
+}
+
+/// With a work limit and no bounds the interior of an undulating course is
+/// ridden at (nearly) constant speed — Bos et al. (2024).
+#[test]
+fn with_only_a_work_limit_the_interior_is_ridden_at_constant_speed() {
+    let segs: Vec<String> =
+        (0..12).map(|i| format!(r#"{{"length_m": 480, "grade": {}}}"#, if i % 2 == 0 { 0.02 } else { -0.02 })).collect();
+    let course = format!(r#"{{"segments": [{}]}}"#, segs.join(","));
+    let plan = optimal(&problem(&course, r#"{"work_j": 150000}"#, r#", "start_speed_mps": 10"#));
+    let interior: Vec<f64> = plan.intervals[12..60].iter().map(|i| i.expected_speed_mps).collect();
+    let mean = interior.iter().sum::<f64>() / interior.len() as f64;
+    let spread = interior.iter().fold(0.0_f64, |m, v| m.max((v - mean).abs()));
+    assert!(spread / mean < 0.01, "interior speeds vary by {:.2} % about {mean:.3} m/s", 100.0 * spread / mean);
+    assert!((plan.summary.work_j - 150_000.0).abs() < 1e-3);
+}
+
+/// A 30 s peak limit holds everywhere and costs time against the unlimited plan.
+#[test]
+fn a_peak_30s_limit_holds_and_costs_time() {
+    let free = optimal(&problem(&research(), r#"{"mean_power_w": 289, "max_power_w": 400}"#, ""));
+    let capped = optimal(&problem(&research(), r#"{"mean_power_w": 289, "max_power_w": 400, "peak_30s_w": 320}"#, ""));
+    assert!(free.summary.max_30s_power_w > 330.0, "{}", free.summary.max_30s_power_w);
+    assert!(capped.summary.max_30s_power_w <= 320.0 + 1e-4, "{}", capped.summary.max_30s_power_w);
+    assert!(capped.predicted_time_s > free.predicted_time_s);
+    assert!(capped.limits.iter().all(|l| l.satisfied), "{:?}", capped.limits);
+}
+
+/// A climb the rider cannot get up within max_power_w names the limit and the place.
+#[test]
+fn an_unclimbable_ramp_names_max_power_and_where() {
+    let course = r#"{"segments": [{"length_m": 500, "grade": 0}, {"length_m": 400, "grade": 0.25}]}"#;
+    let err = plan(&problem(course, r#"{"mean_power_w": 150, "max_power_w": 160}"#, "")).unwrap_err().to_string();
+    assert!(err.starts_with("/limits/max_power_w") && err.contains(" m"), "{err}");
+}
+
+/// Limits the optimiser does not take yet are refused by name, never ignored.
+#[test]
+fn limits_the_optimiser_cannot_take_yet_are_refused_by_name() {
+    let np = plan(&problem(&research(), r#"{"mean_power_w": 289, "normalized_power_w": 295}"#, "")).unwrap_err().to_string();
+    assert!(np.starts_with("/limits/normalized_power_w"), "{np}");
+    let wp = plan(&problem(&research(), r#"{"mean_power_w": 289, "cp_w": 280, "w_prime_j": 15000}"#, "")).unwrap_err().to_string();
+    assert!(wp.starts_with("/limits/cp_w"), "{wp}");
+    // The baselines still take them.
+    let steady =
+        plan(&problem(&research(), r#"{"mean_power_w": 289, "cp_w": 280, "w_prime_j": 15000}"#, r#", "strategy": "steady_speed""#));
+    assert!(steady.is_ok());
+}
