@@ -178,3 +178,24 @@ fn limits_the_optimiser_cannot_take_yet_are_refused_by_name() {
         plan(&problem(&research(), r#"{"mean_power_w": 289, "cp_w": 280, "w_prime_j": 15000}"#, r#", "strategy": "steady_speed""#));
     assert!(steady.is_ok());
 }
+
+/// The optimum does not depend on where the SQP starts: from the
+/// steady-speed plan (the default), from constant power and from a
+/// saw-tooth, the finish times agree to a microsecond.
+#[test]
+fn the_answer_does_not_depend_on_the_warm_start() {
+    use velopace::optimize::optimise;
+    use velopace::sim::{Shooter, SimOptions};
+    let p = problem(&research(), RESEARCH_LIMITS, r#", "start_speed_mps": 11"#);
+    let reference = optimal(&p).predicted_time_s;
+    let distance = p.course.distance_m();
+    let breaks = p.options.interval_breaks_m(distance);
+    let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(11.0));
+    let n = p.options.interval_count(distance);
+    for warm in [vec![289.0; n], (0..n).map(|k| if k % 3 == 0 { 265.0 } else { 310.0 }).collect()] {
+        let optimum = optimise(&shooter, 11.0, &p.limits, &warm).unwrap();
+        assert!(optimum.report.converged);
+        let t = ride(&p, &optimum.powers_w).time_s;
+        assert!((t - reference).abs() < 1e-6, "{t} vs {reference}");
+    }
+}
