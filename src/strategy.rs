@@ -224,46 +224,63 @@ const CONSTANT_SEARCH_CEILING_W: f64 = 2500.0;
 /// The largest constant power the limits allow (SPEC §4 `constant`).
 /// Mean, normalized and peak-30-s power of a constant plan all equal the
 /// power itself; work and W′ balance are monotone in it and are met by
-/// bisection to 1e-6 W.
+/// regula falsi to 1e-6 W (or exactly, to 1e-12, when they bind).
 pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
     let l = &problem.limits;
     let direct = power_ceiling_w(&problem.limits)?;
     let needs_search = l.work_j.is_some() || l.w_prime.is_some();
-    // Whether a constant power meets the work and W′ limits (Err: stall).
-    let fits = |p: f64| -> Result<bool, SimError> {
+    // How far a constant power oversteps the work and W′ limits (Err: stall).
+    let excess = |p: f64| -> Result<f64, SimError> {
         let (ride, _) = evaluate(problem, &PowerProfile::constant(p))?;
         let trace = PowerTrace::from_ride(&ride);
-        let work_ok = l.work_j.is_none_or(|w| trace.work_j() <= w);
-        let wp_ok = l.w_prime.is_none_or(|wp| trace.w_prime_balance_j(&wp).into_iter().all(|b| b >= 0.0));
-        Ok(work_ok && wp_ok)
+        let work = l.work_j.map_or(f64::NEG_INFINITY, |w| trace.work_j() / w - 1.0);
+        let balance = l
+            .w_prime
+            .map_or(f64::NEG_INFINITY, |wp| -trace.w_prime_balance_j(&wp).into_iter().fold(f64::INFINITY, f64::min) / wp.w_prime_j);
+        Ok(work.max(balance))
     };
     if !needs_search {
         return Ok(direct);
     }
+    let limit = if l.work_j.is_some() { "work_j" } else { "w_prime_j" };
     let hi_cap = direct.min(CONSTANT_SEARCH_CEILING_W);
-    match fits(hi_cap) {
-        Ok(true) if direct.is_finite() => return Ok(direct),
-        Ok(true) => {
+    let hi_excess = match excess(hi_cap) {
+        Ok(e) if e <= 0.0 && direct.is_finite() => return Ok(direct),
+        Ok(e) if e <= 0.0 => {
             return Err(PlanError::Infeasible {
-                limit: if l.work_j.is_some() { "work_j" } else { "w_prime_j" },
+                limit,
                 message: format!("the limits allow more than {CONSTANT_SEARCH_CEILING_W} W; give max_power_w or mean_power_w too"),
             });
         }
-        _ => {}
-    }
-    let lo = l.min_power_w;
-    let (lo, lo_fits) = match fits(lo) {
-        Ok(false) => (lo, Ok(false)),
-        lo_fits => bisect_largest(lo, hi_cap, lo_fits, 1e-6, fits),
+        Ok(e) => e,
+        Err(_) => f64::INFINITY,
     };
-    match lo_fits {
-        Ok(true) => Ok(lo),
-        Ok(false) => Err(PlanError::Infeasible {
-            limit: if l.work_j.is_some() { "work_j" } else { "w_prime_j" },
-            message: format!("even the lowest allowed power ({} W) does not meet it", l.min_power_w),
-        }),
+    let lo = l.min_power_w;
+    let (lo, lo_excess) = match excess(lo) {
+        Ok(e) if e > 0.0 => (lo, Ok(e)),
+        lo_excess => search_largest(lo, lo_excess, hi_cap, hi_excess, 1e-6, excess),
+    };
+    match lo_excess {
+        Ok(e) if e <= 0.0 => Ok(lo),
+        Ok(_) => Err(PlanError::Infeasible { limit, message: constant_shortfall(problem, lo) }),
         Err(e) => Err(PlanError::Ride(e)),
     }
+}
+
+/// Why even the floor power breaks the work or W′ limit, and where.
+fn constant_shortfall(problem: &Problem, power_w: f64) -> String {
+    let floor = format!("even the lowest allowed power ({power_w} W) does not meet it");
+    let (Some(wp), Ok((ride, _))) = (problem.limits.w_prime, evaluate(problem, &PowerProfile::constant(power_w))) else {
+        return floor;
+    };
+    let mut balance = wp.w_prime_j;
+    for step in &ride.steps {
+        balance = wp.step(balance, step.power_w, step.duration_s());
+        if balance < 0.0 {
+            return format!("{floor}: W′ runs out at {:.0} m", step.end_m);
+        }
+    }
+    floor
 }
 
 /// The lowest of the limits that no plan's mean power can exceed (mean,
@@ -311,16 +328,24 @@ pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
         .collect()
 }
 
-/// Whether a ride keeps the limits that a plan's shape does not already
-/// guarantee: mean, work, normalized and 30 s power, and W′ balance.
-fn keeps_limits(problem: &Problem, ride: &Ride) -> bool {
+/// How far a ride oversteps the limits that a plan's shape does not already
+/// guarantee: the largest relative excess of mean, work, normalized and 30 s
+/// power over their limits, and the W′ deficit as a fraction of W′.
+/// ≤ 0 when all are kept; −∞ when there are none.
+fn limit_excess(problem: &Problem, ride: &Ride) -> f64 {
     let l = &problem.limits;
     let m = RideMetrics::of(ride, &PowerTrace::from_ride(ride), l.w_prime.as_ref());
-    l.mean_power_w.is_none_or(|v| m.mean_power_w <= v)
-        && l.work_j.is_none_or(|v| m.work_j <= v)
-        && l.normalized_power_w.is_none_or(|v| m.normalized_power_w <= v)
-        && l.peak_30s_w.is_none_or(|v| m.max_30s_power_w <= v)
-        && m.min_w_prime_balance_j.is_none_or(|b| b >= 0.0)
+    let relative = [
+        (l.mean_power_w, m.mean_power_w),
+        (l.work_j, m.work_j),
+        (l.normalized_power_w, m.normalized_power_w),
+        (l.peak_30s_w, m.max_30s_power_w),
+    ];
+    let worst = relative.iter().filter_map(|&(limit, value)| limit.map(|v| value / v - 1.0)).fold(f64::NEG_INFINITY, f64::max);
+    match (l.w_prime, m.min_w_prime_balance_j) {
+        (Some(wp), Some(b)) => worst.max(-b / wp.w_prime_j),
+        _ => worst,
+    }
 }
 
 /// Lowest and highest target speeds searched by `steady_speed`, m/s.
@@ -329,46 +354,93 @@ const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 /// The highest target speed whose `steady_speed` plan keeps the limits,
 /// by bisection to 1e-9 m/s (so a binding mean-power limit is met exactly).
 pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
-    let fits = |v: f64| -> Result<bool, SimError> {
+    let excess = |v: f64| -> Result<f64, SimError> {
         let (ride, _) = evaluate(problem, &steady_speed_profile(problem, v))?;
-        Ok(keeps_limits(problem, &ride))
+        Ok(limit_excess(problem, &ride))
     };
     let (lo, hi) = STEADY_SPEED_RANGE_MPS;
-    if matches!(fits(hi), Ok(true)) {
-        return Ok(hi);
-    }
-    let lo_fits = fits(lo);
-    if matches!(lo_fits, Ok(false)) {
+    let hi_excess = match excess(hi) {
+        Ok(e) if e <= 0.0 => return Ok(hi),
+        Ok(e) => e,
+        Err(_) => f64::INFINITY,
+    };
+    let lo_excess = excess(lo);
+    if matches!(lo_excess, Ok(e) if e > 0.0) {
         return Err(PlanError::Infeasible { limit: "mean_power_w", message: format!("even a target of {lo} m/s breaks the limits") });
     }
-    let (lo, lo_fits) = bisect_largest(lo, hi, lo_fits, 1e-9, fits);
-    match lo_fits {
+    let (lo, lo_excess) = search_largest(lo, lo_excess, hi, hi_excess, 1e-9, excess);
+    match lo_excess {
         Ok(_) => Ok(lo),
         Err(e) => Err(PlanError::Ride(e)),
     }
 }
 
-/// Bisects [lo, hi] down to `tolerance` for the largest value that fits.
-/// Below the answer `fits` says `Ok(true)` or fails with a stall (which only
-/// says the answer, if any, lies higher); above it, `Ok(false)`. `lo_fits` is
-/// what `fits(lo)` said and must not be `Ok(false)`. Returns the final lower
-/// end and what `fits` said there.
-fn bisect_largest(
+/// Which end of the bracket the last search step moved.
+#[derive(PartialEq)]
+enum Moved {
+    Low,
+    High,
+    Neither,
+}
+
+/// Finds the largest x in [lo, hi] whose limit excess (see [`limit_excess`])
+/// is ≤ 0, given `lo_excess` (≤ 0, or a stall: the answer lies higher) and
+/// `hi_excess` > 0. Illinois regula falsi, with bisection while the low end
+/// has no value; stops when the bracket is narrower than `tolerance` or the
+/// low end meets its binding limit to 1e-12. Returns the low end and its excess.
+fn search_largest(
     mut lo: f64,
+    mut lo_excess: Result<f64, SimError>,
     mut hi: f64,
-    mut lo_fits: Result<bool, SimError>,
+    hi_excess: f64,
     tolerance: f64,
-    fits: impl Fn(f64) -> Result<bool, SimError>,
-) -> (f64, Result<bool, SimError>) {
-    while hi - lo > tolerance {
+    excess: impl Fn(f64) -> Result<f64, SimError>,
+) -> (f64, Result<f64, SimError>) {
+    let mut fa = lo_excess.as_ref().ok().copied().filter(|v| v.is_finite());
+    let mut fb = hi_excess;
+    let mut moved = Moved::Neither;
+    for _ in 0..SEARCH_STEPS {
+        if hi - lo <= tolerance || matches!(lo_excess, Ok(v) if v >= -SEARCH_MET) {
+            break;
+        }
         let mid = 0.5 * (lo + hi);
-        match fits(mid) {
-            Ok(false) => hi = mid,
-            other => {
-                lo = mid;
-                lo_fits = other;
+        let x = match fa {
+            Some(a) if fb.is_finite() => {
+                let x = lo + (hi - lo) * a / (a - fb);
+                if x > lo && x < hi { x } else { mid }
+            }
+            _ => mid,
+        };
+        match excess(x) {
+            Ok(v) if v > 0.0 => {
+                hi = x;
+                fb = v;
+                if moved == Moved::High {
+                    fa = fa.map(|a| 0.5 * a);
+                }
+                moved = Moved::High;
+            }
+            Ok(v) => {
+                lo = x;
+                fa = Some(v).filter(|v| v.is_finite());
+                lo_excess = Ok(v);
+                if moved == Moved::Low {
+                    fb *= 0.5;
+                }
+                moved = Moved::Low;
+            }
+            Err(e) => {
+                lo = x;
+                fa = None;
+                lo_excess = Err(e);
+                moved = Moved::Neither;
             }
         }
     }
-    (lo, lo_fits)
+    (lo, lo_excess)
 }
+
+/// Most steps of [`search_largest`].
+const SEARCH_STEPS: usize = 200;
+/// Relative excess within which a binding limit counts as met exactly.
+const SEARCH_MET: f64 = 1e-12;
