@@ -296,6 +296,13 @@ impl<'a> PacingNlp<'a> {
                     .d(Time(i), -s.d_tau)
                     .dd(Power(i), Time(i + 1), s.d_tau_power)
                     .dd(Power(i), Time(i), -s.d_tau_power)
+                    .dd(Balance(i), Power(i), s.d_balance_power)
+                    .dd(Balance(i), Time(i + 1), s.d_balance_tau)
+                    .dd(Balance(i), Time(i), -s.d_balance_tau)
+                    .dd(Power(i), Power(i), s.d_power_power)
+                    .dd(Time(i + 1), Time(i + 1), s.d_tau_tau)
+                    .dd(Time(i), Time(i), s.d_tau_tau)
+                    .dd(Time(i), Time(i + 1), -s.d_tau_tau)
             }
             Row::MeanPower => {
                 let m = l.mean_power_w.unwrap_or(0.0);
@@ -378,21 +385,33 @@ impl<'a> PacingNlp<'a> {
     }
 }
 
-/// The W′ balance after one interval and its partials.
-#[derive(Debug, Clone, Copy)]
+/// The W′ balance after one interval and its first and second partials in
+/// the start balance b, the power P and the duration τ.
+#[derive(Debug, Clone, Copy, Default)]
 struct BalanceStep {
     value: f64,
     d_balance: f64,
     d_power: f64,
     d_tau: f64,
     d_tau_power: f64,
+    d_balance_power: f64,
+    d_balance_tau: f64,
+    d_power_power: f64,
+    d_tau_tau: f64,
 }
 
 /// The W′ balance after `tau` s at `p` W from `b0` (SPEC §4: linear
 /// depletion above CP, exact exponential recovery at or below it).
 fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64) -> BalanceStep {
     if p > wp.cp_w {
-        BalanceStep { value: b0 - (p - wp.cp_w) * tau, d_balance: 1.0, d_power: -tau, d_tau: -(p - wp.cp_w), d_tau_power: -1.0 }
+        BalanceStep {
+            value: b0 - (p - wp.cp_w) * tau,
+            d_balance: 1.0,
+            d_power: -tau,
+            d_tau: -(p - wp.cp_w),
+            d_tau_power: -1.0,
+            ..BalanceStep::default()
+        }
     } else {
         let deficit = wp.w_prime_j - b0;
         let rate = (wp.cp_w - p) / wp.w_prime_j;
@@ -403,6 +422,10 @@ fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64) -> BalanceStep {
             d_power: -deficit * e * tau / wp.w_prime_j,
             d_tau: deficit * e * rate,
             d_tau_power: deficit / wp.w_prime_j * e * (rate * tau - 1.0),
+            d_balance_power: e * tau / wp.w_prime_j,
+            d_balance_tau: -rate * e,
+            d_power_power: -deficit * e * (tau / wp.w_prime_j).powi(2),
+            d_tau_tau: -deficit * rate * rate * e,
         }
     }
 }
@@ -687,6 +710,16 @@ mod tests {
             assert!((s.d_tau - (f(b0, p, tau + h) - f(b0, p, tau - h)) / (2.0 * h)).abs() < 1e-4);
             let cross = (balance_step(&wp, b0, p + h, tau).d_tau - balance_step(&wp, b0, p - h, tau).d_tau) / (2.0 * h);
             assert!((s.d_tau_power - cross).abs() < 1e-5, "{} vs {cross}", s.d_tau_power);
+            let at = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau);
+            let checks = [
+                (s.d_balance_power, (at(b0, p + h, tau).d_balance - at(b0, p - h, tau).d_balance) / (2.0 * h)),
+                (s.d_balance_tau, (at(b0, p, tau + h).d_balance - at(b0, p, tau - h).d_balance) / (2.0 * h)),
+                (s.d_power_power, (at(b0, p + h, tau).d_power - at(b0, p - h, tau).d_power) / (2.0 * h)),
+                (s.d_tau_tau, (at(b0, p, tau + h).d_tau - at(b0, p, tau - h).d_tau) / (2.0 * h)),
+            ];
+            for (exact, fd) in checks {
+                assert!((exact - fd).abs() < 1e-6 * (1.0 + fd.abs()), "{exact} vs {fd}");
+            }
         }
     }
 }
