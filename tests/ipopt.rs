@@ -1,0 +1,41 @@
+//! velopace's optimiser against an independent NLP solver (SPEC §4): IPOPT,
+//! through CasADi, given the same problem (tools/reference/ipopt_check.py;
+//! its answers are committed in tests/data/ipopt/*.ipopt.json). IPOPT must
+//! not find a plan more than 0.05 % faster — here the two agree to 10⁻⁵ —
+//! and IPOPT's own plan, ridden in velopace's engine, is no faster than ours.
+
+use std::path::Path;
+use velopace::request::parse;
+use velopace::sim::PowerProfile;
+use velopace::strategy::{evaluate, plan};
+
+#[test]
+fn ipopt_finds_no_faster_plan() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ipopt");
+    let mut checked = 0;
+    for name in ["research-mean-bounds", "rolling-wind-mean-max", "undulating-work-only"] {
+        let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();
+        let problem = parse(&text).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+        let ours = plan(&problem).unwrap();
+        assert_eq!(ours.strategy, "optimal");
+        let oracle: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{name}.ipopt.json"))).unwrap()).unwrap();
+        let ipopt_s = oracle["predicted_time_s"].as_f64().unwrap();
+        let t = ours.predicted_time_s;
+        assert!(t <= ipopt_s * (1.0 + 5e-4), "{name}: IPOPT {ipopt_s} s beats velopace {t} s by more than 0.05 %");
+        assert!((t - ipopt_s).abs() < 1e-5 * ipopt_s, "{name}: velopace {t} s vs IPOPT {ipopt_s} s");
+
+        // IPOPT's powers (interior-point answers sit a hair outside their
+        // bounds: clamp them) ridden by velopace's engine.
+        let (lo, hi) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
+        let powers: Vec<f64> = oracle["per_interval_w"].as_array().unwrap().iter().map(|p| p.as_f64().unwrap().clamp(lo, hi)).collect();
+        let (ride, _) = evaluate(&problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &powers)).unwrap();
+        assert!(
+            ride.time_s() >= t * (1.0 - 1e-6),
+            "{name}: IPOPT's plan rides {} s in velopace, faster than its optimum {t} s",
+            ride.time_s()
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 3);
+}
