@@ -6,7 +6,7 @@ use crate::optimize::{OptimiseError, optimise};
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::{Baseline, Plan};
 use crate::request::{Limits, Problem, StrategyName, Task};
-use crate::sim::{PowerProfile, PowerTrace, Ride, RideMetrics, Shooter, SimError, SimOptions, road_pieces, simulate};
+use crate::sim::{PowerProfile, PowerTrace, Ride, Shooter, SimError, SimOptions, road_pieces, simulate};
 use thiserror::Error;
 
 /// Why no plan could be made for a valid request.
@@ -334,39 +334,74 @@ pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
 /// ≤ 0 when all are kept; −∞ when there are none.
 fn limit_excess(problem: &Problem, ride: &Ride) -> f64 {
     let l = &problem.limits;
-    let m = RideMetrics::of(ride, &PowerTrace::from_ride(ride), l.w_prime.as_ref());
+    let trace = PowerTrace::from_ride(ride);
+    // Only the figures a limit asks for: NP and the 30 s peak cost more than the ride.
     let relative = [
-        (l.mean_power_w, m.mean_power_w),
-        (l.work_j, m.work_j),
-        (l.normalized_power_w, m.normalized_power_w),
-        (l.peak_30s_w, m.max_30s_power_w),
+        l.mean_power_w.map(|v| trace.work_j() / trace.duration_s() / v),
+        l.work_j.map(|v| trace.work_j() / v),
+        l.normalized_power_w.map(|v| trace.normalized_power_w() / v),
+        l.peak_30s_w.map(|v| trace.max_30s_power_w() / v),
     ];
-    let worst = relative.iter().filter_map(|&(limit, value)| limit.map(|v| value / v - 1.0)).fold(f64::NEG_INFINITY, f64::max);
-    match (l.w_prime, m.min_w_prime_balance_j) {
-        (Some(wp), Some(b)) => worst.max(-b / wp.w_prime_j),
-        _ => worst,
+    let worst = relative.into_iter().flatten().map(|r| r - 1.0).fold(f64::NEG_INFINITY, f64::max);
+    match l.w_prime {
+        Some(wp) => worst.max(-trace.w_prime_balance_j(&wp).into_iter().fold(f64::INFINITY, f64::min) / wp.w_prime_j),
+        None => worst,
     }
 }
 
+/// Factor between successive target speeds while bracketing.
+const BRACKET_STEP: f64 = 1.1;
 /// Lowest and highest target speeds searched by `steady_speed`, m/s.
 const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 
-/// The highest target speed whose `steady_speed` plan keeps the limits,
-/// by bisection to 1e-9 m/s (so a binding mean-power limit is met exactly).
+/// The highest target speed whose `steady_speed` plan keeps the limits, to
+/// 1e-9 m/s or with a binding limit met to 1e-12. The search starts from the
+/// flat steady speed at the tightest power ceiling, brackets the answer in
+/// steps of 10 %, then closes in by regula falsi.
 pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
     let excess = |v: f64| -> Result<f64, SimError> {
         let (ride, _) = evaluate(problem, &steady_speed_profile(problem, v))?;
         Ok(limit_excess(problem, &ride))
     };
-    let (lo, hi) = STEADY_SPEED_RANGE_MPS;
-    let hi_excess = match excess(hi) {
-        Ok(e) if e <= 0.0 => return Ok(hi),
-        Ok(e) => e,
-        Err(_) => f64::INFINITY,
-    };
-    let lo_excess = excess(lo);
-    if matches!(lo_excess, Ok(e) if e > 0.0) {
-        return Err(PlanError::Infeasible { limit: "mean_power_w", message: format!("even a target of {lo} m/s breaks the limits") });
+    let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
+    let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);
+    let guess = if tightest.is_finite() { flat_steady_speed_mps(problem, tightest) } else { 10.0 }.clamp(floor, ceiling);
+    let fits = |e: &Result<f64, SimError>| !matches!(e, Ok(x) if *x > 0.0);
+    let (mut lo, mut lo_excess) = (guess, excess(guess));
+    let mut hi = guess;
+    let mut hi_excess: f64;
+    if fits(&lo_excess) {
+        loop {
+            if lo >= ceiling {
+                return Ok(ceiling);
+            }
+            let up = (lo * BRACKET_STEP).min(ceiling);
+            match excess(up) {
+                Ok(e) if e > 0.0 => {
+                    (hi, hi_excess) = (up, e);
+                    break;
+                }
+                other => (lo, lo_excess) = (up, other),
+            }
+        }
+    } else {
+        hi_excess = lo_excess.clone().unwrap_or(f64::INFINITY);
+        loop {
+            if lo <= floor {
+                return Err(PlanError::Infeasible {
+                    limit: "mean_power_w",
+                    message: format!("even a target of {floor} m/s breaks the limits"),
+                });
+            }
+            let down = (lo / BRACKET_STEP).max(floor);
+            let e = excess(down);
+            if fits(&e) {
+                (lo, lo_excess) = (down, e);
+                break;
+            }
+            (hi, hi_excess) = (down, e.unwrap_or(f64::INFINITY));
+            lo = down;
+        }
     }
     let (lo, lo_excess) = search_largest(lo, lo_excess, hi, hi_excess, 1e-9, excess);
     match lo_excess {

@@ -99,6 +99,8 @@ pub struct PacingNlp<'a> {
     maps: Vec<IntervalMap>,
     /// Explicit second partials of the rows at that point: (row, a, b, value), scaled.
     second: Vec<(usize, usize, usize, f64)>,
+    /// The last point evaluated, with its values and derivatives.
+    last: Option<(Vec<f64>, Values, Derivatives)>,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -148,7 +150,7 @@ impl<'a> PacingNlp<'a> {
             rows.extend((0..k).map(Row::PeakFrom));
             rows.extend((1..=k).map(Row::PeakTo));
         }
-        Self { shooter, intervals: k, start_speed_mps, limits, rows, n_eq, has_work, maps: Vec::new(), second: Vec::new() }
+        Self { shooter, intervals: k, start_speed_mps, limits, rows, n_eq, has_work, maps: Vec::new(), second: Vec::new(), last: None }
     }
 
     /// What each constraint row stands for.
@@ -491,8 +493,12 @@ impl Nlp for PacingNlp<'_> {
         self.rows.len() - self.n_eq
     }
 
+    /// Trial points are evaluated with derivatives: most full steps are
+    /// accepted, and then [`Nlp::derivatives`] finds them ready.
     fn values(&mut self, x: &[f64]) -> Option<Values> {
-        self.evaluate(x, false).map(|(v, _)| v)
+        let (values, derivs) = self.evaluate(x, true)?;
+        self.last = derivs.map(|d| (x.to_vec(), values.clone(), d));
+        Some(values)
     }
 
     /// Clock rows start at 1: each second of an interval is a second of the
@@ -502,6 +508,11 @@ impl Nlp for PacingNlp<'_> {
     }
 
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
+        if let Some((at, values, derivs)) = self.last.take() {
+            if at == x {
+                return Some((values, derivs));
+            }
+        }
         let (values, derivs) = self.evaluate(x, true)?;
         Some((values, derivs?))
     }

@@ -74,12 +74,25 @@ pub fn solve(
     let p = CscMatrix::new_from_triplets(n, n, hessian.rows.clone(), hessian.cols.clone(), hessian.values.clone());
     let a = CscMatrix::new_from_triplets(m, n, constraints.rows.clone(), constraints.cols.clone(), constraints.values.clone());
     let cones = [ZeroConeT(n_eq), NonnegativeConeT(m - n_eq)];
-    let settings = DefaultSettings { verbose: false, max_iter: 100, ..DefaultSettings::default() };
-    let Ok(mut solver) = DefaultSolver::new(&p, gradient, &a, rhs, &cones, settings) else {
-        return Err(QpFailure::Other(SolverStatus::NumericalError));
+    // Without iterative refinement the KKT solves are a third cheaper and
+    // accurate enough for these well-scaled QPs; should clarabel stop short
+    // without it, the QP is solved again with it.
+    let attempt = |refine: bool| {
+        let settings = DefaultSettings { verbose: false, max_iter: 100, iterative_refinement_enable: refine, ..DefaultSettings::default() };
+        let mut solver =
+            DefaultSolver::new(&p, gradient, &a, rhs, &cones, settings).map_err(|_| QpFailure::Other(SolverStatus::NumericalError))?;
+        solver.solve();
+        Ok(solver.solution)
     };
-    solver.solve();
-    let solution = &solver.solution;
+    let first = attempt(false)?;
+    if matches!(first.status, SolverStatus::Solved | SolverStatus::PrimalInfeasible) {
+        return answer(&first);
+    }
+    answer(&attempt(true)?)
+}
+
+/// The QP's answer from a solution clarabel finished with.
+fn answer(solution: &clarabel::solver::DefaultSolution<f64>) -> Result<QpSolution, QpFailure> {
     match solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => {
             Ok(QpSolution { step: solution.x.clone(), multipliers: solution.z.clone(), iterations: solution.iterations })
