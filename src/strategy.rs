@@ -128,9 +128,11 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     let breaks = problem.options.interval_breaks_m(distance_m);
     let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps: 0.0 };
     let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &options);
-    let mut start = match problem.options.start_speed_mps {
-        Some(v0) => v0,
-        None => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
+    // An optimum spends all the mean power it is allowed: start from there.
+    let mut start = match (problem.options.start_speed_mps, problem.limits.mean_power_w) {
+        (Some(v0), _) => v0,
+        (None, Some(mean_w)) => flat_steady_speed_mps(problem, mean_w),
+        (None, None) => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
     };
     for _ in 0..START_SPEED_ROUNDS {
         let optimum = optimise(&shooter, start, &problem.limits, &warm).map_err(|e| optimiser_error(problem, e))?;
@@ -138,7 +140,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         let ride = simulate_from(problem, &profile, start)?;
         let trace = PowerTrace::from_ride(&ride);
         let next_start = flat_steady_speed_mps(problem, trace.work_j() / trace.duration_s());
-        if problem.options.start_speed_mps.is_some() || (next_start - start).abs() < 1e-9 {
+        if problem.options.start_speed_mps.is_some() || (next_start - start).abs() < START_SPEED_TOLERANCE_MPS {
             let mut plan = Plan::new(problem, "optimal", &ride, start);
             plan.solver = Some(optimum.report);
             return Ok(plan);
@@ -149,6 +151,9 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     Err(PlanError::NotConverged { what: "the default start speed (flat steady speed at the plan's mean power)" })
 }
 
+/// The default start speed is settled once a round moves it less than this
+/// (a micrometre per second changes the finish time by well under 1 µs).
+const START_SPEED_TOLERANCE_MPS: f64 = 1e-6;
 /// Rounds of re-optimising with an updated default start speed.
 const START_SPEED_ROUNDS: usize = 20;
 
@@ -191,8 +196,14 @@ fn simulate_from(problem: &Problem, profile: &PowerProfile, start_speed_mps: f64
 
 /// Simulates `profile` and returns the ride with the start speed used. With
 /// no start speed given, the start is the flat steady speed at the ride's
-/// own time-weighted mean power, found by fixed-point iteration.
+/// own time-weighted mean power, a fixed point found by secant iteration.
 pub fn evaluate(problem: &Problem, profile: &PowerProfile) -> Result<(Ride, f64), SimError> {
+    evaluate_near(problem, profile, profile.nominal_mean_w(problem.course.distance_m()))
+}
+
+/// [`evaluate`], with the fixed-point search for the default start speed
+/// begun from the mean power `mean_guess_w`.
+pub fn evaluate_near(problem: &Problem, profile: &PowerProfile, mean_guess_w: f64) -> Result<(Ride, f64), SimError> {
     if let Some(v0) = problem.options.start_speed_mps {
         return Ok((simulate_from(problem, profile, v0)?, v0));
     }
@@ -202,21 +213,31 @@ pub fn evaluate(problem: &Problem, profile: &PowerProfile) -> Result<(Ride, f64)
             return Ok((simulate_from(problem, profile, v0)?, v0));
         }
     }
-    let mut mean_w = profile.nominal_mean_w(problem.course.distance_m());
-    let mut v0 = flat_steady_speed_mps(problem, mean_w);
-    let mut ride = simulate_from(problem, profile, v0)?;
-    for _ in 0..30 {
+    // g(m) = (mean power of the ride started at the steady speed for m) − m.
+    let ride_for = |mean_w: f64| -> Result<(f64, Ride, f64), SimError> {
+        let v0 = flat_steady_speed_mps(problem, mean_w);
+        let ride = simulate_from(problem, profile, v0)?;
         let trace = PowerTrace::from_ride(&ride);
-        let next_mean = trace.work_j() / trace.duration_s();
-        if (next_mean - mean_w).abs() < 1e-9 {
+        Ok((trace.work_j() / trace.duration_s() - mean_w, ride, v0))
+    };
+    let (mut m0, mut m1) = (mean_guess_w, mean_guess_w);
+    let (mut g0, mut ride, mut v0) = ride_for(m1)?;
+    let mut g1 = g0;
+    for round in 0..START_FIXED_POINT_ROUNDS {
+        if g1.abs() < 1e-9 {
             break;
         }
-        mean_w = next_mean;
-        v0 = flat_steady_speed_mps(problem, mean_w);
-        ride = simulate_from(problem, profile, v0)?;
+        // A plain fixed-point step first, then secant steps.
+        let next = if round == 0 || (g1 - g0).abs() < 1e-15 { m1 + g1 } else { m1 - g1 * (m1 - m0) / (g1 - g0) };
+        (m0, g0) = (m1, g1);
+        m1 = next;
+        (g1, ride, v0) = ride_for(m1)?;
     }
     Ok((ride, v0))
 }
+
+/// Most rides spent finding the default start speed.
+const START_FIXED_POINT_ROUNDS: usize = 30;
 
 /// Search ceiling for a constant power when only work or W′ bound it, W.
 const CONSTANT_SEARCH_CEILING_W: f64 = 2500.0;
@@ -359,8 +380,14 @@ const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 /// flat steady speed at the tightest power ceiling, brackets the answer in
 /// steps of 10 %, then closes in by regula falsi.
 pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
+    // Each ride's mean power seeds the next one's start-speed search.
+    let last_mean = std::cell::Cell::new(f64::NAN);
     let excess = |v: f64| -> Result<f64, SimError> {
-        let (ride, _) = evaluate(problem, &steady_speed_profile(problem, v))?;
+        let profile = steady_speed_profile(problem, v);
+        let guess = if last_mean.get().is_finite() { last_mean.get() } else { profile.nominal_mean_w(problem.course.distance_m()) };
+        let (ride, _) = evaluate_near(problem, &profile, guess)?;
+        let trace = PowerTrace::from_ride(&ride);
+        last_mean.set(trace.work_j() / trace.duration_s());
         Ok(limit_excess(problem, &ride))
     };
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;

@@ -101,6 +101,8 @@ pub struct PacingNlp<'a> {
     second: Vec<(usize, usize, usize, f64)>,
     /// The last point evaluated, with its values and derivatives.
     last: Option<(Vec<f64>, Values, Derivatives)>,
+    /// Each interval's map curvature, where it was last taken.
+    curvature: Vec<Option<Curvature>>,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -150,7 +152,19 @@ impl<'a> PacingNlp<'a> {
             rows.extend((0..k).map(Row::PeakFrom));
             rows.extend((1..=k).map(Row::PeakTo));
         }
-        Self { shooter, intervals: k, start_speed_mps, limits, rows, n_eq, has_work, maps: Vec::new(), second: Vec::new(), last: None }
+        Self {
+            shooter,
+            intervals: k,
+            start_speed_mps,
+            limits,
+            rows,
+            n_eq,
+            has_work,
+            maps: Vec::new(),
+            second: Vec::new(),
+            last: None,
+            curvature: vec![None; k],
+        }
     }
 
     /// What each constraint row stands for.
@@ -479,6 +493,37 @@ fn window_to(pt: &Point, n: usize) -> Option<RowTerms> {
     )
 }
 
+/// Second derivatives [vv, vP, PP] of an interval's duration and end speed
+/// in its start speed and power, and where they were taken.
+#[derive(Debug, Clone, Copy)]
+struct Curvature {
+    speed_mps: f64,
+    power_w: f64,
+    tau: [f64; 3],
+    end_speed: [f64; 3],
+}
+
+/// An interval's curvature is taken again once its start speed or power has
+/// moved this far since it was last taken; closer, the old one serves.
+const CURVATURE_REUSE_MPS: f64 = 1e-3;
+const CURVATURE_REUSE_W: f64 = 0.05;
+
+impl PacingNlp<'_> {
+    /// Forward differences of the exact first derivatives of interval `i` at (v, P).
+    fn map_curvature(&self, i: usize, v: f64, p: f64, base: &IntervalMap) -> Curvature {
+        let by_power = self.shooter.ride_interval(i, v, p + HESSIAN_STEP_W).unwrap_or(*base);
+        let by_speed = if i > 0 { self.shooter.ride_interval(i, v + HESSIAN_STEP_MPS, p).unwrap_or(*base) } else { *base };
+        let second = |f: fn(&IntervalMap) -> [f64; 2]| {
+            let (g, gp, gv) = (f(base), f(&by_power), f(&by_speed));
+            let vv = (gv[0] - g[0]) / HESSIAN_STEP_MPS;
+            let pp = (gp[1] - g[1]) / HESSIAN_STEP_W;
+            let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / HESSIAN_STEP_MPS) } else { 0.0 };
+            [vv, vp, pp]
+        };
+        Curvature { speed_mps: v, power_w: p, tau: second(|m| m.d_duration), end_speed: second(|m| m.d_end_speed) }
+    }
+}
+
 impl Nlp for PacingNlp<'_> {
     fn dimension(&self) -> usize {
         let k = self.intervals;
@@ -585,17 +630,16 @@ impl Nlp for PacingNlp<'_> {
         for i in 0..k {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
             let base = self.maps[i];
-            let by_power = self.shooter.ride_interval(i, v, p + HESSIAN_STEP_W).unwrap_or(base);
-            let by_speed = if i > 0 { self.shooter.ride_interval(i, v + HESSIAN_STEP_MPS, p).unwrap_or(base) } else { base };
-            // Second derivatives [vv, vP, PP] of a map output.
-            let second = |f: fn(&IntervalMap) -> [f64; 2]| {
-                let (g, gp, gv) = (f(&base), f(&by_power), f(&by_speed));
-                let vv = (gv[0] - g[0]) / HESSIAN_STEP_MPS;
-                let pp = (gp[1] - g[1]) / HESSIAN_STEP_W;
-                let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / HESSIAN_STEP_MPS) } else { 0.0 };
-                [vv, vp, pp]
+            let (tau2, speed2) = match self.curvature[i] {
+                Some(c) if (c.speed_mps - v).abs() < CURVATURE_REUSE_MPS && (c.power_w - p).abs() < CURVATURE_REUSE_W => {
+                    (c.tau, c.end_speed)
+                }
+                _ => {
+                    let c = self.map_curvature(i, v, p, &base);
+                    self.curvature[i] = Some(c);
+                    (c.tau, c.end_speed)
+                }
             };
-            let (tau2, speed2) = (second(|m| m.d_duration), second(|m| m.d_end_speed));
             // Weight on ∇²τ: Clock plus Energy (P·τ); Energy adds P–τ cross terms.
             let w_tau = z_clock[i] + z_energy[i] * p;
             let mut block = [0.0; 3];
