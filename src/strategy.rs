@@ -37,19 +37,18 @@ pub fn plan(problem: &Problem) -> Result<Plan, PlanError> {
             let baselines = Baselines::of(problem);
             let mut plan = match name {
                 StrategyName::Constant => {
-                    let (ride, start) = evaluate(problem, &PowerProfile::constant(baselines.constant_w.clone()?))?;
-                    Plan::new(problem, "constant", &ride, start)
+                    let (_, ride, start) = baselines.constant.as_ref().map_err(Clone::clone)?;
+                    Plan::new(problem, "constant", ride, *start)
                 }
                 StrategyName::SteadySpeed => {
-                    let target_mps = baselines.steady_target_mps.clone()?;
-                    let (ride, start) = evaluate(problem, &steady_speed_profile(problem, target_mps))?;
-                    let mut plan = Plan::new(problem, "steady_speed", &ride, start);
-                    plan.target_speed_mps = Some(target_mps);
+                    let (target_mps, ride, start) = baselines.steady.as_ref().map_err(Clone::clone)?;
+                    let mut plan = Plan::new(problem, "steady_speed", ride, *start);
+                    plan.target_speed_mps = Some(*target_mps);
                     plan
                 }
                 StrategyName::Optimal => optimal_plan(problem, &baselines)?,
             };
-            plan.baselines = baselines.compared_with(problem, plan.predicted_time_s);
+            plan.baselines = baselines.compared_with(plan.predicted_time_s);
             Ok(plan)
         }
     }
@@ -71,32 +70,38 @@ fn check_climbable(problem: &Problem) -> Result<(), PlanError> {
 
 /// The two baseline strategies of SPEC §4, worked out once per request.
 struct Baselines {
-    constant_w: Result<f64, PlanError>,
-    steady_target_mps: Result<f64, PlanError>,
+    /// The constant power, its ride and start speed.
+    constant: Result<(f64, Ride, f64), PlanError>,
+    /// The steady-speed target, its ride and start speed.
+    steady: Result<(f64, Ride, f64), PlanError>,
 }
 
 impl Baselines {
     fn of(problem: &Problem) -> Self {
-        Self { constant_w: constant_power_w(problem), steady_target_mps: steady_speed_target_mps(problem) }
+        let ride = |value: f64, profile: PowerProfile| -> Result<(f64, Ride, f64), PlanError> {
+            let (ride, start) = evaluate(problem, &profile)?;
+            Ok((value, ride, start))
+        };
+        Self {
+            constant: constant_power_w(problem).and_then(|p| ride(p, PowerProfile::constant(p))),
+            steady: steady_speed_target_mps(problem).and_then(|v| ride(v, steady_speed_profile(problem, v))),
+        }
     }
 
     /// Each baseline that meets the limits, with its time and what `time_s` saves on it.
-    fn compared_with(&self, problem: &Problem, time_s: f64) -> Vec<Baseline> {
-        let mut out = Vec::new();
-        let mut add = |strategy: &'static str, profile: Option<PowerProfile>| {
-            if let Some(Ok((ride, _))) = profile.map(|p| evaluate(problem, &p)) {
-                let base = ride.time_s();
-                out.push(Baseline {
+    fn compared_with(&self, time_s: f64) -> Vec<Baseline> {
+        [("constant", &self.constant), ("steady_speed", &self.steady)]
+            .into_iter()
+            .filter_map(|(strategy, found)| {
+                let base = found.as_ref().ok()?.1.time_s();
+                Some(Baseline {
                     strategy,
                     predicted_time_s: base,
                     time_saved_s: base - time_s,
                     time_saved_pct: 100.0 * (base - time_s) / base,
-                });
-            }
-        };
-        add("constant", self.constant_w.clone().ok().map(PowerProfile::constant));
-        add("steady_speed", self.steady_target_mps.clone().ok().map(|v| steady_speed_profile(problem, v)));
-        out
+                })
+            })
+            .collect()
     }
 }
 
@@ -120,9 +125,9 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     }
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
-    let mut warm = match (&baselines.steady_target_mps, &baselines.constant_w) {
-        (Ok(target), _) => steady_speed_powers(problem, *target),
-        (Err(_), Ok(p)) => vec![*p; count],
+    let mut warm = match (&baselines.steady, &baselines.constant) {
+        (Ok((target, ..)), _) => steady_speed_powers(problem, *target),
+        (Err(_), Ok((p, ..))) => vec![*p; count],
         (Err(steady_err), Err(_)) => return Err(steady_err.clone()),
     };
     let breaks = problem.options.interval_breaks_m(distance_m);
