@@ -111,12 +111,6 @@ impl Baselines {
 /// optimiser holds it fixed and the pair is iterated to a fixed point.
 fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanError> {
     power_ceiling_w(&problem.limits)?;
-    if problem.limits.normalized_power_w.is_some() {
-        return Err(PlanError::Unsupported {
-            limit: "normalized_power_w",
-            message: "the optimal strategy does not take a normalized-power limit yet; use steady_speed or constant, or give mean_power_w",
-        });
-    }
     if problem.limits.w_prime.is_some() {
         return Err(PlanError::Unsupported {
             limit: "cp_w",
@@ -177,6 +171,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
                 Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
                 Row::Balance(_) | Row::BalanceFloor(_) => "w_prime_j",
                 Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",
+                Row::NpStep(_) | Row::NormalizedPower => "normalized_power_w",
             };
             PlanError::Infeasible {
                 limit,

@@ -166,11 +166,25 @@ fn an_unclimbable_ramp_names_max_power_and_where() {
     assert!(err.starts_with("/limits/max_power_w") && err.contains(" m"), "{err}");
 }
 
+/// A normalized-power limit holds (to the plan's own NP figure) and binds:
+/// the plan is slower than under the mean limit alone, and still beats both
+/// baselines under the same limits.
+#[test]
+fn a_normalized_power_limit_holds_and_binds() {
+    let free = optimal(&problem(&research(), RESEARCH_LIMITS, ""));
+    assert!(free.summary.normalized_power_w > 292.3, "{}", free.summary.normalized_power_w);
+    let limits = r#"{"mean_power_w": 289, "normalized_power_w": 292, "max_power_w": 318, "min_power_w": 260}"#;
+    let capped = optimal(&problem(&research(), limits, ""));
+    assert!(capped.summary.normalized_power_w <= 292.0 + 1e-6, "{}", capped.summary.normalized_power_w);
+    assert!(capped.summary.mean_power_w <= 289.0 + 1e-6);
+    assert!(capped.predicted_time_s > free.predicted_time_s);
+    assert!(capped.limits.iter().all(|l| l.satisfied), "{:?}", capped.limits);
+    assert!(capped.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", capped.baselines);
+}
+
 /// Limits the optimiser does not take yet are refused by name, never ignored.
 #[test]
 fn limits_the_optimiser_cannot_take_yet_are_refused_by_name() {
-    let np = plan(&problem(&research(), r#"{"mean_power_w": 289, "normalized_power_w": 295}"#, "")).unwrap_err().to_string();
-    assert!(np.starts_with("/limits/normalized_power_w"), "{np}");
     let wp = plan(&problem(&research(), r#"{"mean_power_w": 289, "cp_w": 280, "w_prime_j": 15000}"#, "")).unwrap_err().to_string();
     assert!(wp.starts_with("/limits/cp_w"), "{wp}");
     // The baselines still take them.

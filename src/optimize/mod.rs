@@ -3,6 +3,7 @@
 //! multiple-shooting formulation ([`pacing`]) whose QPs clarabel solves.
 
 pub mod convexify;
+pub mod np;
 pub mod pacing;
 pub mod qp;
 pub mod sqp;
@@ -109,6 +110,7 @@ fn row_interval(row: Row) -> usize {
         | Row::StepDown(i)
         | Row::PeakFrom(i) => i,
         Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
-        Row::MeanPower | Row::Work => 0,
+        Row::NpStep(i) => i,
+        Row::MeanPower | Row::Work | Row::NormalizedPower => 0,
     }
 }

@@ -9,6 +9,7 @@
 //! states — mean power is e_K − M·t_K ≤ 0, a 30 s window reads e and t at
 //! its two ends — so the Jacobian and the Hessian are sparse and banded.
 
+use super::np::interval_integral;
 use super::qp::Triplets;
 use super::sqp::{Derivatives, HessianModel, Nlp, Values};
 use crate::request::Limits;
@@ -50,16 +51,21 @@ pub enum Row {
     PeakFrom(usize),
     /// The 30 s window that ends at boundary k.
     PeakTo(usize),
+    /// The NP integral at boundary k + 1 is that at k plus interval k's.
+    NpStep(usize),
+    NormalizedPower,
 }
 
 /// Which state a variable is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Var {
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Var {
     Power(usize),
     Speed(usize),
     Time(usize),
     Work(usize),
     Balance(usize),
+    /// ∫ Pbar30⁴ dt up to a boundary (normalized power).
+    Np(usize),
 }
 
 /// One row's value and first and second partial derivatives in physical
@@ -117,12 +123,15 @@ pub struct Point {
     pub work_j: Vec<f64>,
     /// W′ balance at boundaries 0..=K (empty without CP/W′).
     pub balances_j: Vec<f64>,
+    /// ∫ Pbar30⁴ dt up to boundaries 0..=K, W⁴·s (empty without an NP limit).
+    pub np_j: Vec<f64>,
 }
 
 impl<'a> PacingNlp<'a> {
     pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits) -> Self {
         let k = shooter.interval_count();
-        let has_work = limits.mean_power_w.is_some() || limits.work_j.is_some() || limits.peak_30s_w.is_some();
+        let has_work =
+            limits.mean_power_w.is_some() || limits.work_j.is_some() || limits.peak_30s_w.is_some() || limits.normalized_power_w.is_some();
         let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Speed).collect();
         rows.extend((0..k).map(Row::Clock));
         if has_work {
@@ -130,6 +139,9 @@ impl<'a> PacingNlp<'a> {
         }
         if limits.w_prime.is_some() {
             rows.extend((0..k).map(Row::Balance));
+        }
+        if limits.normalized_power_w.is_some() {
+            rows.extend((0..k).map(Row::NpStep));
         }
         let n_eq = rows.len();
         if limits.mean_power_w.is_some() {
@@ -151,6 +163,9 @@ impl<'a> PacingNlp<'a> {
         if limits.peak_30s_w.is_some() {
             rows.extend((0..k).map(Row::PeakFrom));
             rows.extend((1..=k).map(Row::PeakTo));
+        }
+        if limits.normalized_power_w.is_some() {
+            rows.push(Row::NormalizedPower);
         }
         Self {
             shooter,
@@ -177,24 +192,32 @@ impl<'a> PacingNlp<'a> {
         let k = self.intervals;
         let work_base = 2 * k - 1 + k;
         let balance_base = work_base + if self.has_work { k } else { 0 };
+        let np_base = balance_base + if self.limits.w_prime.is_some() { k } else { 0 };
         match var {
             Var::Power(i) => Some(i),
-            Var::Speed(0) | Var::Time(0) | Var::Work(0) | Var::Balance(0) => None,
+            Var::Speed(0) | Var::Time(0) | Var::Work(0) | Var::Balance(0) | Var::Np(0) => None,
             Var::Speed(n) => Some(k + n - 1),
             Var::Time(n) => Some(2 * k - 1 + n - 1),
             Var::Work(n) => Some(work_base + n - 1),
             Var::Balance(n) => Some(balance_base + n - 1),
+            Var::Np(n) => Some(np_base + n - 1),
         }
     }
 
     /// Physical units of one scaled variable.
-    fn unit(var: Var) -> f64 {
+    fn unit(&self, var: Var) -> f64 {
         match var {
             Var::Power(_) => POWER_SCALE_W,
             Var::Speed(_) | Var::Time(_) => 1.0,
             Var::Work(_) => WORK_SCALE_J,
             Var::Balance(_) => BALANCE_SCALE_J,
+            Var::Np(_) => self.np_scale(),
         }
+    }
+
+    /// The NP integral is in units of N⁴·s (N the NP limit), so it reads in seconds.
+    fn np_scale(&self) -> f64 {
+        self.limits.normalized_power_w.map_or(1.0, |n| n.powi(4))
     }
 
     /// The variable vector of a point.
@@ -207,6 +230,9 @@ impl<'a> PacingNlp<'a> {
         }
         if self.limits.w_prime.is_some() {
             x.extend(point.balances_j[1..].iter().map(|b| b / BALANCE_SCALE_J));
+        }
+        if self.limits.normalized_power_w.is_some() {
+            x.extend(point.np_j[1..].iter().map(|q| q / self.np_scale()));
         }
         x
     }
@@ -230,10 +256,14 @@ impl<'a> PacingNlp<'a> {
             Vec::new()
         };
         let balances_j = match &self.limits.w_prime {
-            Some(wp) => with_start(wp.w_prime_j, &x[at..at + k], BALANCE_SCALE_J),
+            Some(wp) => {
+                at += k;
+                with_start(wp.w_prime_j, &x[at - k..at], BALANCE_SCALE_J)
+            }
             None => Vec::new(),
         };
-        Point { powers_w: x[..k].iter().map(|p| p * POWER_SCALE_W).collect(), speeds_mps, times_s, work_j, balances_j }
+        let np_j = if self.limits.normalized_power_w.is_some() { with_start(0.0, &x[at..at + k], self.np_scale()) } else { Vec::new() };
+        Point { powers_w: x[..k].iter().map(|p| p * POWER_SCALE_W).collect(), speeds_mps, times_s, work_j, balances_j, np_j }
     }
 
     /// The consistent point for `powers_w`: every state by riding the intervals in order.
@@ -254,15 +284,24 @@ impl<'a> PacingNlp<'a> {
                 balances_j.push(wp.step(balances_j[i], p, tau));
             }
         }
-        if !self.has_work {
-            work_j.clear();
+        let mut point = Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j, np_j: Vec::new() };
+        if self.limits.normalized_power_w.is_some() {
+            let mut np_j = vec![0.0];
+            for i in 0..k {
+                np_j.push(np_j[i] + interval_integral(&point, i, &Some).value);
+            }
+            point.np_j = np_j;
         }
-        Ok(Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j })
+        if !self.has_work {
+            point.work_j.clear();
+        }
+        Ok(point)
     }
 
     /// Row scale: rows read in seconds, 100 W, m/s or kJ.
-    fn row_scale(row: Row) -> f64 {
+    fn row_scale(&self, row: Row) -> f64 {
         match row {
+            Row::NpStep(_) | Row::NormalizedPower => self.np_scale(),
             Row::Speed(_) | Row::Clock(_) => 1.0,
             Row::Energy(_) | Row::Work => WORK_SCALE_J,
             Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
@@ -334,6 +373,18 @@ impl<'a> PacingNlp<'a> {
                     .d(Power(i - 1), -sign)
             }
             Row::BalanceFloor(n) => RowTerms::new(-pt.balances_j[n]).d(Balance(n), -1.0),
+            Row::NpStep(i) => {
+                let inc = interval_integral(pt, i, &Some);
+                let mut terms = RowTerms::new(pt.np_j[i] + inc.value - pt.np_j[i + 1]).d(Var::Np(i), 1.0).d(Var::Np(i + 1), -1.0);
+                terms.first.extend(inc.grad);
+                // Ordered contributions to a symmetric Hessian: each off-diagonal pair comes twice.
+                terms.second.extend(inc.hess.into_iter().map(|(a, b, v)| (a, b, if a == b { v } else { 0.5 * v })));
+                terms
+            }
+            Row::NormalizedPower => {
+                let n4 = self.np_scale();
+                RowTerms::new(pt.np_j[k] - n4 * pt.times_s[k]).d(Var::Np(k), 1.0).d(Time(k), -n4)
+            }
             Row::PeakFrom(n) | Row::PeakTo(n) => {
                 let limit = l.peak_30s_w.unwrap_or(0.0);
                 let window = if matches!(row, Row::PeakFrom(_)) { window_from(pt, n) } else { window_to(pt, n) };
@@ -371,19 +422,19 @@ impl<'a> PacingNlp<'a> {
         let mut second = Vec::new();
         for (r, &row) in self.rows.iter().enumerate() {
             let terms = self.row_terms(row, &pt, &maps);
-            let scale = Self::row_scale(row);
+            let scale = self.row_scale(row);
             constraints.push(terms.value / scale);
             if !track {
                 continue;
             }
             for (var, partial) in terms.first {
                 if let Some(c) = self.col(var) {
-                    jacobian.push(r, c, partial * Self::unit(var) / scale);
+                    jacobian.push(r, c, partial * self.unit(var) / scale);
                 }
             }
             for (a, b, partial) in terms.second {
                 if let (Some(ca), Some(cb)) = (self.col(a), self.col(b)) {
-                    second.push((r, ca, cb, partial * Self::unit(a) * Self::unit(b) / scale));
+                    second.push((r, ca, cb, partial * self.unit(a) * self.unit(b) / scale));
                 }
             }
         }
@@ -527,7 +578,8 @@ impl PacingNlp<'_> {
 impl Nlp for PacingNlp<'_> {
     fn dimension(&self) -> usize {
         let k = self.intervals;
-        3 * k - 1 + if self.has_work { k } else { 0 } + if self.limits.w_prime.is_some() { k } else { 0 }
+        let optional = [self.has_work, self.limits.w_prime.is_some(), self.limits.normalized_power_w.is_some()];
+        3 * k - 1 + k * optional.iter().filter(|&&on| on).count()
     }
 
     fn equality_count(&self) -> usize {
@@ -577,6 +629,9 @@ impl Nlp for PacingNlp<'_> {
             if self.limits.w_prime.is_some() {
                 vars.push(Var::Balance(n));
             }
+            if self.limits.normalized_power_w.is_some() {
+                vars.push(Var::Np(n));
+            }
             for var in vars {
                 if let Some(c) = self.col(var) {
                     let slot = match var {
@@ -585,8 +640,9 @@ impl Nlp for PacingNlp<'_> {
                         Var::Time(_) => 2,
                         Var::Work(_) => 3,
                         Var::Balance(_) => 4,
+                        Var::Np(_) => 5,
                     };
-                    key[c] = 5 * n + slot;
+                    key[c] = 6 * n + slot;
                 }
             }
         }
@@ -709,7 +765,7 @@ mod tests {
             times_s.push(times_s[times_s.len() - 1] + t);
             work_j.push(work_j[work_j.len() - 1] + t * w);
         }
-        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new() }
+        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new(), np_j: Vec::new() }
     }
 
     /// Window means agree with the brute-force mean of the trace, and their
