@@ -111,12 +111,6 @@ impl Baselines {
 /// optimiser holds it fixed and the pair is iterated to a fixed point.
 fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanError> {
     power_ceiling_w(&problem.limits)?;
-    if problem.limits.w_prime.is_some() {
-        return Err(PlanError::Unsupported {
-            limit: "cp_w",
-            message: "the optimal strategy does not take a CP/W′ limit yet; use steady_speed or constant",
-        });
-    }
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
     let mut warm = match (&baselines.steady, &baselines.constant) {
@@ -169,7 +163,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
                 Row::MinPower(_) => "min_power_w",
                 Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::Energy(_) => "max_power_w",
                 Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
-                Row::Balance(_) | Row::BalanceFloor(_) => "w_prime_j",
+                Row::Balance(_) | Row::BalanceFloor(_) | Row::Branch(_) => "w_prime_j",
                 Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",
                 Row::NpStep(_) | Row::NormalizedPower => "normalized_power_w",
             };

@@ -182,15 +182,40 @@ fn a_normalized_power_limit_holds_and_binds() {
     assert!(capped.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", capped.baselines);
 }
 
-/// Limits the optimiser does not take yet are refused by name, never ignored.
+/// A binding CP/W′ pair: the balance reaches zero and never goes below it,
+/// intervals sit exactly at CP where the Skiba model has its kink, and no
+/// feasible single-interval change of power is faster.
 #[test]
-fn limits_the_optimiser_cannot_take_yet_are_refused_by_name() {
-    let wp = plan(&problem(&research(), r#"{"mean_power_w": 289, "cp_w": 280, "w_prime_j": 15000}"#, "")).unwrap_err().to_string();
-    assert!(wp.starts_with("/limits/cp_w"), "{wp}");
-    // The baselines still take them.
-    let steady =
-        plan(&problem(&research(), r#"{"mean_power_w": 289, "cp_w": 280, "w_prime_j": 15000}"#, r#", "strategy": "steady_speed""#));
-    assert!(steady.is_ok());
+fn a_binding_w_prime_limit_holds_and_the_answer_is_optimal() {
+    let limits = r#"{"mean_power_w": 289, "max_power_w": 400, "cp_w": 280, "w_prime_j": 15000}"#;
+    let p = problem(&research(), limits, "");
+    let plan = optimal(&p);
+    let lowest = plan.summary.min_w_prime_balance_j.unwrap();
+    assert!(lowest > -1e-3 && lowest < 1.0, "lowest W′ balance {lowest} J");
+    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
+    assert!(plan.intervals.iter().any(|i| (i.power_w - 280.0).abs() < 1e-6), "no interval at CP");
+    let best = powers(&plan);
+    let (ride_best, _) = evaluate(&p, &PowerProfile::per_interval(80.0, &best)).unwrap();
+    let wp = p.limits.w_prime.unwrap();
+    let feasible = |powers: &[f64]| {
+        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
+        let trace = PowerTrace::from_ride(&ride);
+        let m = RideMetrics::of(&ride, &trace, Some(&wp));
+        (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.mean_power_w <= 289.0 + 1e-9, ride.time_s())
+    };
+    let mut tried = 0;
+    for i in 0..best.len() {
+        for delta in [-2.0, 2.0] {
+            let mut trial = best.clone();
+            trial[i] = (trial[i] + delta).clamp(0.0, 400.0);
+            let (ok, t) = feasible(&trial);
+            if ok {
+                tried += 1;
+                assert!(t >= ride_best.time_s() - 1e-6, "changing interval {i} by {delta} W is faster: {t} < {}", ride_best.time_s());
+            }
+        }
+    }
+    assert!(tried > 10, "only {tried} feasible changes");
 }
 
 /// The optimum does not depend on where the SQP starts: from the

@@ -16,6 +16,13 @@ use thiserror::Error;
 
 /// KKT residual (scaled units: seconds, 100 W, m/s, kJ) at which the SQP stops.
 pub const KKT_TOLERANCE: f64 = 1e-7;
+/// A W′ branch row counts as pressing when within this of CP (in 100 W)
+/// with a multiplier above `BRANCH_MULTIPLIER`.
+const BRANCH_ACTIVE: f64 = 1e-6;
+const BRANCH_MULTIPLIER: f64 = 1e-6;
+/// KKT residual accepted when the line search can make no further progress
+/// (the merit function's decrease is below its rounding).
+pub const KKT_ACCEPTABLE: f64 = 1e-6;
 /// Most SQP iterations before giving up.
 pub const MAX_ITERATIONS: usize = 300;
 
@@ -61,20 +68,50 @@ pub enum OptimiseError {
 pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_powers_w: &[f64]) -> Result<Optimum, OptimiseError> {
     let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits);
     let start = nlp.consistent_point(warm_powers_w)?;
-    let x0 = nlp.pack(&start);
-    let settings = sqp::Settings { max_iterations: MAX_ITERATIONS, tolerance: KKT_TOLERANCE };
-    let n = x0.len();
-    let outcome = sqp::solve(&mut nlp, x0, &settings).ok_or(OptimiseError::Start(SimError::Stall {
-        distance_m: 0.0,
-        power_w: 0.0,
-        grade_pct: 0.0,
-    }))?;
+    nlp.set_branches(warm_powers_w);
+    let mut x = nlp.pack(&start);
+    let settings = sqp::Settings { max_iterations: MAX_ITERATIONS, tolerance: KKT_TOLERANCE, acceptable_tolerance: KKT_ACCEPTABLE };
+    let n = x.len();
+    let no_start = || OptimiseError::Start(SimError::Stall { distance_m: 0.0, power_w: 0.0, grade_pct: 0.0 });
+    let (mut iterations, mut qp_iterations) = (0, 0);
+    let mut flips = vec![0_u8; shooter.interval_count()];
+    let outcome = loop {
+        let outcome = sqp::solve(&mut nlp, x, &settings).ok_or_else(no_start)?;
+        iterations += outcome.iterations;
+        qp_iterations += outcome.qp_iterations;
+        if outcome.status != sqp::Status::Converged {
+            break outcome;
+        }
+        // Intervals held at CP by their W′ branch that would go across: flip
+        // them (each at most twice — one that wants back is optimal at CP).
+        let pressing: Vec<usize> = nlp
+            .rows()
+            .iter()
+            .enumerate()
+            .filter_map(|(r, row)| match row {
+                Row::Branch(i)
+                    if outcome.constraints[r] > -BRANCH_ACTIVE && outcome.multipliers[r] > BRANCH_MULTIPLIER && flips[*i] < 2 =>
+                {
+                    Some(*i)
+                }
+                _ => None,
+            })
+            .collect();
+        if pressing.is_empty() {
+            break outcome;
+        }
+        for i in pressing {
+            nlp.flip_branch(i);
+            flips[i] += 1;
+        }
+        x = outcome.x;
+    };
     let report = SolverReport {
         method: "sqp",
-        iterations: outcome.iterations,
+        iterations,
         converged: outcome.status == sqp::Status::Converged,
         kkt_residual: outcome.kkt_residual,
-        qp_iterations: outcome.qp_iterations,
+        qp_iterations,
         variables: n,
         constraints: nlp.rows().len(),
     };
@@ -110,7 +147,7 @@ fn row_interval(row: Row) -> usize {
         | Row::StepDown(i)
         | Row::PeakFrom(i) => i,
         Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
-        Row::NpStep(i) => i,
+        Row::NpStep(i) | Row::Branch(i) => i,
         Row::MeanPower | Row::Work | Row::NormalizedPower => 0,
     }
 }

@@ -54,6 +54,21 @@ pub enum Row {
     /// The NP integral at boundary k + 1 is that at k plus interval k's.
     NpStep(usize),
     NormalizedPower,
+    /// Interval k's power stays on the side of CP its W′ branch models.
+    Branch(usize),
+}
+
+/// Which side of CP an interval's W′ balance is modelled on: the Skiba
+/// model is linear above CP and exponential below, with a kink at CP that a
+/// smooth SQP cannot cross. Each interval keeps one branch per SQP run, held
+/// by a [`Row::Branch`] row; the driver flips the branch of an interval that
+/// presses against CP and runs again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Branch {
+    /// P ≥ CP: W′ falls linearly.
+    Depletion,
+    /// P ≤ CP: W′ recovers exponentially.
+    Recovery,
 }
 
 /// Which state a variable is.
@@ -109,6 +124,8 @@ pub struct PacingNlp<'a> {
     last: Option<(Vec<f64>, Values, Derivatives)>,
     /// Each interval's map curvature, where it was last taken.
     curvature: Vec<Option<Curvature>>,
+    /// Each interval's W′ branch (empty without CP/W′).
+    branches: Vec<Branch>,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -159,6 +176,7 @@ impl<'a> PacingNlp<'a> {
         }
         if limits.w_prime.is_some() {
             rows.extend((1..=k).map(Row::BalanceFloor));
+            rows.extend((0..k).map(Row::Branch));
         }
         if limits.peak_30s_w.is_some() {
             rows.extend((0..k).map(Row::PeakFrom));
@@ -179,12 +197,29 @@ impl<'a> PacingNlp<'a> {
             second: Vec::new(),
             last: None,
             curvature: vec![None; k],
+            branches: Vec::new(),
         }
     }
 
     /// What each constraint row stands for.
     pub fn rows(&self) -> &[Row] {
         &self.rows
+    }
+
+    /// Puts every interval on the W′ branch its power lies on.
+    pub fn set_branches(&mut self, powers_w: &[f64]) {
+        if let Some(wp) = self.limits.w_prime {
+            self.branches = powers_w.iter().map(|&p| if p > wp.cp_w { Branch::Depletion } else { Branch::Recovery }).collect();
+        }
+    }
+
+    /// Moves interval `i` to the other W′ branch.
+    pub fn flip_branch(&mut self, i: usize) {
+        self.branches[i] = match self.branches[i] {
+            Branch::Depletion => Branch::Recovery,
+            Branch::Recovery => Branch::Depletion,
+        };
+        self.last = None;
     }
 
     /// Column of a variable; `None` for the fixed start states (boundary 0).
@@ -306,7 +341,13 @@ impl<'a> PacingNlp<'a> {
             Row::Energy(_) | Row::Work => WORK_SCALE_J,
             Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
             Row::MeanPower => 1.0,
-            Row::MinPower(_) | Row::MaxPower(_) | Row::StepUp(_) | Row::StepDown(_) | Row::PeakFrom(_) | Row::PeakTo(_) => POWER_SCALE_W,
+            Row::MinPower(_)
+            | Row::MaxPower(_)
+            | Row::StepUp(_)
+            | Row::StepDown(_)
+            | Row::PeakFrom(_)
+            | Row::PeakTo(_)
+            | Row::Branch(_) => POWER_SCALE_W,
         }
     }
 
@@ -342,7 +383,7 @@ impl<'a> PacingNlp<'a> {
             Row::Balance(i) => {
                 let wp = l.w_prime.unwrap_or(WPrime { cp_w: 0.0, w_prime_j: 1.0 });
                 let tau = pt.times_s[i + 1] - pt.times_s[i];
-                let s = balance_step(&wp, pt.balances_j[i], pt.powers_w[i], tau);
+                let s = balance_step(&wp, pt.balances_j[i], pt.powers_w[i], tau, self.branches[i]);
                 RowTerms::new(s.value - pt.balances_j[i + 1])
                     .d(Balance(i), s.d_balance)
                     .d(Balance(i + 1), -1.0)
@@ -380,6 +421,13 @@ impl<'a> PacingNlp<'a> {
                 // Ordered contributions to a symmetric Hessian: each off-diagonal pair comes twice.
                 terms.second.extend(inc.hess.into_iter().map(|(a, b, v)| (a, b, if a == b { v } else { 0.5 * v })));
                 terms
+            }
+            Row::Branch(i) => {
+                let cp = l.w_prime.map_or(0.0, |wp| wp.cp_w);
+                match self.branches[i] {
+                    Branch::Depletion => RowTerms::new(cp - pt.powers_w[i]).d(Power(i), -1.0),
+                    Branch::Recovery => RowTerms::new(pt.powers_w[i] - cp).d(Power(i), 1.0),
+                }
             }
             Row::NormalizedPower => {
                 let n4 = self.np_scale();
@@ -467,10 +515,11 @@ struct BalanceStep {
     d_tau_tau: f64,
 }
 
-/// The W′ balance after `tau` s at `p` W from `b0` (SPEC §4: linear
-/// depletion above CP, exact exponential recovery at or below it).
-fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64) -> BalanceStep {
-    if p > wp.cp_w {
+/// The W′ balance after `tau` s at `p` W from `b0` on `branch` (SPEC §4:
+/// linear depletion above CP, exact exponential recovery at or below it;
+/// the two agree at CP).
+fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64, branch: Branch) -> BalanceStep {
+    if branch == Branch::Depletion {
         BalanceStep {
             value: b0 - (p - wp.cp_w) * tau,
             d_balance: 1.0,
@@ -814,14 +863,15 @@ mod tests {
         let wp = WPrime { cp_w: 280.0, w_prime_j: 18_000.0 };
         let h = 1e-6;
         for &(b0, p, tau) in &[(15_000.0, 350.0, 8.0), (9_000.0, 200.0, 12.0)] {
-            let s = balance_step(&wp, b0, p, tau);
-            let f = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau).value;
+            let branch = if p > wp.cp_w { Branch::Depletion } else { Branch::Recovery };
+            let s = balance_step(&wp, b0, p, tau, branch);
+            let f = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau, branch).value;
             assert!((s.d_balance - (f(b0 + h, p, tau) - f(b0 - h, p, tau)) / (2.0 * h)).abs() < 1e-5);
             assert!((s.d_power - (f(b0, p + h, tau) - f(b0, p - h, tau)) / (2.0 * h)).abs() < 1e-4);
             assert!((s.d_tau - (f(b0, p, tau + h) - f(b0, p, tau - h)) / (2.0 * h)).abs() < 1e-4);
-            let cross = (balance_step(&wp, b0, p + h, tau).d_tau - balance_step(&wp, b0, p - h, tau).d_tau) / (2.0 * h);
+            let cross = (balance_step(&wp, b0, p + h, tau, branch).d_tau - balance_step(&wp, b0, p - h, tau, branch).d_tau) / (2.0 * h);
             assert!((s.d_tau_power - cross).abs() < 1e-5, "{} vs {cross}", s.d_tau_power);
-            let at = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau);
+            let at = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau, branch);
             let checks = [
                 (s.d_balance_power, (at(b0, p + h, tau).d_balance - at(b0, p - h, tau).d_balance) / (2.0 * h)),
                 (s.d_balance_tau, (at(b0, p, tau + h).d_balance - at(b0, p, tau - h).d_balance) / (2.0 * h)),

@@ -58,11 +58,14 @@ pub struct Settings {
     pub max_iterations: usize,
     /// Stop when the KKT residual (see [`kkt_residual`]) falls below this.
     pub tolerance: f64,
+    /// When no step can improve the merit function any more (its decrease
+    /// is lost in rounding), a residual below this still counts as converged.
+    pub acceptable_tolerance: f64,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Self { max_iterations: 200, tolerance: 1e-6 }
+        Self { max_iterations: 200, tolerance: 1e-6, acceptable_tolerance: 1e-5 }
     }
 }
 
@@ -119,6 +122,10 @@ const ACTIVE_MULTIPLIER: f64 = 1e-8;
 const ACTIVE_SLACK: f64 = 1e-3;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
+/// Relative size of rounding in the merit function (integrated times).
+const MERIT_NOISE: f64 = 1e-11;
+/// Below this step length the line search counts as stalled.
+const STALLED_STEP: f64 = 1e-8;
 /// Smallest step length tried.
 const MIN_STEP: f64 = 1e-10;
 
@@ -187,7 +194,13 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         let accepted = loop {
             let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
             if let Some(v) = nlp.values(&trial) {
-                if merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
+                // Near the answer the predicted decrease falls below the merit
+                // function's rounding: a full step that does not add to the
+                // violation is taken on the model's word.
+                let in_noise = alpha == 1.0
+                    && slope.abs() < MERIT_NOISE * (1.0 + here.abs())
+                    && violation_l1(n_eq, &v.constraints) <= 2.0 * violation_l1(n_eq, &values.constraints) + 1e-10;
+                if in_noise || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
                     break Some(trial);
                 }
             }
@@ -196,8 +209,12 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 break None;
             }
         };
-        let Some(next) = accepted else {
-            return Some(outcome(Status::NotConverged, x, multipliers, values, iteration, qp_iterations, residual));
+        // A step cut below `STALLED_STEP` makes no progress: stop, converged
+        // if the residual is at the numerical floor.
+        let stalled = alpha < STALLED_STEP;
+        let Some(next) = accepted.filter(|_| !stalled) else {
+            let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::NotConverged };
+            return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual));
         };
         x = next;
         multipliers = qp.multipliers;
