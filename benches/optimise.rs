@@ -1,7 +1,8 @@
 //! The `optimal` strategy end to end (baselines, SQP, final ride, plan):
 //! the 10 km research course (125 intervals; target < 30 ms) and the flat
 //! 40 km out-and-back with wind (500 intervals) under mean + max power
-//! (target < 200 ms) and with a 30 s peak limit as well (target < 500 ms).
+//! (target < 200 ms) and with a 30 s peak limit and a CP/W′ pair as well
+//! (target < 500 ms).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -32,11 +33,15 @@ fn bench(c: &mut Criterion) {
     };
     let mean_max = forty(r#"{"mean_power_w": 300, "max_power_w": 400}"#);
     let with_peak = forty(r#"{"mean_power_w": 300, "max_power_w": 400, "peak_30s_w": 340}"#);
+    let with_peak_and_w_prime = forty(r#"{"mean_power_w": 300, "max_power_w": 400, "peak_30s_w": 340, "cp_w": 290, "w_prime_j": 20000}"#);
     let mut group = c.benchmark_group("optimal");
     group.sample_size(10);
     group.bench_function("research 10 km, mean + bounds", |b| b.iter(|| plan(black_box(&research)).unwrap()));
     group.bench_function("40 km, 500 intervals, mean + max", |b| b.iter(|| plan(black_box(&mean_max)).unwrap()));
     group.bench_function("40 km, 500 intervals, mean + max + peak 30 s", |b| b.iter(|| plan(black_box(&with_peak)).unwrap()));
+    group.bench_function("40 km, 500 intervals, mean + max + peak 30 s + CP/W′", |b| {
+        b.iter(|| plan(black_box(&with_peak_and_w_prime)).unwrap())
+    });
     group.finish();
 }
 

@@ -76,7 +76,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
     let (mut iterations, mut qp_iterations) = (0, 0);
     let mut flips = vec![0_u8; shooter.interval_count()];
     let outcome = loop {
-        let outcome = sqp::solve(&mut nlp, x, &settings).ok_or_else(no_start)?;
+        let outcome = sqp::solve(&mut nlp, x, None, &settings).ok_or_else(no_start)?;
         iterations += outcome.iterations;
         qp_iterations += outcome.qp_iterations;
         if outcome.status != sqp::Status::Converged {

@@ -129,12 +129,13 @@ const STALLED_STEP: f64 = 1e-8;
 /// Smallest step length tried.
 const MIN_STEP: f64 = 1e-10;
 
-/// Runs the SQP from `x0`, which must lie in the model's domain.
-pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
+/// Runs the SQP from `x0`, which must lie in the model's domain, and from
+/// multiplier estimates `z0` (default: [`Nlp::initial_multipliers`]).
+pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, z0: Option<Vec<f64>>, settings: &Settings) -> Option<Outcome> {
     let (n, n_eq) = (nlp.dimension(), nlp.equality_count());
     let m = n_eq + nlp.inequality_count();
     let mut x = x0;
-    let mut multipliers = nlp.initial_multipliers();
+    let mut multipliers = z0.unwrap_or_else(|| nlp.initial_multipliers());
     let mut penalty = 1.0_f64;
     let mut qp_iterations = 0;
     let (mut values, mut derivs) = nlp.derivatives(&x)?;
@@ -285,7 +286,7 @@ mod tests {
 
     #[test]
     fn finds_the_constrained_minimum() {
-        let out = solve(&mut Disk, vec![0.0, 0.0], &Settings::default()).expect("domain");
+        let out = solve(&mut Disk, vec![0.0, 0.0], None, &Settings::default()).expect("domain");
         assert_eq!(out.status, Status::Converged, "{out:?}");
         assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
         assert!(out.multipliers[0] > 0.0);
