@@ -280,15 +280,6 @@ mod tests {
     use super::*;
     use crate::sim::PowerTrace;
 
-    fn point(tau: &[f64], p: &[f64]) -> Point {
-        let (mut times_s, mut work_j) = (vec![0.0], vec![0.0]);
-        for (t, w) in tau.iter().zip(p) {
-            times_s.push(times_s[times_s.len() - 1] + t);
-            work_j.push(work_j[work_j.len() - 1] + t * w);
-        }
-        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new(), np_j: Vec::new() }
-    }
-
     fn as_var(v: Var) -> Option<Var> {
         match v {
             Var::Time(0) | Var::Work(0) => None,
@@ -301,7 +292,7 @@ mod tests {
     fn increments_add_up_to_the_normalized_power_integral() {
         let tau = [7.0, 9.0, 6.0, 8.5, 12.0, 5.0, 14.0, 6.5, 9.5];
         let p = [300.0, 250.0, 400.0, 200.0, 350.0, 280.0, 310.0, 150.0, 390.0];
-        let pt = point(&tau, &p);
+        let pt = Point::of_trace(&tau, &p);
         let total: f64 = (0..tau.len()).map(|i| interval_integral(&pt, i, &as_var).value).sum();
         let trace = PowerTrace::from_pieces(tau.iter().copied().zip(p.iter().copied()));
         let np = (total / trace.duration_s()).powf(0.25);
@@ -314,7 +305,7 @@ mod tests {
     fn increment_derivatives_match_finite_differences() {
         let tau = [7.0, 9.0, 6.0, 8.5, 12.0, 5.0, 14.0];
         let p = [300.0, 250.0, 400.0, 200.0, 350.0, 280.0, 310.0];
-        let base = point(&tau, &p);
+        let base = Point::of_trace(&tau, &p);
         let nudge = |pt: &Point, var: Var, d: f64| {
             let mut q = pt.clone();
             match var {

@@ -144,6 +144,19 @@ pub struct Point {
     pub np_j: Vec<f64>,
 }
 
+#[cfg(test)]
+impl Point {
+    /// The boundary times and work of intervals lasting `tau` s at `p` W (tests).
+    pub(crate) fn of_trace(tau: &[f64], p: &[f64]) -> Self {
+        let (mut times_s, mut work_j) = (vec![0.0], vec![0.0]);
+        for (t, w) in tau.iter().zip(p) {
+            times_s.push(times_s[times_s.len() - 1] + t);
+            work_j.push(work_j[work_j.len() - 1] + t * w);
+        }
+        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new(), np_j: Vec::new() }
+    }
+}
+
 impl<'a> PacingNlp<'a> {
     pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits) -> Self {
         let k = shooter.interval_count();
@@ -809,12 +822,7 @@ mod tests {
     }
 
     fn point(tau: &[f64], p: &[f64]) -> Point {
-        let (mut times_s, mut work_j) = (vec![0.0], vec![0.0]);
-        for (t, w) in tau.iter().zip(p) {
-            times_s.push(times_s[times_s.len() - 1] + t);
-            work_j.push(work_j[work_j.len() - 1] + t * w);
-        }
-        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new(), np_j: Vec::new() }
+        Point::of_trace(tau, p)
     }
 
     /// Window means agree with the brute-force mean of the trace, and their
