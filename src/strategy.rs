@@ -116,7 +116,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     let mut warm = match (&baselines.steady, &baselines.constant) {
         (Ok((target, ..)), _) => steady_speed_powers(problem, *target),
         (Err(_), Ok((p, ..))) => vec![*p; count],
-        (Err(steady_err), Err(_)) => return Err(steady_err.clone()),
+        (Err(_), Err(constant_err)) => return Err(constant_err.clone()),
     };
     let breaks = problem.options.interval_breaks_m(distance_m);
     let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps: 0.0 };
@@ -348,20 +348,22 @@ pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
 /// power over their limits, and the W′ deficit as a fraction of W′.
 /// ≤ 0 when all are kept; −∞ when there are none.
 fn limit_excess(problem: &Problem, ride: &Ride) -> f64 {
+    worst_limit(problem, ride).1
+}
+
+/// The limit a ride oversteps most (see [`limit_excess`]) and by how much.
+fn worst_limit(problem: &Problem, ride: &Ride) -> (&'static str, f64) {
     let l = &problem.limits;
     let trace = PowerTrace::from_ride(ride);
     // Only the figures a limit asks for: NP and the 30 s peak cost more than the ride.
-    let relative = [
-        l.mean_power_w.map(|v| trace.work_j() / trace.duration_s() / v),
-        l.work_j.map(|v| trace.work_j() / v),
-        l.normalized_power_w.map(|v| trace.normalized_power_w() / v),
-        l.peak_30s_w.map(|v| trace.max_30s_power_w() / v),
+    let excess = [
+        ("mean_power_w", l.mean_power_w.map(|v| trace.work_j() / trace.duration_s() / v - 1.0)),
+        ("work_j", l.work_j.map(|v| trace.work_j() / v - 1.0)),
+        ("normalized_power_w", l.normalized_power_w.map(|v| trace.normalized_power_w() / v - 1.0)),
+        ("peak_30s_w", l.peak_30s_w.map(|v| trace.max_30s_power_w() / v - 1.0)),
+        ("w_prime_j", l.w_prime.map(|wp| -trace.w_prime_balance_j(&wp).into_iter().fold(f64::INFINITY, f64::min) / wp.w_prime_j)),
     ];
-    let worst = relative.into_iter().flatten().map(|r| r - 1.0).fold(f64::NEG_INFINITY, f64::max);
-    match l.w_prime {
-        Some(wp) => worst.max(-trace.w_prime_balance_j(&wp).into_iter().fold(f64::INFINITY, f64::min) / wp.w_prime_j),
-        None => worst,
-    }
+    excess.into_iter().filter_map(|(name, e)| e.map(|e| (name, e))).fold(("", f64::NEG_INFINITY), |w, c| if c.1 > w.1 { c } else { w })
 }
 
 /// Factor between successive target speeds while bracketing.
@@ -409,10 +411,9 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
         hi_excess = lo_excess.clone().unwrap_or(f64::INFINITY);
         loop {
             if lo <= floor {
-                return Err(PlanError::Infeasible {
-                    limit: "mean_power_w",
-                    message: format!("even a target of {floor} m/s breaks the limits"),
-                });
+                let (ride, _) = evaluate(problem, &steady_speed_profile(problem, floor))?;
+                let (limit, _) = worst_limit(problem, &ride);
+                return Err(PlanError::Infeasible { limit, message: format!("even holding {floor} m/s breaks it") });
             }
             let down = (lo / BRACKET_STEP).max(floor);
             let e = excess(down);

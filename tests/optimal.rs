@@ -238,3 +238,25 @@ fn the_answer_does_not_depend_on_the_warm_start() {
         assert!((t - reference).abs() < 1e-6, "{t} vs {reference}");
     }
 }
+
+/// W′ that cannot cover the course even at the floor power names the limit
+/// and where W′ runs out.
+#[test]
+fn w_prime_that_cannot_cover_the_course_says_where_it_runs_out() {
+    let flat = r#"{"segments": [{"length_m": 20000, "grade": 0}]}"#;
+    let limits = r#"{"mean_power_w": 320, "min_power_w": 300, "cp_w": 280, "w_prime_j": 10000}"#;
+    let err = plan(&problem(flat, limits, "")).unwrap_err().to_string();
+    assert!(err.starts_with("/limits/w_prime_j") && err.contains("runs out at"), "{err}");
+}
+
+/// A step limit holds between every pair of neighbouring cues and costs time.
+#[test]
+fn a_step_limit_holds_between_neighbouring_cues() {
+    let free = optimal(&problem(&research(), RESEARCH_LIMITS, ""));
+    let limits = r#"{"mean_power_w": 289, "max_power_w": 318, "min_power_w": 260, "max_step_w": 15}"#;
+    let stepped = optimal(&problem(&research(), limits, ""));
+    let p = powers(&stepped);
+    assert!(p.windows(2).all(|w| (w[1] - w[0]).abs() <= 15.0 + 1e-6), "{p:?}");
+    assert!(stepped.predicted_time_s > free.predicted_time_s);
+    assert!(stepped.limits.iter().all(|l| l.satisfied), "{:?}", stepped.limits);
+}
