@@ -117,6 +117,18 @@ fn a_stall_names_the_distance() {
     assert!(err.contains("stalls") && err.contains(" m"), "{err}");
 }
 
+/// The README's first command: the optimal plan for the research course.
+#[test]
+fn the_readme_example_prints_an_optimal_plan_with_baselines() {
+    let out = velopace(&["plan", "examples/research-10km-optimal.json"], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(plan["strategy"], "optimal");
+    assert!((plan["predicted_time_s"].as_f64().unwrap() - 1026.72).abs() < 0.01);
+    let saved: Vec<f64> = plan["baselines"].as_array().unwrap().iter().map(|b| b["time_saved_s"].as_f64().unwrap()).collect();
+    assert!(saved.len() == 2 && saved.iter().all(|&s| s > 0.0), "{saved:?}");
+}
+
 #[test]
 fn the_default_strategy_is_optimal_and_reports_its_solver() {
     let out =
