@@ -121,11 +121,13 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     let breaks = problem.options.interval_breaks_m(distance_m);
     let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps: 0.0 };
     let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &options);
-    // An optimum spends all the mean power it is allowed: start from there.
-    let mut start = match (problem.options.start_speed_mps, problem.limits.mean_power_w) {
-        (Some(v0), _) => v0,
-        (None, Some(mean_w)) => flat_steady_speed_mps(problem, mean_w),
-        (None, None) => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
+    // An optimum spends about what the best constant power does (all of a
+    // binding mean-power limit): start from the steady speed there.
+    let mut start = match (problem.options.start_speed_mps, &baselines.constant, problem.limits.mean_power_w) {
+        (Some(v0), ..) => v0,
+        (None, Ok((power_w, ..)), _) => flat_steady_speed_mps(problem, *power_w),
+        (None, Err(_), Some(mean_w)) => flat_steady_speed_mps(problem, mean_w),
+        (None, Err(_), None) => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
     };
     for _ in 0..START_SPEED_ROUNDS {
         let optimum = optimise(&shooter, start, &problem.limits, &warm).map_err(|e| optimiser_error(problem, e))?;
