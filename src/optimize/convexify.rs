@@ -3,10 +3,11 @@
 //! The per-interval blocks of the pacing Lagrangian are indefinite (a faster
 //! interval end is worth less time than the power it costs, in one
 //! direction) while the Hessian reduced to the linearised dynamics is
-//! positive definite. Adding ρ·J_Eᵀ J_E, J_E the equality rows, leaves the
-//! QP's minimiser unchanged — on J_E d = −c_E the added term is the
-//! constant ρ|c_E|² — and for ρ large enough makes the whole matrix
-//! positive definite, which a banded Cholesky factorisation confirms.
+//! positive definite. Adding ρ·J_Aᵀ J_A, J_A the equality rows and the
+//! inequalities expected to stay active, leaves the QP's minimiser unchanged
+//! — on J_A d = −c_A the added term is the constant ρ|c_A|² — and for ρ
+//! large enough makes the whole matrix positive definite, which a banded
+//! Cholesky factorisation confirms.
 
 use super::qp::Triplets;
 
@@ -29,10 +30,8 @@ const PIVOT_FLOOR: f64 = 1e-9;
 /// positive definite).
 pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[bool], position: &[usize]) -> Option<Augmented> {
     let mut by_row: Vec<Vec<(usize, f64)>> = vec![Vec::new(); augmented.len()];
-    for ((&r, &c), &v) in jacobian.rows.iter().zip(&jacobian.cols).zip(&jacobian.values) {
-        if augmented[r] {
-            by_row[r].push((c, v));
-        }
+    for (r, c, v) in jacobian.entries().filter(|e| augmented[e.0]) {
+        by_row[r].push((c, v));
     }
     let mut gram = Triplets::default();
     for row in &by_row {
@@ -44,19 +43,14 @@ pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[boo
             }
         }
     }
-    let band = upper
-        .rows
-        .iter()
-        .zip(&upper.cols)
-        .chain(gram.rows.iter().zip(&gram.cols))
-        .fold(0, |w, (&r, &c)| w.max(position[r].abs_diff(position[c])));
-    // Pivots are judged against H's own scale: ρ·J_EᵀJ_E adds nothing along
+    let band = upper.entries().chain(gram.entries()).fold(0, |w, (r, c, _)| w.max(position[r].abs_diff(position[c])));
+    // Pivots are judged against H's own scale: ρ·J_AᵀJ_A adds nothing along
     // the directions the dynamics leave free.
-    let scale = diagonal_scale(upper);
+    let scale = diagonal_scale(n, upper);
     let rhos = std::iter::once(0.0).chain((-3..=9).map(|e| 10f64.powi(e)));
     for rho in rhos {
         let mut sum = upper.clone();
-        for ((&r, &c), &v) in gram.rows.iter().zip(&gram.cols).zip(&gram.values) {
+        for (r, c, v) in gram.entries() {
             sum.push(r, c, rho * v);
         }
         if band_cholesky_succeeds(n, &sum, position, band, scale) {
@@ -66,15 +60,14 @@ pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[boo
     None
 }
 
-/// Largest diagonal entry of a matrix given by its upper triangle (at least 1e-300).
-fn diagonal_scale(upper: &Triplets) -> f64 {
-    let mut diag = std::collections::HashMap::new();
-    for ((&r, &c), &v) in upper.rows.iter().zip(&upper.cols).zip(&upper.values) {
-        if r == c {
-            *diag.entry(r).or_insert(0.0) += v;
-        }
+/// Largest diagonal entry (in size) of the n×n matrix given by its upper
+/// triangle, at least 1e-300.
+fn diagonal_scale(n: usize, upper: &Triplets) -> f64 {
+    let mut diag = vec![0.0_f64; n];
+    for (r, _, v) in upper.entries().filter(|e| e.0 == e.1) {
+        diag[r] += v;
     }
-    diag.values().fold(1e-300_f64, |m, v: &f64| m.max(v.abs()))
+    diag.into_iter().fold(1e-300_f64, |m, v| m.max(v.abs()))
 }
 
 /// Whether the symmetric matrix with upper triangle `upper`, reordered by
@@ -83,20 +76,18 @@ fn band_cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], band: 
     let w = band + 1;
     // a[i][d] = M[i][i − d] in the new order, d = 0..=band (lower band).
     let mut a = vec![0.0; n * w];
-    for ((&r, &c), &v) in upper.rows.iter().zip(&upper.cols).zip(&upper.values) {
+    for (r, c, v) in upper.entries() {
         let (i, j) = (position[r].max(position[c]), position[r].min(position[c]));
         a[i * w + (i - j)] += v;
     }
     for i in 0..n {
         for d in (0..=band.min(i)).rev() {
             let j = i - d;
-            // L[i][j] = (M[i][j] − Σ_k L[i][k]·L[j][k]) / L[j][j], k over the shared band.
-            let lo = i.saturating_sub(band);
+            // L[i][j] = (M[i][j] − Σ_k L[i][k]·L[j][k]) / L[j][j], k over the
+            // shared band i − band ≤ k < j (so j − k ≤ band as well).
             let mut s = a[i * w + d];
-            for k in lo..j {
-                if j - k <= band {
-                    s -= a[i * w + (i - k)] * a[j * w + (j - k)];
-                }
+            for k in i.saturating_sub(band)..j {
+                s -= a[i * w + (i - k)] * a[j * w + (j - k)];
             }
             if d == 0 {
                 if s <= PIVOT_FLOOR * scale {

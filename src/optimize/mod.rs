@@ -72,11 +72,13 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
     let mut x = nlp.pack(&start);
     let settings = sqp::Settings { max_iterations: MAX_ITERATIONS, tolerance: KKT_TOLERANCE, acceptable_tolerance: KKT_ACCEPTABLE };
     let n = x.len();
-    let no_start = || OptimiseError::Start(SimError::Stall { distance_m: 0.0, power_w: 0.0, grade_pct: 0.0 });
     let (mut iterations, mut qp_iterations) = (0, 0);
+    // The SQP leaves the model's domain only if an accepted point cannot be
+    // ridden again: a numerical failure, reported as such.
+    let lost = |iterations| OptimiseError::NotConverged { iterations, kkt_residual: f64::NAN };
     let mut flips = vec![0_u8; shooter.interval_count()];
     let outcome = loop {
-        let outcome = sqp::solve(&mut nlp, x, None, &settings).ok_or_else(no_start)?;
+        let outcome = sqp::solve(&mut nlp, x, &settings).ok_or_else(|| lost(iterations))?;
         iterations += outcome.iterations;
         qp_iterations += outcome.qp_iterations;
         if outcome.status != sqp::Status::Converged {
@@ -118,19 +120,11 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
     match outcome.status {
         sqp::Status::Converged => Ok(Optimum { powers_w: nlp.unpack(&outcome.x).powers_w, report }),
         sqp::Status::Infeasible => {
-            let n_eq = sqp::Nlp::equality_count(&nlp);
-            let (worst, _) = outcome
-                .constraints
-                .iter()
-                .enumerate()
-                .map(|(r, &c)| (r, if r < n_eq { c.abs() } else { c }))
-                .fold((0, f64::NEG_INFINITY), |best, cur| if cur.1 > best.1 { cur } else { best });
+            let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(&nlp), &outcome.constraints);
             let row = nlp.rows()[worst];
             Err(OptimiseError::Infeasible { row, interval: row_interval(row) })
         }
-        sqp::Status::NotConverged => {
-            Err(OptimiseError::NotConverged { iterations: outcome.iterations, kkt_residual: outcome.kkt_residual })
-        }
+        sqp::Status::NotConverged => Err(OptimiseError::NotConverged { iterations, kkt_residual: outcome.kkt_residual }),
     }
 }
 
@@ -145,9 +139,10 @@ fn row_interval(row: Row) -> usize {
         | Row::MaxPower(i)
         | Row::StepUp(i)
         | Row::StepDown(i)
-        | Row::PeakFrom(i) => i,
+        | Row::PeakFrom(i)
+        | Row::NpStep(i)
+        | Row::Branch(i) => i,
         Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
-        Row::NpStep(i) | Row::Branch(i) => i,
         Row::MeanPower | Row::Work | Row::NormalizedPower => 0,
     }
 }

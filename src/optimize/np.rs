@@ -26,9 +26,10 @@ impl Sparse2 {
         Self { value, ..Self::default() }
     }
 
-    /// A variable (or a fixed start state, which has no column and stays constant).
-    pub fn var(var: Option<Var>, value: f64) -> Self {
-        Self { value, grad: var.map(|v| vec![(v, 1.0)]).unwrap_or_default(), hess: Vec::new() }
+    /// A state of the NLP (the fixed start states are dropped later, where
+    /// variables become columns).
+    pub fn var(var: Var, value: f64) -> Self {
+        Self { value, grad: vec![(var, 1.0)], hess: Vec::new() }
     }
 
     fn scaled(mut self, c: f64) -> Self {
@@ -114,18 +115,17 @@ fn linear_piece(y0: &Sparse2, y1: &Sparse2, length: &Sparse2) -> Sparse2 {
 /// The boundary states of the point as functions.
 struct States<'a> {
     pt: &'a Point,
-    col: &'a dyn Fn(Var) -> Option<Var>,
 }
 
 impl States<'_> {
     fn t(&self, n: usize) -> Sparse2 {
-        Sparse2::var((self.col)(Var::Time(n)), self.pt.times_s[n])
+        Sparse2::var(Var::Time(n), self.pt.times_s[n])
     }
     fn e(&self, n: usize) -> Sparse2 {
-        Sparse2::var((self.col)(Var::Work(n)), self.pt.work_j[n])
+        Sparse2::var(Var::Work(n), self.pt.work_j[n])
     }
     fn p(&self, n: usize) -> Sparse2 {
-        Sparse2::var(Some(Var::Power(n)), self.pt.powers_w[n])
+        Sparse2::var(Var::Power(n), self.pt.powers_w[n])
     }
     /// Work done by time `s` (a function of the states) within interval j.
     fn work_in(&self, j: usize, s: &Sparse2) -> Sparse2 {
@@ -133,28 +133,23 @@ impl States<'_> {
     }
 }
 
-/// ∫ over [t_i, t_{i+1}] of Pbar30(t)⁴ dt. `var_of` maps a state to itself
-/// when it is a variable and to `None` for the fixed start (t₀ = e₀ = 0).
-pub fn interval_integral(pt: &Point, i: usize, var_of: &dyn Fn(Var) -> Option<Var>) -> Sparse2 {
-    let st = States { pt, col: var_of };
+/// ∫ over [t_i, t_{i+1}] of Pbar30(t)⁴ dt.
+pub fn interval_integral(pt: &Point, i: usize) -> Sparse2 {
+    let st = States { pt };
     let (t0, t1) = (pt.times_s[i], pt.times_s[i + 1]);
     let mut total = Sparse2::constant(0.0);
     // The first 30 s: Pbar = W(t)/t, in the local variables (e_i, P_i, t_i, b).
     if t0 < WINDOW_S {
-        let b_var = if t1 <= WINDOW_S { (var_of(Var::Time(i + 1)), t1) } else { (None, WINDOW_S) };
-        let head = head_integral(pt.work_j[i], pt.powers_w[i], t0, b_var.1);
-        let locals = [
-            Sparse2::var(var_of(Var::Work(i)), pt.work_j[i]),
-            Sparse2::var(var_of(Var::Power(i)), pt.powers_w[i]),
-            Sparse2::var(var_of(Var::Time(i)), t0),
-            Sparse2::var(b_var.0, b_var.1),
-        ];
-        total = total.sum(&Sparse2::compose([&locals[0], &locals[1], &locals[2], &locals[3]], head.v, head.g, head.h));
+        let end = if t1 <= WINDOW_S { st.t(i + 1) } else { Sparse2::constant(WINDOW_S) };
+        let head = head_integral(pt.work_j[i], pt.powers_w[i], t0, end.value);
+        let (e, p, t) = (st.e(i), st.p(i), st.t(i));
+        total = total.sum(&Sparse2::compose([&e, &p, &t, &end], head.v, head.g, head.h));
     }
     // Full windows: pieces between the knots t_j + 30 inside [max(t_i, 30), t_{i+1}].
     if t1 > WINDOW_S {
         let mut cuts: Vec<(f64, Sparse2)> = vec![if t0 >= WINDOW_S { (t0, st.t(i)) } else { (WINDOW_S, Sparse2::constant(WINDOW_S)) }];
-        for j in 0..=i {
+        // Knots t_j + 30 inside the piece come from the boundaries 30 s back.
+        for j in pt.times_s.partition_point(|&t| t + WINDOW_S <= cuts[0].0)..=i {
             let knot = pt.times_s[j] + WINDOW_S;
             if knot > cuts[0].0 && knot < t1 {
                 cuts.push((knot, st.t(j).sum(&Sparse2::constant(WINDOW_S))));
@@ -280,20 +275,13 @@ mod tests {
     use super::*;
     use crate::sim::PowerTrace;
 
-    fn as_var(v: Var) -> Option<Var> {
-        match v {
-            Var::Time(0) | Var::Work(0) => None,
-            other => Some(other),
-        }
-    }
-
     /// The increments add up to the NP integral the plan's figures use.
     #[test]
     fn increments_add_up_to_the_normalized_power_integral() {
         let tau = [7.0, 9.0, 6.0, 8.5, 12.0, 5.0, 14.0, 6.5, 9.5];
         let p = [300.0, 250.0, 400.0, 200.0, 350.0, 280.0, 310.0, 150.0, 390.0];
         let pt = Point::of_trace(&tau, &p);
-        let total: f64 = (0..tau.len()).map(|i| interval_integral(&pt, i, &as_var).value).sum();
+        let total: f64 = (0..tau.len()).map(|i| interval_integral(&pt, i).value).sum();
         let trace = PowerTrace::from_pieces(tau.iter().copied().zip(p.iter().copied()));
         let np = (total / trace.duration_s()).powf(0.25);
         assert!((np - trace.normalized_power_w()).abs() < 1e-9, "{np} vs {}", trace.normalized_power_w());
@@ -319,8 +307,9 @@ mod tests {
         let dense = |s: &Sparse2, var: Var| s.grad.iter().filter(|g| g.0 == var).map(|g| g.1).sum::<f64>();
         let hess = |s: &Sparse2, a: Var, b: Var| s.hess.iter().filter(|h| h.0 == a && h.1 == b).map(|h| h.2).sum::<f64>();
         for i in [0, 3, 4, 6] {
-            let f = interval_integral(&base, i, &as_var);
-            let mut vars: Vec<Var> = f.grad.iter().map(|g| g.0).collect();
+            let f = interval_integral(&base, i);
+            // The start states t₀ = e₀ = 0 are fixed, not variables.
+            let mut vars: Vec<Var> = f.grad.iter().map(|g| g.0).filter(|v| !matches!(v, Var::Time(0) | Var::Work(0))).collect();
             vars.sort_by_key(|v| format!("{v:?}"));
             vars.dedup();
             for &a in &vars {
@@ -329,8 +318,8 @@ mod tests {
                     Var::Work(_) => 1e-1,
                     _ => 1e-4,
                 };
-                let up = interval_integral(&nudge(&base, a, h), i, &as_var);
-                let down = interval_integral(&nudge(&base, a, -h), i, &as_var);
+                let up = interval_integral(&nudge(&base, a, h), i);
+                let down = interval_integral(&nudge(&base, a, -h), i);
                 let fd = (up.value - down.value) / (2.0 * h);
                 let g = dense(&f, a);
                 assert!((g - fd).abs() < 1e-6 * (1.0 + fd.abs()), "interval {i} ∂/∂{a:?}: {g} vs {fd}");

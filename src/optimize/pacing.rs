@@ -1,8 +1,8 @@
 //! The pacing problem of SPEC §4 as an NLP in multiple-shooting form.
 //!
 //! Variables: the power of every cue interval and, at every cue boundary,
-//! the speed, the elapsed time, the work done and (with a CP/W′ pair) the
-//! W′ balance. Each interval is ridden on its own by the [`Shooter`], which
+//! the speed, the elapsed time, the work done, with a CP/W′ pair the W′
+//! balance, and with an NP limit the integral ∫ Pbar30⁴ dt. Each interval is ridden on its own by the [`Shooter`], which
 //! gives its end speed and duration with exact derivatives; the boundary
 //! states are tied together by equality rows. The objective is the finish
 //! time t_K and every limit is a short row in a few neighbouring boundary
@@ -336,7 +336,7 @@ impl<'a> PacingNlp<'a> {
         if self.limits.normalized_power_w.is_some() {
             let mut np_j = vec![0.0];
             for i in 0..k {
-                np_j.push(np_j[i] + interval_integral(&point, i, &Some).value);
+                np_j.push(np_j[i] + interval_integral(&point, i).value);
             }
             point.np_j = np_j;
         }
@@ -428,7 +428,7 @@ impl<'a> PacingNlp<'a> {
             }
             Row::BalanceFloor(n) => RowTerms::new(-pt.balances_j[n]).d(Balance(n), -1.0),
             Row::NpStep(i) => {
-                let inc = interval_integral(pt, i, &Some);
+                let inc = interval_integral(pt, i);
                 let mut terms = RowTerms::new(pt.np_j[i] + inc.value - pt.np_j[i + 1]).d(Var::Np(i), 1.0).d(Var::Np(i + 1), -1.0);
                 terms.first.extend(inc.grad);
                 // Ordered contributions to a symmetric Hessian: each off-diagonal pair comes twice.
@@ -461,8 +461,8 @@ impl<'a> PacingNlp<'a> {
         }
     }
 
-    /// Values (and with `track`, derivatives) at `x`; `None` where the rider stalls.
-    fn evaluate(&mut self, x: &[f64], track: bool) -> Option<(Values, Option<Derivatives>)> {
+    /// Values and derivatives at `x`; `None` where the rider stalls.
+    fn evaluate(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
         let pt = self.unpack(x);
         let mut maps = Vec::with_capacity(self.intervals);
         for i in 0..self.intervals {
@@ -470,13 +470,7 @@ impl<'a> PacingNlp<'a> {
             if !(v.is_finite() && p.is_finite()) || p < 0.0 {
                 return None;
             }
-            let map = if track {
-                self.shooter.ride_interval(i, v, p).ok()?
-            } else {
-                let (end_speed_mps, duration_s) = self.shooter.interval_end(i, v, p).ok()?;
-                IntervalMap { end_speed_mps, duration_s, d_end_speed: [0.0; 2], d_duration: [0.0; 2] }
-            };
-            maps.push(map);
+            maps.push(self.shooter.ride_interval(i, v, p).ok()?);
         }
         let mut constraints = Vec::with_capacity(self.rows.len());
         let mut jacobian = Triplets::default();
@@ -485,9 +479,6 @@ impl<'a> PacingNlp<'a> {
             let terms = self.row_terms(row, &pt, &maps);
             let scale = self.row_scale(row);
             constraints.push(terms.value / scale);
-            if !track {
-                continue;
-            }
             for (var, partial) in terms.first {
                 if let Some(c) = self.col(var) {
                     jacobian.push(r, c, partial * self.unit(var) / scale);
@@ -500,16 +491,13 @@ impl<'a> PacingNlp<'a> {
             }
         }
         let values = Values { objective: pt.times_s[self.intervals], constraints };
-        if !track {
-            return Some((values, None));
-        }
         let mut gradient = vec![0.0; self.dimension()];
         if let Some(c) = self.col(Var::Time(self.intervals)) {
             gradient[c] = 1.0;
         }
         self.maps = maps;
         self.second = second;
-        Some((values, Some(Derivatives { gradient, jacobian })))
+        Some((values, Derivatives { gradient, jacobian }))
     }
 }
 
@@ -655,8 +643,8 @@ impl Nlp for PacingNlp<'_> {
     /// Trial points are evaluated with derivatives: most full steps are
     /// accepted, and then [`Nlp::derivatives`] finds them ready.
     fn values(&mut self, x: &[f64]) -> Option<Values> {
-        let (values, derivs) = self.evaluate(x, true)?;
-        self.last = derivs.map(|d| (x.to_vec(), values.clone(), d));
+        let (values, derivs) = self.evaluate(x)?;
+        self.last = Some((x.to_vec(), values.clone(), derivs));
         Some(values)
     }
 
@@ -672,8 +660,7 @@ impl Nlp for PacingNlp<'_> {
                 return Some((values, derivs));
             }
         }
-        let (values, derivs) = self.evaluate(x, true)?;
-        Some((values, derivs?))
+        self.evaluate(x)
     }
 
     /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k.
@@ -735,16 +722,11 @@ impl Nlp for PacingNlp<'_> {
             }
         }
         let (mut exact, mut convex) = (Triplets::default(), Triplets::default());
-        let mut push_both = |a: usize, b: usize, v: f64| {
-            exact.push(a.min(b), a.max(b), v);
-            convex.push(a.min(b), a.max(b), v);
-        };
         for &(r, a, b, v) in &self.second {
-            let z = multipliers[r];
             // Each partial is one entry of the symmetric Hessian, kept in the upper triangle.
-            push_both(a, b, z * v);
+            exact.push(a.min(b), a.max(b), multipliers[r] * v);
+            convex.push(a.min(b), a.max(b), multipliers[r] * v);
         }
-        let (mut exact, mut convex) = (exact, convex);
         for i in 0..k {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
             let base = self.maps[i];
@@ -789,6 +771,8 @@ impl Nlp for PacingNlp<'_> {
     }
 }
 
+/// The symmetric 2×2 [[a, b], [b, c]] with its eigenvalues below `floor`
+/// raised to it (eigenvectors kept).
 fn lift_eigenvalues(a: f64, b: f64, c: f64, floor: f64) -> [f64; 3] {
     let mean = 0.5 * (a + c);
     let radius = (0.25 * (a - c).powi(2) + b * b).sqrt();

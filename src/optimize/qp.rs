@@ -21,22 +21,21 @@ impl Triplets {
         }
     }
 
-    pub fn clear(&mut self) {
-        self.rows.clear();
-        self.cols.clear();
-        self.values.clear();
+    /// Every entry as (row, column, value), repeats included.
+    pub fn entries(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
+        self.rows.iter().zip(&self.cols).zip(&self.values).map(|((&r, &c), &v)| (r, c, v))
     }
 
-    /// y += M·x for the matrix these entries describe (rows offset by `row0`).
+    /// y += M·x for the matrix these entries describe.
     pub fn mul_add(&self, x: &[f64], y: &mut [f64]) {
-        for ((&r, &c), &v) in self.rows.iter().zip(&self.cols).zip(&self.values) {
+        for (r, c, v) in self.entries() {
             y[r] += v * x[c];
         }
     }
 
     /// y += Mᵀ·x.
     pub fn mul_transpose_add(&self, x: &[f64], y: &mut [f64]) {
-        for ((&r, &c), &v) in self.rows.iter().zip(&self.cols).zip(&self.values) {
+        for (r, c, v) in self.entries() {
             y[c] += v * x[r];
         }
     }

@@ -107,8 +107,17 @@ pub fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, mul
 
 /// Largest violation of any constraint.
 pub fn feasibility_violation(n_eq: usize, constraints: &[f64]) -> f64 {
-    let eq = constraints[..n_eq].iter().fold(0.0_f64, |m, c| m.max(c.abs()));
-    constraints[n_eq..].iter().fold(eq, |m, &c| m.max(c))
+    worst_violation(n_eq, constraints).1.max(0.0)
+}
+
+/// The row that is violated most (|c| for equalities, c for inequalities)
+/// and by how much; negative when every inequality holds with slack.
+pub fn worst_violation(n_eq: usize, constraints: &[f64]) -> (usize, f64) {
+    constraints
+        .iter()
+        .enumerate()
+        .map(|(r, &c)| (r, if r < n_eq { c.abs() } else { c }))
+        .fold((0, f64::NEG_INFINITY), |worst, row| if row.1 > worst.1 { row } else { worst })
 }
 
 /// ℓ1 sum of violations.
@@ -129,13 +138,12 @@ const STALLED_STEP: f64 = 1e-8;
 /// Smallest step length tried.
 const MIN_STEP: f64 = 1e-10;
 
-/// Runs the SQP from `x0`, which must lie in the model's domain, and from
-/// multiplier estimates `z0` (default: [`Nlp::initial_multipliers`]).
-pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, z0: Option<Vec<f64>>, settings: &Settings) -> Option<Outcome> {
+/// Runs the SQP from `x0`, which must lie in the model's domain.
+pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
     let (n, n_eq) = (nlp.dimension(), nlp.equality_count());
     let m = n_eq + nlp.inequality_count();
     let mut x = x0;
-    let mut multipliers = z0.unwrap_or_else(|| nlp.initial_multipliers());
+    let mut multipliers = nlp.initial_multipliers();
     let mut penalty = 1.0_f64;
     let mut qp_iterations = 0;
     let (mut values, mut derivs) = nlp.derivatives(&x)?;
@@ -164,7 +172,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, z0: Option<Vec<f64>>, settings: &
             None => (model.convex, 0.0),
         };
         let rhs: Vec<f64> = values.constraints.iter().map(|c| -c).collect();
-        let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
+        let mut qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
             Ok(qp) => qp,
             Err(QpFailure::Infeasible) => {
                 return Some(outcome(Status::Infeasible, x, multipliers, values, iteration, qp_iterations, residual));
@@ -174,7 +182,6 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, z0: Option<Vec<f64>>, settings: &
             }
         };
         qp_iterations += qp.iterations;
-        let mut qp = qp;
         // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
         if rho > 0.0 {
             let mut jd = vec![0.0; m];
@@ -286,7 +293,7 @@ mod tests {
 
     #[test]
     fn finds_the_constrained_minimum() {
-        let out = solve(&mut Disk, vec![0.0, 0.0], None, &Settings::default()).expect("domain");
+        let out = solve(&mut Disk, vec![0.0, 0.0], &Settings::default()).expect("domain");
         assert_eq!(out.status, Status::Converged, "{out:?}");
         assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
         assert!(out.multipliers[0] > 0.0);
