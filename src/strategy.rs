@@ -119,8 +119,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         (Err(_), Err(constant_err)) => return Err(constant_err.clone()),
     };
     let breaks = problem.options.interval_breaks_m(distance_m);
-    let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps: 0.0 };
-    let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &options);
+    let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &sim_options(problem, 0.0));
     // An optimum spends about what the best constant power does (all of a
     // binding mean-power limit): start from the steady speed there.
     let mut start = match (problem.options.start_speed_mps, &baselines.constant, problem.limits.mean_power_w) {
@@ -184,10 +183,14 @@ pub fn flat_steady_speed_mps(problem: &Problem, power_w: f64) -> f64 {
     model.steady_speed_mps(power_w, &RoadConditions::new(0.0, problem.rider.crr, None, 0.0, 0.0))
 }
 
+/// The integration controls of a request: its step bound, 0.5 s of riding at most.
+fn sim_options(problem: &Problem, start_speed_mps: f64) -> SimOptions {
+    SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps }
+}
+
 fn simulate_from(problem: &Problem, profile: &PowerProfile, start_speed_mps: f64) -> Result<Ride, SimError> {
-    let options = SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps };
     let breaks = problem.options.interval_breaks_m(problem.course.distance_m());
-    simulate(&problem.course, &problem.rider, &problem.environment, profile, &breaks, &options)
+    simulate(&problem.course, &problem.rider, &problem.environment, profile, &breaks, &sim_options(problem, start_speed_mps))
 }
 
 /// Simulates `profile` and returns the ride with the start speed used. With
@@ -251,9 +254,7 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
         let (ride, _) = evaluate(problem, &PowerProfile::constant(p))?;
         let trace = PowerTrace::from_ride(&ride);
         let work = l.work_j.map_or(f64::NEG_INFINITY, |w| trace.work_j() / w - 1.0);
-        let balance = l
-            .w_prime
-            .map_or(f64::NEG_INFINITY, |wp| -trace.w_prime_balance_j(&wp).into_iter().fold(f64::INFINITY, f64::min) / wp.w_prime_j);
+        let balance = l.w_prime.map_or(f64::NEG_INFINITY, |wp| -trace.lowest_w_prime_balance_j(&wp) / wp.w_prime_j);
         Ok(work.max(balance))
     };
     if !needs_search {
@@ -349,21 +350,20 @@ pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
 /// guarantee: the largest relative excess of mean, work, normalized and 30 s
 /// power over their limits, and the W′ deficit as a fraction of W′.
 /// ≤ 0 when all are kept; −∞ when there are none.
-fn limit_excess(problem: &Problem, ride: &Ride) -> f64 {
-    worst_limit(problem, ride).1
+fn limit_excess(problem: &Problem, trace: &PowerTrace) -> f64 {
+    worst_limit(problem, trace).1
 }
 
-/// The limit a ride oversteps most (see [`limit_excess`]) and by how much.
-fn worst_limit(problem: &Problem, ride: &Ride) -> (&'static str, f64) {
+/// The limit a ride's power trace oversteps most (see [`limit_excess`]) and by how much.
+fn worst_limit(problem: &Problem, trace: &PowerTrace) -> (&'static str, f64) {
     let l = &problem.limits;
-    let trace = PowerTrace::from_ride(ride);
     // Only the figures a limit asks for: NP and the 30 s peak cost more than the ride.
     let excess = [
         ("mean_power_w", l.mean_power_w.map(|v| trace.work_j() / trace.duration_s() / v - 1.0)),
         ("work_j", l.work_j.map(|v| trace.work_j() / v - 1.0)),
         ("normalized_power_w", l.normalized_power_w.map(|v| trace.normalized_power_w() / v - 1.0)),
         ("peak_30s_w", l.peak_30s_w.map(|v| trace.max_30s_power_w() / v - 1.0)),
-        ("w_prime_j", l.w_prime.map(|wp| -trace.w_prime_balance_j(&wp).into_iter().fold(f64::INFINITY, f64::min) / wp.w_prime_j)),
+        ("w_prime_j", l.w_prime.map(|wp| -trace.lowest_w_prime_balance_j(&wp) / wp.w_prime_j)),
     ];
     excess.into_iter().filter_map(|(name, e)| e.map(|e| (name, e))).fold(("", f64::NEG_INFINITY), |w, c| if c.1 > w.1 { c } else { w })
 }
@@ -386,7 +386,7 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
         let (ride, _) = evaluate_near(problem, &profile, guess)?;
         let trace = PowerTrace::from_ride(&ride);
         last_mean.set(trace.work_j() / trace.duration_s());
-        Ok(limit_excess(problem, &ride))
+        Ok(limit_excess(problem, &trace))
     };
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
     let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);
@@ -414,7 +414,7 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
         loop {
             if lo <= floor {
                 let (ride, _) = evaluate(problem, &steady_speed_profile(problem, floor))?;
-                let (limit, _) = worst_limit(problem, &ride);
+                let (limit, _) = worst_limit(problem, &PowerTrace::from_ride(&ride));
                 return Err(PlanError::Infeasible { limit, message: format!("even holding {floor} m/s breaks it") });
             }
             let down = (lo / BRACKET_STEP).max(floor);

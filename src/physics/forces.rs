@@ -129,18 +129,12 @@ impl ForceModel {
                 (cda, slope_per_deg * d_yaw_dv.to_degrees())
             }
         };
-        let weight_n = self.mass_kg * G_MPS2;
-        let aero = self.half_rho * cda * air_mps * air_mps.abs();
+        // Only aero, bearings and propulsion change with speed.
         let d_aero = self.half_rho * (d_cda_dv * air_mps * air_mps.abs() + 2.0 * cda * air_mps.abs());
-        let (bearing, d_bearing) = if self.bearing_losses { (0.091 + 0.0087 * v_mps, 0.0087) } else { (0.0, 0.0) };
-        let resist = aero + road.crr * weight_n * road.cos_slope + weight_n * road.sin_slope + bearing;
-        let (drive, d_drive_dv) = if v_mps > LOW_SPEED_CAP_MPS {
-            (self.efficiency * power_w / v_mps, -self.efficiency * power_w / (v_mps * v_mps))
-        } else {
-            (self.efficiency * power_w / LOW_SPEED_CAP_MPS, 0.0)
-        };
+        let d_bearing = if self.bearing_losses { 0.0087 } else { 0.0 };
+        let d_drive = if v_mps > LOW_SPEED_CAP_MPS { -self.efficiency * power_w / (v_mps * v_mps) } else { 0.0 };
         let m = self.effective_mass_kg;
-        ((drive - resist) / m, (d_drive_dv - d_aero - d_bearing) / m, self.efficiency / v_mps.max(LOW_SPEED_CAP_MPS) / m)
+        (self.kinetic_slope(power_w, v_mps, road), (d_drive - d_aero - d_bearing) / m, self.efficiency / v_mps.max(LOW_SPEED_CAP_MPS) / m)
     }
 
     /// Crank power (W) that holds ground speed `v_mps` in `road` while

@@ -178,17 +178,9 @@ pub fn simulate(
         PowerProfile::ByTime(p) => p,
         PowerProfile::ByDistance(_) => &[],
     };
-    let mut integrator = Integrator {
-        model: &model,
-        brake_mps2: rider.max_brake_mps2,
-        options,
-        time_breaks,
-        rolling: false,
-        record: true,
-        tangent: None,
-        used_time_domain: false,
-        steps: Vec::with_capacity(course.distance_m() as usize / 4 + spans.len()),
-    };
+    let mut integrator = Integrator::new(&model, rider.max_brake_mps2, options, time_breaks);
+    integrator.record = true;
+    integrator.steps.reserve(course.distance_m() as usize / 4 + spans.len());
     let first_envelope = spans.first().map_or(f64::INFINITY, |sp| integrator.envelope_u(sp, 0.0));
     let start_u = (0.5 * options.start_speed_mps.powi(2)).min(first_envelope);
     let mut state = State { s: 0.0, u: start_u, t: 0.0 };
@@ -292,22 +284,37 @@ pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, pow
 }
 
 pub(super) struct Integrator<'a> {
-    pub(super) model: &'a ForceModel,
-    pub(super) brake_mps2: f64,
-    pub(super) options: &'a SimOptions,
-    pub(super) time_breaks: &'a [(f64, f64)],
+    model: &'a ForceModel,
+    brake_mps2: f64,
+    options: &'a SimOptions,
+    time_breaks: &'a [(f64, f64)],
     /// Whether the rider has reached 1 m/s (the standing-start phase is over).
-    pub(super) rolling: bool,
+    rolling: bool,
     /// Whether steps are kept (not when only the end state is wanted).
-    pub(super) record: bool,
+    record: bool,
     /// Sensitivities of the state to the seeds, when tracked.
     pub(super) tangent: Option<Tangent>,
     /// Whether any time-domain (standing-start) step was taken; those carry no tangent.
     pub(super) used_time_domain: bool,
-    pub(super) steps: Vec<Step>,
+    steps: Vec<Step>,
 }
 
-impl Integrator<'_> {
+impl<'a> Integrator<'a> {
+    /// An integrator at rest: not rolling yet, keeping no steps, tracking no tangent.
+    pub(super) fn new(model: &'a ForceModel, brake_mps2: f64, options: &'a SimOptions, time_breaks: &'a [(f64, f64)]) -> Self {
+        Self {
+            model,
+            brake_mps2,
+            options,
+            time_breaks,
+            rolling: false,
+            record: false,
+            tangent: None,
+            used_time_domain: false,
+            steps: Vec::new(),
+        }
+    }
+
     /// Braking envelope (as u = v²/2) at distance `s` within `span`.
     pub(super) fn envelope_u(&self, span: &Span, s: f64) -> f64 {
         span.end_envelope_u + self.brake_mps2 * (span.end_m - s)

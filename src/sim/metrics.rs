@@ -195,6 +195,12 @@ impl PowerTrace {
         }
         out
     }
+
+    /// Lowest W′ balance over the ride (at a piece boundary: within a piece
+    /// of constant power the balance is monotone), J.
+    pub fn lowest_w_prime_balance_j(&self, wp: &WPrime) -> f64 {
+        self.w_prime_balance_j(wp).into_iter().fold(f64::INFINITY, f64::min)
+    }
 }
 
 fn gauss_legendre_5(a: f64, b: f64, f: impl Fn(f64) -> f64) -> f64 {
@@ -241,7 +247,7 @@ impl RideMetrics {
             work_j: trace.work_j(),
             mean_speed_mps,
             speed_rmse_mps: variance.sqrt(),
-            min_w_prime_balance_j: w_prime.map(|wp| trace.w_prime_balance_j(wp).into_iter().fold(f64::INFINITY, f64::min)),
+            min_w_prime_balance_j: w_prime.map(|wp| trace.lowest_w_prime_balance_j(wp)),
         }
     }
 }

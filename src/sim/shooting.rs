@@ -31,7 +31,7 @@ pub struct Shooter {
 }
 
 impl Shooter {
-    /// Cuts `course` at `interval_starts_m` (the cue boundaries after 0, as
+    /// Cuts `course` at `interval_breaks_m` (the cue boundaries after 0, as
     /// [`simulate`](super::simulate) takes them). The start speed in
     /// `options` is ignored: every interval takes its own.
     pub fn new(course: &Course, rider: &Rider, env: &Environment, interval_breaks_m: &[f64], options: &SimOptions) -> Self {
@@ -84,17 +84,7 @@ impl Shooter {
     /// the tangent is exact (no time-domain steps).
     fn ride(&self, k: usize, start_speed_mps: f64, power_w: f64, track: bool) -> Result<(IntervalMap, bool), SimError> {
         let spans: Vec<Span> = self.spans[self.first_span[k]..self.first_span[k + 1]].iter().map(|sp| sp.with_power(power_w)).collect();
-        let mut integrator = Integrator {
-            model: &self.model,
-            brake_mps2: self.brake_mps2,
-            options: &self.options,
-            time_breaks: &[],
-            rolling: false,
-            record: false,
-            tangent: None,
-            used_time_domain: false,
-            steps: Vec::new(),
-        };
+        let mut integrator = Integrator::new(&self.model, self.brake_mps2, &self.options, &[]);
         let first = spans[0];
         let free_u = 0.5 * start_speed_mps * start_speed_mps;
         let cap_u = integrator.envelope_u(&first, first.start_m);
