@@ -13,10 +13,9 @@ fn problem(course: &str, limits: &str, strategy: &str) -> Problem {
     parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap()
 }
 
+/// The research course: 10 × 1 km alternating +5 % / −5 % (the bundled file).
 fn research() -> String {
-    let segs: Vec<String> =
-        (0..10).map(|i| format!(r#"{{"length_m": 1000, "grade": {}, "heading_deg": 0}}"#, if i % 2 == 0 { 0.05 } else { -0.05 })).collect();
-    format!(r#"{{"segments": [{}]}}"#, segs.join(","))
+    include_str!("../courses/research-10km.json").to_string()
 }
 
 #[test]
