@@ -10,6 +10,7 @@ pub mod optimize;
 pub mod physics;
 pub mod plan;
 pub mod request;
+pub mod service;
 pub mod sim;
 pub mod strategy;
 

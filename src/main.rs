@@ -49,11 +49,71 @@ enum Command {
         #[arg(long)]
         pretty: bool,
     },
+    /// Run the HTTP API on SQLite (on an empty database: prints a first API key)
+    Serve {
+        /// Address to listen on
+        #[arg(long, env = "VELOPACE_ADDR", default_value = "127.0.0.1:8080")]
+        addr: String,
+        #[command(flatten)]
+        database: DatabaseArg,
+        /// Worker threads for the engine (default: the number of cores)
+        #[arg(long, env = "VELOPACE_WORKERS")]
+        workers: Option<usize>,
+        /// Plans that may wait for a worker before requests get 503
+        #[arg(long, env = "VELOPACE_QUEUE", default_value_t = 32)]
+        queue: usize,
+        /// A plan still running after this many seconds is cancelled
+        #[arg(long, env = "VELOPACE_PLAN_TIME_LIMIT_S", default_value_t = 60)]
+        plan_time_limit_s: u64,
+    },
+    /// Manage API keys
+    Keys {
+        #[command(subcommand)]
+        command: KeysCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum KeysCommand {
+    /// Create an account with a new key and print the key (once, alone on stdout)
+    Create {
+        /// A name for the account and its key
+        #[arg(long)]
+        name: String,
+        #[command(flatten)]
+        database: DatabaseArg,
+    },
+}
+
+#[derive(clap::Args)]
+struct DatabaseArg {
+    /// SQLite database file (sqlite:// URLs are taken too)
+    #[arg(long = "database", env = "DATABASE_URL", default_value = "velopace.db")]
+    database: String,
+}
+
+impl DatabaseArg {
+    fn path(&self) -> PathBuf {
+        let d = self.database.as_str();
+        PathBuf::from(d.strip_prefix("sqlite://").or_else(|| d.strip_prefix("sqlite:")).unwrap_or(d))
+    }
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Serve { addr, database, workers, queue, plan_time_limit_s } => {
+            let config = velopace::service::Config {
+                database: database.path(),
+                workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
+                queue,
+                plan_time_limit: std::time::Duration::from_secs(plan_time_limit_s),
+            };
+            exit_on(runtime().and_then(|rt| rt.block_on(serve(&addr, config))))
+        }
+        Command::Keys { command: KeysCommand::Create { name, database } } => {
+            exit_on(runtime().and_then(|rt| rt.block_on(create_key(&name, &database.path()))))
+        }
         Command::Plan { input, pretty } => match run_plan(&input, pretty) {
             Ok(json) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
@@ -94,4 +154,73 @@ fn run_plan(input: &str, pretty: bool) -> Result<String, String> {
     let plan = velopace::strategy::plan(&problem).map_err(|e| e.to_string())?;
     let json = if pretty { serde_json::to_string_pretty(&plan) } else { serde_json::to_string(&plan) };
     json.map_err(|e| format!("cannot write the plan: {e}"))
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, String> {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().map_err(|e| format!("cannot start the runtime: {e}"))
+}
+
+fn exit_on(result: Result<(), String>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("velopace: {message}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Logs to stderr at `VELOPACE_LOG` (error, warn, info — the default —, debug, trace).
+fn init_logging() {
+    let level = std::env::var("VELOPACE_LOG").ok().and_then(|l| l.parse().ok()).unwrap_or(tracing::Level::INFO);
+    tracing_subscriber::fmt().with_max_level(level).with_writer(std::io::stderr).with_ansi(false).init();
+}
+
+async fn serve(addr: &str, config: velopace::service::Config) -> Result<(), String> {
+    init_logging();
+    let service = velopace::service::Service::start(config).await?;
+    if let Some((key, courses)) = &service.first_key {
+        println!("api key: {key}");
+        for (name, id) in courses {
+            println!("course {name}: {id}");
+        }
+    }
+    let listener = tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    let bound = listener.local_addr().map_or_else(|_| addr.to_owned(), |a| a.to_string());
+    tracing::info!(addr = %bound, workers = service.app.config.workers, queue = service.app.config.queue, "listening");
+    axum::serve(listener, service.router()).with_graceful_shutdown(shutdown_signal()).await.map_err(|e| format!("server: {e}"))?;
+    tracing::info!("finishing in-flight work");
+    service.shutdown().await;
+    Ok(())
+}
+
+/// Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {}
+        () = term => {}
+    }
+}
+
+async fn create_key(name: &str, database: &Path) -> Result<(), String> {
+    let store = velopace::service::store::Store::open(database).await.map_err(|e| format!("cannot open {}: {e}", database.display()))?;
+    let key = velopace::service::auth::new_key();
+    store.create_account_with_key(name, &velopace::service::auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
+    store.close().await;
+    println!("{key}");
+    Ok(())
 }

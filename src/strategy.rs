@@ -23,6 +23,9 @@ pub enum PlanError {
     /// An iteration did not settle: a numerical failure, never a plan.
     #[error("{what} did not converge; please report this request")]
     NotConverged { what: &'static str },
+    /// The caller's time limit ([`crate::optimize::cancel`]) passed.
+    #[error("the plan ran past its time limit")]
+    Cancelled,
 }
 
 /// Computes the plan the problem asks for.
@@ -156,6 +159,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
     match err {
         OptimiseError::Start(e) => PlanError::Ride(e),
         OptimiseError::NotConverged { .. } => PlanError::NotConverged { what: "the optimiser" },
+        OptimiseError::Cancelled => PlanError::Cancelled,
         OptimiseError::Infeasible { row, interval } => {
             let (start_m, end_m) = problem.options.interval_bounds_m(interval, problem.course.distance_m());
             let limit = match row {

@@ -155,3 +155,50 @@ fn help_documents_the_request() {
         assert!(help.contains(word), "--help lacks {word}");
     }
 }
+
+/// The README's first command: `velopace serve` on an empty database prints
+/// a key that works at once, with the bundled courses stored for it, and
+/// SIGTERM stops it cleanly. `keys create` prints a key alone on stdout.
+#[test]
+fn serve_prints_a_working_key_and_keys_create_adds_one() {
+    use std::io::{BufRead, BufReader, Read};
+    let dir = std::env::temp_dir().join(format!("velopace-cli-serve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("velopace.db");
+    let _ = std::fs::remove_file(&db);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_velopace"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--database", db.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    let key = line.trim().strip_prefix("api key: ").unwrap_or_else(|| panic!("first line: {line:?}")).to_owned();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let addr = loop {
+        let mut log = String::new();
+        assert!(stderr.read_line(&mut log).unwrap() > 0, "the server stopped before listening");
+        if let Some(rest) = log.split("addr=").nth(1) {
+            break rest.split_whitespace().next().unwrap().to_owned();
+        }
+    };
+    let mut stream = std::net::TcpStream::connect(&addr).unwrap();
+    write!(stream, "GET /v1/courses HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {key}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply).unwrap();
+    assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+    for name in ["research-10km", "flat-40km-out-and-back", "porec-70.3-bike"] {
+        assert!(reply.contains(&format!("\"name\":\"{name}\"")), "{name} missing: {reply}");
+    }
+    let killed = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(killed.success());
+    assert!(child.wait().unwrap().success(), "a graceful stop exits 0");
+
+    let out = velopace(&["keys", "create", "--name", "coach", "--database", db.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(printed.lines().count(), 1);
+    assert!(printed.starts_with("vp_") && printed.trim().len() == 35, "{printed:?}");
+}

@@ -2,6 +2,7 @@
 //! the finishing time under the rider's limits, by SQP on a
 //! multiple-shooting formulation ([`pacing`]) whose QPs clarabel solves.
 
+pub mod cancel;
 pub mod convexify;
 pub mod np;
 pub mod pacing;
@@ -61,6 +62,9 @@ pub enum OptimiseError {
     Infeasible { row: Row, interval: usize },
     #[error("the optimiser did not converge in {iterations} iterations (KKT residual {kkt_residual:.1e})")]
     NotConverged { iterations: usize, kkt_residual: f64 },
+    /// The caller's deadline ([`cancel`]) passed first.
+    #[error("the optimiser ran past its time limit")]
+    Cancelled,
 }
 
 /// Minimises the finishing time from `warm_powers_w` (one per interval, a
@@ -81,6 +85,9 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
         let outcome = sqp::solve(&mut nlp, x, &settings).ok_or_else(|| lost(iterations))?;
         iterations += outcome.iterations;
         qp_iterations += outcome.qp_iterations;
+        if outcome.status == sqp::Status::Cancelled {
+            return Err(OptimiseError::Cancelled);
+        }
         if outcome.status != sqp::Status::Converged {
             break outcome;
         }
@@ -125,6 +132,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
             Err(OptimiseError::Infeasible { row, interval: row_interval(row) })
         }
         sqp::Status::NotConverged => Err(OptimiseError::NotConverged { iterations, kkt_residual: outcome.kkt_residual }),
+        sqp::Status::Cancelled => Err(OptimiseError::Cancelled),
     }
 }
 

@@ -78,6 +78,8 @@ pub enum Status {
     Infeasible,
     /// Out of iterations, or no step decreased the merit function.
     NotConverged,
+    /// The thread's deadline ([`super::cancel`]) passed.
+    Cancelled,
 }
 
 /// The SQP's answer and the facts about how it was reached.
@@ -159,6 +161,9 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     };
     for iteration in 0..settings.max_iterations {
         let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
+        if super::cancel::expired() {
+            return Some(outcome(Status::Cancelled, x, multipliers, values, iteration, qp_iterations, residual));
+        }
         if iteration > 0 && residual < settings.tolerance {
             return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual));
         }

@@ -30,13 +30,18 @@ impl RequestError {
 /// Parses a request document, refusing unknown fields, wrong types and
 /// non-finite numbers with the JSON pointer of the member at fault.
 pub fn parse(text: &str) -> Result<PlanRequest, RequestError> {
+    parse_document(text)
+}
+
+/// Parses any document of the API the same way (pointer-named errors).
+pub fn parse_document<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, RequestError> {
     let mut de = serde_json::Deserializer::from_str(text);
-    let request: PlanRequest = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+    let document: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let pointer = pointer_of(e.path());
         RequestError::new(pointer, e.into_inner().to_string())
     })?;
     de.end().map_err(|e| RequestError::new("", e.to_string()))?;
-    Ok(request)
+    Ok(document)
 }
 
 fn pointer_of(path: &serde_path_to_error::Path) -> String {

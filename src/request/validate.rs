@@ -143,6 +143,21 @@ impl PlanRequest {
     }
 }
 
+impl RiderDoc {
+    /// Validates the rider on its own (errors point under `/rider`).
+    pub fn to_rider(&self) -> Result<Rider, RequestError> {
+        rider(self)
+    }
+}
+
+impl CourseDoc {
+    /// Validates and builds the course on its own, errors pointing under
+    /// `base`; a `file` course is refused (files are the command line's).
+    pub fn to_course(&self, base: &str) -> Result<Course, RequestError> {
+        course(self, &|_| Err("course files are read by the command line only; send the course itself".to_owned()), base)
+    }
+}
+
 fn rider(doc: &RiderDoc) -> Result<Rider, RequestError> {
     let drag = match (doc.cda_m2, &doc.cda_yaw_table) {
         (Some(_), Some(_)) => return Err(err("/rider/cda_yaw_table", "give cda_m2 or cda_yaw_table, not both")),

@@ -1,0 +1,67 @@
+//! API keys: 128 random bits shown once, stored as their SHA-256; the
+//! [`Account`] extractor turns `Authorization: Bearer KEY` into the account
+//! every query is scoped to.
+
+use super::App;
+use super::error::ApiError;
+use axum::extract::FromRequestParts;
+use axum::http::header;
+use axum::http::request::Parts;
+use sha2::{Digest, Sha256};
+
+/// The account a request acts for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Account(pub i64);
+
+/// `n` random bytes as lowercase hex.
+pub fn random_hex(n: usize) -> String {
+    let mut bytes = vec![0_u8; n];
+    // The OS generator failing is not something a request can recover from.
+    getrandom::fill(&mut bytes).expect("the operating system's random generator");
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A new resource id: a kind prefix and 64 random bits.
+pub fn new_id(prefix: &str) -> String {
+    format!("{prefix}_{}", random_hex(8))
+}
+
+/// A new API key.
+pub fn new_key() -> String {
+    format!("vp_{}", random_hex(16))
+}
+
+/// What the database keeps of a key.
+pub fn key_hash(key: &str) -> String {
+    Sha256::digest(key.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+impl FromRequestParts<App> for Account {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, app: &App) -> Result<Self, Self::Rejection> {
+        let key = parts
+            .headers
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .map(str::trim)
+            .filter(|k| !k.is_empty())
+            .ok_or(ApiError::Unauthorized)?;
+        app.store.account_for_key(&key_hash(key)).await?.map(Account).ok_or(ApiError::Unauthorized)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_random_and_hashed() {
+        let (a, b) = (new_key(), new_key());
+        assert_ne!(a, b);
+        assert_eq!(a.len(), 35);
+        assert_eq!(key_hash("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        assert!(new_id("p").starts_with("p_") && new_id("p").len() == 18);
+    }
+}

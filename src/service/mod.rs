@@ -1,0 +1,115 @@
+//! The HTTP service (`velopace serve`): the outer shell around the pure
+//! core. Riders, courses, plans, cue schedules and batches over a JSON API
+//! (the document in `openapi/`), stored in SQLite, with the engine run on a
+//! bounded worker pool.
+
+pub mod auth;
+pub mod batches;
+pub mod error;
+pub mod metrics;
+pub mod planning;
+mod routes;
+pub mod store;
+pub mod workers;
+
+use axum::Router;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::{Notify, watch};
+
+pub use routes::{BODY_LIMIT_BYTES, OPENAPI_JSON};
+
+/// How the service runs.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub database: PathBuf,
+    /// Worker threads for the engine.
+    pub workers: usize,
+    /// Plans that may wait for a worker before requests get 503.
+    pub queue: usize,
+    /// A plan still running after this is cancelled.
+    pub plan_time_limit: Duration,
+}
+
+/// What every handler shares.
+#[derive(Clone)]
+pub struct App(Arc<Inner>);
+
+pub struct Inner {
+    pub store: store::Store,
+    pub pool: workers::Pool,
+    pub metrics: metrics::Metrics,
+    pub config: Config,
+    /// Wakes the batch runner when a batch arrives.
+    pub batch_wake: Notify,
+}
+
+impl std::ops::Deref for App {
+    type Target = Inner;
+    fn deref(&self) -> &Inner {
+        &self.0
+    }
+}
+
+/// The bundled example courses, imported for the first account.
+const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
+    ("research-10km", "json", include_str!("../../courses/research-10km.json")),
+    ("flat-40km-out-and-back", "json", include_str!("../../courses/flat-40km-out-and-back.json")),
+    ("porec-70.3-bike", "gpx", include_str!("../../courses/porec-70.3-bike.gpx")),
+];
+
+/// A running service: its state, router and batch runner.
+pub struct Service {
+    pub app: App,
+    /// On a first start (no key in the database): the key made for the
+    /// first account, and the bundled courses imported for it (name, id).
+    pub first_key: Option<(String, Vec<(String, String)>)>,
+    stop: watch::Sender<bool>,
+    runner: tokio::task::JoinHandle<()>,
+}
+
+impl Service {
+    /// Opens the database, starts the workers and the batch runner.
+    pub async fn start(config: Config) -> Result<Self, String> {
+        let store = store::Store::open(&config.database).await.map_err(|e| format!("cannot open {}: {e}", config.database.display()))?;
+        let first_key = if store.key_count().await.map_err(|e| e.to_string())? == 0 {
+            let key = auth::new_key();
+            let account = store.create_account_with_key("default", &auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
+            let mut courses = Vec::new();
+            for (name, source, text) in BUNDLED_COURSES {
+                let id =
+                    routes::import_bundled(&store, account, name, source, text).await.map_err(|e| format!("bundled course {name}: {e}"))?;
+                courses.push((name.to_owned(), id));
+            }
+            Some((key, courses))
+        } else {
+            None
+        };
+        let app = App(Arc::new(Inner {
+            store,
+            pool: workers::Pool::new(config.workers, config.queue),
+            metrics: metrics::Metrics::default(),
+            config,
+            batch_wake: Notify::new(),
+        }));
+        let (stop, stopped) = watch::channel(false);
+        let runner = tokio::spawn(batches::run(app.clone(), stopped));
+        Ok(Self { app, first_key, stop, runner })
+    }
+
+    /// The HTTP API.
+    pub fn router(&self) -> Router {
+        routes::router(self.app.clone())
+    }
+
+    /// Stops taking batch items, finishes the ones in progress and every
+    /// queued plan, then closes the database.
+    pub async fn shutdown(self) {
+        let _ = self.stop.send(true);
+        let _ = self.runner.await;
+        let app = self.app.clone();
+        let _ = tokio::task::spawn_blocking(move || app.pool.shutdown()).await;
+        self.app.store.close().await;
+    }
+}

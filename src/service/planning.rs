@@ -1,0 +1,131 @@
+//! From a plan request over HTTP to a stored plan: stored riders and
+//! courses filled in, the document validated with the service's size
+//! limits, and the plan computed on the worker pool under a time limit.
+
+use super::App;
+use super::auth::Account;
+use super::error::ApiError;
+use super::workers::Refused;
+use crate::optimize::cancel;
+use crate::request::{self, Problem};
+use crate::strategy::{self, PlanError};
+use serde_json::Value;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+/// Most points (segments, profile or track points) a course may have.
+pub const MAX_COURSE_POINTS: usize = 100_000;
+/// Most cue intervals a plan may have (200 km at the default 80 m).
+pub const MAX_INTERVALS: usize = 2_500;
+/// What a client is told to wait before retrying when the queue is full, s.
+pub const RETRY_AFTER_S: u64 = 1;
+
+/// Replaces `rider_id` and `course.course_id` by the account's stored
+/// documents, so the stored request says exactly what was planned.
+pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Value, ApiError> {
+    let Some(object) = doc.as_object_mut() else {
+        return Err(ApiError::invalid("", "the request must be a JSON object"));
+    };
+    if let Some(id) = object.remove("rider_id") {
+        if object.contains_key("rider") {
+            return Err(ApiError::invalid("/rider_id", "give rider or rider_id, not both"));
+        }
+        let id = id.as_str().ok_or_else(|| ApiError::invalid("/rider_id", "must be a rider id (a string)"))?;
+        let rider = app.store.rider(account.0, id).await?.ok_or_else(|| ApiError::invalid("/rider_id", format!("no rider {id}")))?;
+        object.insert("rider".into(), serde_json::from_str(&rider.json).map_err(|e| ApiError::Internal(e.to_string()))?);
+    }
+    if let Some(course) = object.get_mut("course").and_then(Value::as_object_mut) {
+        if let Some(id) = course.remove("course_id") {
+            if !course.is_empty() {
+                return Err(ApiError::invalid("/course/course_id", "a course_id stands alone: give no other course member with it"));
+            }
+            let id = id.as_str().ok_or_else(|| ApiError::invalid("/course/course_id", "must be a course id (a string)"))?;
+            let stored =
+                app.store.course(account.0, id).await?.ok_or_else(|| ApiError::invalid("/course/course_id", format!("no course {id}")))?;
+            *course = serde_json::from_str(&stored.course_json).map_err(|e| ApiError::Internal(e.to_string()))?;
+        }
+    }
+    Ok(doc)
+}
+
+/// Validates a resolved request into a problem within the size limits.
+pub fn problem_of(doc: &Value) -> Result<Problem, ApiError> {
+    let request = request::parse(&doc.to_string())?;
+    let course = &request.course;
+    let counts = [
+        ("segments", course.segments.as_ref().map(Vec::len)),
+        ("profile", course.profile.as_ref().map(Vec::len)),
+        ("points", course.points.as_ref().map(Vec::len)),
+    ];
+    for (name, count) in counts {
+        if count.is_some_and(|n| n > MAX_COURSE_POINTS) {
+            return Err(ApiError::OverLimit {
+                pointer: format!("/course/{name}"),
+                what: "the number of course points".into(),
+                limit: MAX_COURSE_POINTS,
+            });
+        }
+    }
+    let problem = request.into_problem(&|_| Err("course files are read by the command line only; send the course itself".to_owned()))?;
+    if problem.course.sections().len() > MAX_COURSE_POINTS {
+        return Err(ApiError::OverLimit {
+            pointer: "/course".into(),
+            what: "the number of course points".into(),
+            limit: MAX_COURSE_POINTS,
+        });
+    }
+    let intervals = problem.options.interval_count(problem.course.distance_m());
+    if intervals > MAX_INTERVALS {
+        return Err(ApiError::OverLimit {
+            pointer: "/options/cue_interval_m".into(),
+            what: format!("the number of cue intervals ({intervals})"),
+            limit: MAX_INTERVALS,
+        });
+    }
+    Ok(problem)
+}
+
+/// The job a worker runs: the plan under the time limit, as JSON.
+fn job(problem: Problem, limit: Duration) -> impl FnOnce() -> Result<String, PlanError> + Send + 'static {
+    move || {
+        let plan = cancel::with_deadline(Instant::now() + limit, || strategy::plan(&problem))?;
+        serde_json::to_string(&plan).map_err(|_| PlanError::NotConverged { what: "writing the plan" })
+    }
+}
+
+/// Counts and maps a finished job.
+fn finish(app: &App, outcome: Result<String, PlanError>) -> Result<String, ApiError> {
+    match outcome {
+        Ok(json) => {
+            app.metrics.plans_computed.fetch_add(1, Ordering::Relaxed);
+            Ok(json)
+        }
+        Err(PlanError::Cancelled) => {
+            app.metrics.plans_timed_out.fetch_add(1, Ordering::Relaxed);
+            Err(ApiError::PlanTimeout { limit_s: app.config.plan_time_limit.as_secs() })
+        }
+        Err(e) => {
+            app.metrics.plans_failed.fetch_add(1, Ordering::Relaxed);
+            Err(e.into())
+        }
+    }
+}
+
+/// Computes a plan now, or refuses with 503 when the queue is full.
+pub async fn compute_now(app: &App, problem: Problem) -> Result<String, ApiError> {
+    let receiver = app.pool.try_run(job(problem, app.config.plan_time_limit)).map_err(|e| match e {
+        Refused::Full => {
+            app.metrics.plans_rejected_busy.fetch_add(1, Ordering::Relaxed);
+            ApiError::Busy { retry_after_s: RETRY_AFTER_S }
+        }
+        Refused::Closed => ApiError::Unavailable,
+    })?;
+    let outcome = receiver.await.map_err(|_| ApiError::Internal("a worker dropped its job".into()))?;
+    finish(app, outcome)
+}
+
+/// Computes a plan, waiting for room in the queue (batch items).
+pub async fn compute_waiting(app: &App, problem: Problem) -> Result<String, ApiError> {
+    let outcome = app.pool.run(job(problem, app.config.plan_time_limit)).await.map_err(|_| ApiError::Unavailable)?;
+    finish(app, outcome)
+}

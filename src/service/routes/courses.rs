@@ -1,0 +1,138 @@
+//! `/v1/courses`: a course document of SPEC §7 as JSON, or a GPX, TCX or
+//! FIT file as the raw body. Files are kept as the track points read from
+//! them, so a stored course is always a course document.
+
+use super::{body, document};
+use crate::course::Course;
+use crate::course::formats::FileFormat;
+use crate::request::{CourseDoc, PointDoc};
+use crate::service::App;
+use crate::service::auth::{Account, new_id};
+use crate::service::error::ApiError;
+use crate::service::planning::MAX_COURSE_POINTS;
+use crate::service::store::{CourseRecord, Store};
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::IntoResponse;
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CourseBody {
+    name: String,
+    course: CourseDoc,
+}
+
+/// Query parameters of a file upload.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileQuery {
+    name: Option<String>,
+    resample_m: Option<f64>,
+    smoothing_sigma_m: Option<f64>,
+}
+
+/// Validates and stores a course; its id.
+pub async fn store_course(store: &Store, account: i64, name: &str, source: &str, doc: CourseDoc) -> Result<String, ApiError> {
+    let course = doc.to_course("/course")?;
+    let record = CourseRecord {
+        id: new_id("c"),
+        name: name.to_owned(),
+        source: source.to_owned(),
+        course_json: serde_json::to_string(&doc).map_err(|e| ApiError::Internal(e.to_string()))?,
+        summary_json: serde_json::to_string(course.summary()).map_err(|e| ApiError::Internal(e.to_string()))?,
+        created_at: String::new(),
+    };
+    store.insert_course(account, &record).await?;
+    Ok(record.id)
+}
+
+fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
+    if name.trim().is_empty() || name.len() > 200 { Err(ApiError::invalid(pointer, "must be 1 to 200 characters")) } else { Ok(()) }
+}
+
+/// The course document of an uploaded file.
+fn file_course(format: FileFormat, bytes: &[u8], query: &FileQuery) -> Result<CourseDoc, ApiError> {
+    let points = format.read(bytes).map_err(|e| ApiError::invalid("", e.to_string()))?;
+    if points.len() > MAX_COURSE_POINTS {
+        return Err(ApiError::OverLimit { pointer: String::new(), what: "the number of track points".into(), limit: MAX_COURSE_POINTS });
+    }
+    let points = points.iter().map(|p| PointDoc { lat: p.lat_deg, lon: p.lon_deg, ele_m: p.elevation_m }).collect();
+    Ok(CourseDoc { points: Some(points), resample_m: query.resample_m, smoothing_sigma_m: query.smoothing_sigma_m, ..CourseDoc::default() })
+}
+
+pub async fn create(
+    State(app): State<App>,
+    account: Account,
+    headers: HeaderMap,
+    query: Result<Query<FileQuery>, QueryRejection>,
+    bytes: Result<Bytes, BytesRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let bytes = body(bytes)?;
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("application/json");
+    let media = content_type.split(';').next().unwrap_or_default().trim().to_ascii_lowercase();
+    let format = match media.as_str() {
+        "application/json" => None,
+        "application/gpx+xml" => Some((FileFormat::Gpx, "gpx")),
+        "application/vnd.garmin.tcx+xml" => Some((FileFormat::Tcx, "tcx")),
+        "application/vnd.ant.fit" => Some((FileFormat::Fit, "fit")),
+        other => return Err(ApiError::UnsupportedMediaType(other.to_owned())),
+    };
+    let (name, source, doc) = match format {
+        None => {
+            let body: CourseBody = document(&bytes)?;
+            check_name(&body.name, "/name")?;
+            (body.name, "json", body.course)
+        }
+        Some((format, source)) => {
+            let Query(query) = query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))?;
+            let name = query.name.clone().unwrap_or_else(|| format!("uploaded {source} course"));
+            check_name(&name, "name")?;
+            let doc = file_course(format, &bytes, &query)?;
+            (name, source, doc)
+        }
+    };
+    let id = store_course(&app.store, account.0, &name, source, doc).await?;
+    let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/courses/{id}"))], Json(view(&stored, None))))
+}
+
+/// A course as the API shows it; with `course`, the resampled profile too.
+fn view(c: &CourseRecord, course: Option<&Course>) -> Value {
+    let mut out = json!({
+        "id": c.id, "name": c.name, "source": c.source, "created_at": c.created_at,
+        "summary": serde_json::from_str::<Value>(&c.summary_json).unwrap_or(Value::Null),
+    });
+    if let Some(course) = course {
+        let sections = course.sections();
+        let mut distance_m: Vec<f64> = sections.iter().map(|s| s.start_m).collect();
+        let mut elevation_m: Vec<f64> = sections.iter().map(|s| s.start_elevation_m).collect();
+        if let Some(last) = sections.last() {
+            distance_m.push(last.end_m());
+            elevation_m.push(last.elevation_at_m(last.end_m()));
+        }
+        let gradient: Vec<f64> = sections.iter().map(|s| s.grade).collect();
+        out["profile"] = json!({"distance_m": distance_m, "elevation_m": elevation_m, "gradient": gradient});
+    }
+    out
+}
+
+pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
+    let courses: Vec<Value> = app.store.courses(account.0).await?.iter().map(|c| view(c, None)).collect();
+    Ok(Json(json!({"courses": courses})))
+}
+
+pub async fn read(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+    let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
+    let doc: CourseDoc = serde_json::from_str(&stored.course_json).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let course = doc.to_course("/course").map_err(|e| ApiError::Internal(e.to_string()))?;
+    Ok(Json(view(&stored, Some(&course))))
+}
+
+pub async fn remove(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+    if app.store.delete_course(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("course")) }
+}

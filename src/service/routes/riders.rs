@@ -1,0 +1,75 @@
+//! `/v1/riders`: the rider documents of SPEC §7, stored under a name.
+
+use super::{body, document};
+use crate::request::RiderDoc;
+use crate::service::App;
+use crate::service::auth::{Account, new_id};
+use crate::service::error::ApiError;
+use crate::service::store::Record;
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, State};
+use axum::http::{StatusCode, header};
+use axum::response::IntoResponse;
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+/// A rider as clients send it.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RiderBody {
+    name: String,
+    rider: RiderDoc,
+}
+
+/// Parses and validates a rider body; (name, rider JSON).
+fn rider_body(bytes: &[u8]) -> Result<(String, String), ApiError> {
+    let body: RiderBody = document(bytes)?;
+    if body.name.trim().is_empty() || body.name.len() > 200 {
+        return Err(ApiError::invalid("/name", "must be 1 to 200 characters"));
+    }
+    body.rider.to_rider()?;
+    let json = serde_json::to_string(&body.rider).map_err(|e| ApiError::Internal(e.to_string()))?;
+    Ok((body.name, json))
+}
+
+fn view(r: &Record) -> Value {
+    json!({"id": r.id, "name": r.name, "rider": serde_json::from_str::<Value>(&r.json).unwrap_or(Value::Null), "created_at": r.created_at})
+}
+
+pub async fn create(State(app): State<App>, account: Account, bytes: Result<Bytes, BytesRejection>) -> Result<impl IntoResponse, ApiError> {
+    let (name, json) = rider_body(&body(bytes)?)?;
+    let id = new_id("r");
+    app.store.insert_rider(account.0, &id, &name, &json).await?;
+    let stored = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/riders/{id}"))], Json(view(&stored))))
+}
+
+pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
+    let riders: Vec<Value> = app.store.riders(account.0).await?.iter().map(view).collect();
+    Ok(Json(json!({"riders": riders})))
+}
+
+pub async fn read(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+    let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
+    Ok(Json(view(&rider)))
+}
+
+pub async fn update(
+    State(app): State<App>,
+    account: Account,
+    Path(id): Path<String>,
+    bytes: Result<Bytes, BytesRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let (name, json) = rider_body(&body(bytes)?)?;
+    if !app.store.update_rider(account.0, &id, &name, &json).await? {
+        return Err(ApiError::NotFound("rider"));
+    }
+    let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
+    Ok(Json(view(&rider)))
+}
+
+pub async fn remove(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+    if app.store.delete_rider(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("rider")) }
+}

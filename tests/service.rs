@@ -1,0 +1,402 @@
+//! The HTTP service end to end: the real router on a temporary SQLite file,
+//! walked as a client would, against the OpenAPI document in `openapi/`.
+
+use axum::Router;
+use axum::body::Body;
+use axum::http::{HeaderMap, Method, Request, StatusCode, header};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::time::Duration;
+use tower::ServiceExt;
+use velopace::service::{Config, OPENAPI_JSON, Service};
+
+const RESEARCH: &str = include_str!("../courses/research-10km.json");
+const RIDER: &str = r#"{"mass_kg": 80, "cda_m2": 0.258, "crr": 0.004, "drivetrain_efficiency": 1.0, "bearing_losses": false}"#;
+const LIMITS: &str = r#"{"mean_power_w": 289, "max_power_w": 318, "min_power_w": 260}"#;
+
+/// A fresh database file in a directory of its own.
+fn temp_db(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("velopace-test-{name}-{}-{:?}", std::process::id(), std::time::Instant::now()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("velopace.db")
+}
+
+async fn start(database: &std::path::Path, workers: usize, queue: usize, limit_s: u64) -> Service {
+    Service::start(Config { database: database.to_path_buf(), workers, queue, plan_time_limit: Duration::from_secs(limit_s) })
+        .await
+        .unwrap()
+}
+
+struct Reply {
+    status: StatusCode,
+    headers: HeaderMap,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.body).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
+    }
+    fn text(&self) -> String {
+        String::from_utf8_lossy(&self.body).into_owned()
+    }
+}
+
+async fn call(router: &Router, method: Method, uri: &str, key: Option<&str>, content_type: Option<&str>, body: Vec<u8>) -> Reply {
+    let mut request = Request::builder().method(method).uri(uri);
+    if let Some(key) = key {
+        request = request.header(header::AUTHORIZATION, format!("Bearer {key}"));
+    }
+    if let Some(ct) = content_type {
+        request = request.header(header::CONTENT_TYPE, ct);
+    }
+    let response = router.clone().oneshot(request.body(Body::from(body)).unwrap()).await.unwrap();
+    let status = response.status();
+    let headers = response.headers().clone();
+    let body = axum::body::to_bytes(response.into_body(), usize::MAX).await.unwrap().to_vec();
+    Reply { status, headers, body }
+}
+
+async fn get(router: &Router, uri: &str, key: &str) -> Reply {
+    call(router, Method::GET, uri, Some(key), None, Vec::new()).await
+}
+
+async fn post(router: &Router, uri: &str, key: &str, body: &Value) -> Reply {
+    call(router, Method::POST, uri, Some(key), Some("application/json"), body.to_string().into_bytes()).await
+}
+
+fn openapi() -> Value {
+    serde_json::from_str(OPENAPI_JSON).unwrap()
+}
+
+/// `value` has every member the named schema of the OpenAPI document requires.
+fn conforms(schema: &str, value: &Value) {
+    let doc = openapi();
+    let s = &doc["components"]["schemas"][schema];
+    let parts: Vec<&Value> = match s.get("allOf") {
+        Some(Value::Array(all)) => all
+            .iter()
+            .map(|p| p.get("$ref").and_then(Value::as_str).map_or(p, |r| &doc["components"]["schemas"][r.rsplit('/').next().unwrap()]))
+            .collect(),
+        _ => vec![s],
+    };
+    assert!(!parts.iter().all(|p| p.is_null()), "no schema {schema}");
+    for part in parts {
+        for member in part["required"].as_array().into_iter().flatten() {
+            let name = member.as_str().unwrap();
+            assert!(value.get(name).is_some(), "{schema} requires {name}: {value}");
+        }
+    }
+}
+
+fn problem_of(reply: &Reply, status: StatusCode) -> Value {
+    assert_eq!(reply.status, status, "{}", reply.text());
+    assert_eq!(reply.headers[header::CONTENT_TYPE], "application/problem+json");
+    let p = reply.json();
+    conforms("Problem", &p);
+    p
+}
+
+fn plan_request(rider: Value, course: Value) -> Value {
+    json!({"rider": rider, "course": course, "environment": {"air_density_kg_m3": 1.22},
+           "limits": serde_json::from_str::<Value>(LIMITS).unwrap(), "options": {"include_profile": false}})
+}
+
+/// Every endpoint as a coach's app would use it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_endpoint_walked_as_a_client() {
+    let db = temp_db("walk");
+    let service = start(&db, 2, 8, 60).await;
+    let (key, bundled) = service.first_key.clone().expect("a first start makes a key");
+    assert_eq!(bundled.len(), 3);
+    let router = service.router();
+
+    // Operations, no key needed.
+    assert_eq!(call(&router, Method::GET, "/healthz", None, None, vec![]).await.status, StatusCode::OK);
+    let ready = call(&router, Method::GET, "/readyz", None, None, vec![]).await;
+    assert_eq!(ready.status, StatusCode::OK);
+    conforms("Status", &ready.json());
+
+    // No key, a wrong key → 401.
+    problem_of(&call(&router, Method::GET, "/v1/riders", None, None, vec![]).await, StatusCode::UNAUTHORIZED);
+    problem_of(&get(&router, "/v1/plans", "vp_not-a-key").await, StatusCode::UNAUTHORIZED);
+
+    // Riders.
+    let created = post(&router, "/v1/riders", &key, &json!({"name": "Ana", "rider": serde_json::from_str::<Value>(RIDER).unwrap()})).await;
+    assert_eq!(created.status, StatusCode::CREATED, "{}", created.text());
+    let rider = created.json();
+    conforms("Rider", &rider);
+    let rider_id = rider["id"].as_str().unwrap().to_owned();
+    let bad = post(&router, "/v1/riders", &key, &json!({"name": "Bo", "rider": {"mass_kg": -80, "cda_m2": 0.25}})).await;
+    assert_eq!(problem_of(&bad, StatusCode::UNPROCESSABLE_ENTITY)["pointer"], "/rider/mass_kg");
+    let renamed = call(
+        &router,
+        Method::PUT,
+        &format!("/v1/riders/{rider_id}"),
+        Some(&key),
+        Some("application/json"),
+        json!({"name": "Ana B", "rider": serde_json::from_str::<Value>(RIDER).unwrap()}).to_string().into_bytes(),
+    )
+    .await;
+    assert_eq!(renamed.json()["name"], "Ana B");
+    let list = get(&router, "/v1/riders", &key).await.json();
+    conforms("RiderList", &list);
+    assert_eq!(list["riders"].as_array().unwrap().len(), 1);
+
+    // Courses: JSON, a GPX file, a malformed GPX, a wrong content type.
+    let course =
+        post(&router, "/v1/courses", &key, &json!({"name": "research", "course": serde_json::from_str::<Value>(RESEARCH).unwrap()})).await;
+    assert_eq!(course.status, StatusCode::CREATED, "{}", course.text());
+    conforms("Course", &course.json());
+    let course_id = course.json()["id"].as_str().unwrap().to_owned();
+    let gpx = include_bytes!("data/ardennes-4078723797.gpx").to_vec();
+    let uploaded = call(&router, Method::POST, "/v1/courses?name=ardennes", Some(&key), Some("application/gpx+xml"), gpx).await;
+    assert_eq!(uploaded.status, StatusCode::CREATED, "{}", uploaded.text());
+    assert_eq!(uploaded.json()["source"], "gpx");
+    let fit = include_bytes!("data/ardennes-4078723797.fit").to_vec();
+    let from_fit = call(&router, Method::POST, "/v1/courses?name=fit", Some(&key), Some("application/vnd.ant.fit"), fit).await;
+    assert_eq!(from_fit.status, StatusCode::CREATED, "{}", from_fit.text());
+    let (a, b) = (&uploaded.json()["summary"]["distance_m"], &from_fit.json()["summary"]["distance_m"]);
+    assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 0.02 * a.as_f64().unwrap(), "{a} vs {b}");
+    let malformed =
+        call(&router, Method::POST, "/v1/courses", Some(&key), Some("application/gpx+xml"), b"<gpx><trk><trkseg>".to_vec()).await;
+    let p = problem_of(&malformed, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(p["detail"].as_str().unwrap().contains("GPX"), "{p}");
+    problem_of(
+        &call(&router, Method::POST, "/v1/courses", Some(&key), Some("image/png"), vec![1, 2]).await,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+    );
+    let read = get(&router, &format!("/v1/courses/{course_id}"), &key).await.json();
+    conforms("CourseWithProfile", &read);
+    assert_eq!(read["profile"]["distance_m"].as_array().unwrap().last().unwrap().as_f64(), Some(10_000.0));
+    conforms("CourseList", &get(&router, "/v1/courses", &key).await.json());
+
+    // A plan from the stored rider and course: the same numbers as the core computes.
+    let by_ids = json!({"rider_id": rider_id, "course": {"course_id": course_id}, "environment": {"air_density_kg_m3": 1.22},
+                        "limits": serde_json::from_str::<Value>(LIMITS).unwrap(), "options": {"include_profile": false}});
+    let planned = post(&router, "/v1/plans", &key, &by_ids).await;
+    assert_eq!(planned.status, StatusCode::CREATED, "{}", planned.text());
+    let plan = planned.json();
+    conforms("Plan", &plan);
+    let inline = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let problem = velopace::request::parse(&inline.to_string()).unwrap().into_problem(&|_| Err(String::new())).unwrap();
+    let direct = serde_json::to_value(velopace::strategy::plan(&problem).unwrap()).unwrap();
+    assert_eq!(plan, direct, "the service plans exactly what the core plans");
+    let location = planned.headers[header::LOCATION].to_str().unwrap().to_owned();
+    let plan_id = location.rsplit('/').next().unwrap().to_owned();
+    assert_eq!(get(&router, &location, &key).await.json(), plan);
+    conforms("PlanList", &get(&router, "/v1/plans", &key).await.json());
+
+    // The cue schedule in its three forms.
+    let cues = get(&router, &format!("/v1/plans/{plan_id}/cues"), &key).await.json();
+    conforms("CueSchedule", &cues);
+    let n = plan["cues"].as_array().unwrap().len();
+    assert_eq!(cues["cues"].as_array().unwrap().len(), n);
+    assert_eq!(cues["cues"][1]["distance_m"], plan["cues"][1]["announce_at_m"]);
+    let csv = get(&router, &format!("/v1/plans/{plan_id}/cues?format=csv"), &key).await;
+    assert_eq!(csv.headers[header::CONTENT_TYPE], "text/csv; charset=utf-8");
+    assert_eq!(csv.text().lines().count(), n + 1);
+    let text = call(&router, Method::GET, &format!("/v1/plans/{plan_id}/cues"), Some(&key), None, vec![]).await;
+    assert!(text.status.is_success());
+    let spoken = {
+        let mut r = Request::builder().uri(format!("/v1/plans/{plan_id}/cues")).header(header::AUTHORIZATION, format!("Bearer {key}"));
+        r = r.header(header::ACCEPT, "text/plain");
+        let resp = router.clone().oneshot(r.body(Body::empty()).unwrap()).await.unwrap();
+        String::from_utf8(axum::body::to_bytes(resp.into_body(), usize::MAX).await.unwrap().to_vec()).unwrap()
+    };
+    let first = spoken.lines().next().unwrap();
+    assert_eq!(first, format!("0 m: {}", plan["cues"][0]["text"].as_str().unwrap()));
+
+    // Another account sees none of it.
+    let store = velopace::service::store::Store::open(&db).await.unwrap();
+    let other = velopace::service::auth::new_key();
+    store.create_account_with_key("other", &velopace::service::auth::key_hash(&other)).await.unwrap();
+    problem_of(&get(&router, &location, &other).await, StatusCode::NOT_FOUND);
+    problem_of(&get(&router, &format!("/v1/riders/{rider_id}"), &other).await, StatusCode::NOT_FOUND);
+    let theirs = post(&router, "/v1/plans", &other, &by_ids).await;
+    assert_eq!(problem_of(&theirs, StatusCode::UNPROCESSABLE_ENTITY)["pointer"], "/rider_id");
+
+    // Limits: a 50 MB body, too many intervals, infeasible limits.
+    let huge = call(&router, Method::POST, "/v1/plans", Some(&key), Some("application/json"), vec![b' '; 50 * 1024 * 1024]).await;
+    problem_of(&huge, StatusCode::PAYLOAD_TOO_LARGE);
+    let mut fine = inline.clone();
+    fine["options"]["cue_interval_m"] = json!(2.0 * 2.0);
+    let p = problem_of(&post(&router, "/v1/plans", &key, &fine).await, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(p["pointer"], "/options/cue_interval_m");
+    fine["options"]["cue_interval_m"] = json!(10);
+    fine["course"] = json!({"segments": [{"length_m": 40000, "grade": 0.0}]});
+    let p = problem_of(&post(&router, "/v1/plans", &key, &fine).await, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(p["limit"], 2500, "{p}");
+    let mut steep = inline.clone();
+    steep["course"] = json!({"segments": [{"length_m": 500, "grade": 0.25}]});
+    steep["limits"] = json!({"mean_power_w": 150, "max_power_w": 160});
+    let p = problem_of(&post(&router, "/v1/plans", &key, &steep).await, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(p["pointer"], "/limits/max_power_w", "{p}");
+
+    // A small batch, and a bad one refused whole.
+    let batch = post(&router, "/v1/batches", &key, &json!({"items": [by_ids, inline]})).await;
+    assert_eq!(batch.status, StatusCode::ACCEPTED, "{}", batch.text());
+    let batch_url = batch.headers[header::LOCATION].to_str().unwrap().to_owned();
+    let done = wait_for_batch(&router, &batch_url, &key).await;
+    conforms("Batch", &done);
+    for item in done["items"].as_array().unwrap() {
+        let plan = get(&router, &format!("/v1/plans/{}", item["plan_id"].as_str().unwrap()), &key).await.json();
+        assert_eq!(plan["predicted_time_s"], direct["predicted_time_s"]);
+    }
+    let bad_batch = post(&router, "/v1/batches", &key, &json!({"items": [{"rider": {"mass_kg": 80}}]})).await;
+    assert!(problem_of(&bad_batch, StatusCode::UNPROCESSABLE_ENTITY)["pointer"].as_str().unwrap().starts_with("/items/0"));
+
+    // Deleting.
+    assert_eq!(
+        call(&router, Method::DELETE, &format!("/v1/riders/{rider_id}"), Some(&key), None, vec![]).await.status,
+        StatusCode::NO_CONTENT
+    );
+    problem_of(&get(&router, &format!("/v1/riders/{rider_id}"), &key).await, StatusCode::NOT_FOUND);
+
+    // Metrics count what happened.
+    let metrics = call(&router, Method::GET, "/metrics", None, None, vec![]).await.text();
+    assert!(metrics.contains("velopace_plans_computed_total 3"), "{metrics}");
+    assert!(metrics.contains(r#"velopace_http_requests_total{method="POST",route="/v1/plans",status="201"} 1"#), "{metrics}");
+    assert!(metrics.contains("velopace_queue_depth 0"));
+    service.shutdown().await;
+}
+
+async fn wait_for_batch(router: &Router, url: &str, key: &str) -> Value {
+    for _ in 0..1200 {
+        let b = get(router, url, key).await.json();
+        if b["status"] == "complete" {
+            return b;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("batch {url} did not finish");
+}
+
+/// The router routes exactly what the OpenAPI document lists, and serves the file.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_document_and_router_agree() {
+    let db = temp_db("openapi");
+    let service = start(&db, 1, 4, 60).await;
+    let router = service.router();
+    let served = call(&router, Method::GET, "/openapi.json", None, None, vec![]).await;
+    assert_eq!(served.text(), OPENAPI_JSON);
+    let doc = openapi();
+    let methods = [Method::GET, Method::POST, Method::PUT, Method::DELETE, Method::PATCH];
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        let uri = path.replace("{id}", "x_0");
+        for method in &methods {
+            let documented = item.get(method.as_str().to_ascii_lowercase()).is_some();
+            let reply = call(&router, method.clone(), &uri, None, None, vec![]).await;
+            if documented {
+                assert_ne!(reply.status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path} is documented but not routed");
+                if reply.status == StatusCode::NOT_FOUND {
+                    assert_ne!(reply.json()["type"], "/problems/no-such-endpoint", "{method} {path}");
+                }
+            } else {
+                assert_eq!(reply.status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path} is routed but not documented");
+            }
+        }
+    }
+    let unknown = call(&router, Method::GET, "/v1/nothing", None, None, vec![]).await;
+    assert_eq!(unknown.json()["type"], "/problems/no-such-endpoint");
+    service.shutdown().await;
+}
+
+/// 64 plan requests at once against one worker and a queue of two: each
+/// gets a plan or a 503 with Retry-After, and every plan answered is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_queue_answers_503_and_loses_nothing() {
+    let db = temp_db("queue");
+    let service = start(&db, 1, 2, 60).await;
+    let (key, _) = service.first_key.clone().unwrap();
+    let router = service.router();
+    let request = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let tasks: Vec<_> = (0..64)
+        .map(|_| {
+            let (router, key, request) = (router.clone(), key.clone(), request.clone());
+            tokio::spawn(async move { post(&router, "/v1/plans", &key, &request).await })
+        })
+        .collect();
+    let (mut planned, mut busy) = (0, 0);
+    for t in tasks {
+        let reply = t.await.unwrap();
+        match reply.status {
+            StatusCode::CREATED => planned += 1,
+            StatusCode::SERVICE_UNAVAILABLE => {
+                assert_eq!(reply.headers[header::RETRY_AFTER], "1");
+                problem_of(&reply, StatusCode::SERVICE_UNAVAILABLE);
+                busy += 1;
+            }
+            other => panic!("{other}: {}", reply.text()),
+        }
+    }
+    assert_eq!(planned + busy, 64);
+    assert!(planned >= 1 && busy >= 1, "{planned} planned, {busy} busy");
+    let stored = get(&router, "/v1/plans", &key).await.json();
+    assert_eq!(stored["plans"].as_array().unwrap().len(), planned);
+    service.shutdown().await;
+}
+
+/// A plan past its time limit is cancelled and reported.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plan_past_its_time_limit_is_cancelled() {
+    let db = temp_db("timeout");
+    let service = start(&db, 1, 2, 0).await;
+    let (key, _) = service.first_key.clone().unwrap();
+    let router = service.router();
+    let request = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let reply = post(&router, "/v1/plans", &key, &request).await;
+    assert_eq!(problem_of(&reply, StatusCode::GATEWAY_TIMEOUT)["type"], "/problems/plan-timeout");
+    assert!(get(&router, "/v1/plans", &key).await.json()["plans"].as_array().unwrap().is_empty());
+    service.shutdown().await;
+}
+
+/// A batch of 100 plans survives a restart in the middle: after it, every
+/// item has exactly one plan and the ones planned before keep theirs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_batch_survives_a_restart() {
+    let db = temp_db("restart");
+    let service = start(&db, 2, 4, 60).await;
+    let (key, _) = service.first_key.clone().unwrap();
+    let router = service.router();
+    let request = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let items: Vec<Value> = (0..100)
+        .map(|i| {
+            let mut r = request.clone();
+            r["limits"]["mean_power_w"] = json!(270 + i % 20);
+            r
+        })
+        .collect();
+    let accepted = post(&router, "/v1/batches", &key, &json!({"items": items})).await;
+    assert_eq!(accepted.status, StatusCode::ACCEPTED, "{}", accepted.text());
+    let url = accepted.headers[header::LOCATION].to_str().unwrap().to_owned();
+    let before = loop {
+        let b = get(&router, &url, &key).await.json();
+        if b["done"].as_u64().unwrap() >= 4 {
+            break b;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    service.shutdown().await;
+    let stopped = {
+        let service = start(&db, 2, 4, 60).await;
+        assert!(service.first_key.is_none(), "a restart makes no new key");
+        let router = service.router();
+        let at_restart = get(&router, &url, &key).await.json();
+        let done = wait_for_batch(&router, &url, &key).await;
+        let plans = get(&router, "/v1/plans", &key).await.json();
+        service.shutdown().await;
+        (at_restart, done, plans)
+    };
+    let (at_restart, done, plans) = stopped;
+    assert!(at_restart["pending"].as_u64().unwrap() > 0, "the restart came after the batch: {at_restart}");
+    assert_eq!(done["done"], 100, "{done}");
+    let ids: std::collections::BTreeSet<&str> = done["items"].as_array().unwrap().iter().map(|i| i["plan_id"].as_str().unwrap()).collect();
+    assert_eq!(ids.len(), 100);
+    assert_eq!(plans["plans"].as_array().unwrap().len(), 100, "no item planned twice");
+    for (b, a) in before["items"].as_array().unwrap().iter().zip(done["items"].as_array().unwrap()) {
+        if b["status"] == "done" {
+            assert_eq!(b["plan_id"], a["plan_id"]);
+        }
+    }
+}
