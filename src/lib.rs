@@ -2,7 +2,8 @@
 //!
 //! The crate is a pure core (no I/O, no async) — [`course`], [`physics`],
 //! [`sim`] — wrapped by the request/plan documents of SPEC §5 and §7
-//! ([`request`], [`plan`]) that the CLI (and later the HTTP service) speak.
+//! ([`request`], [`plan`]) that the CLI and the HTTP shell ([`service`]:
+//! storage, workers, HTTP) speak.
 //! Data flows one way: request → course + rider → simulation → plan → JSON.
 
 pub mod course;
