@@ -87,7 +87,16 @@ impl Baselines {
         };
         Self {
             constant: constant_power_w(problem).and_then(|p| ride(p, PowerProfile::constant(p))),
-            steady: steady_speed_target_mps(problem).and_then(|v| ride(v, steady_speed_profile(problem, v))),
+            steady: steady_speed_search(problem).and_then(|(v, mean_w)| {
+                let profile = steady_speed_profile(problem, v);
+                match mean_w {
+                    Some(mean_w) => {
+                        let (ride, start) = evaluate_near(problem, &profile, mean_w)?;
+                        Ok((v, ride, start))
+                    }
+                    None => ride(v, profile),
+                }
+            }),
         }
     }
 
@@ -329,25 +338,85 @@ pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile 
 
 /// The per-interval powers of [`steady_speed_profile`].
 pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
-    let model = ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3);
-    let distance_m = problem.course.distance_m();
-    let count = problem.options.interval_count(distance_m);
-    let breaks = problem.options.interval_breaks_m(distance_m);
-    let (lo, hi) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
-    let mut energy = vec![0.0; count];
-    for piece in road_pieces(&problem.course, &problem.rider, &problem.environment, &breaks) {
-        let k = problem.options.interval_index(0.5 * (piece.start_m + piece.end_m), distance_m);
-        let hold_w = model.crank_power_w(target_mps, &piece.road, 0.0).clamp(lo, hi);
-        energy[k] += hold_w * (piece.end_m - piece.start_m);
+    SteadyPlanner::new(problem).powers_w(target_mps)
+}
+
+/// The road pieces of a problem, ready to price steady-speed plans.
+struct SteadyPlanner<'a> {
+    problem: &'a Problem,
+    model: ForceModel,
+    /// (interval, length, road) of every piece.
+    pieces: Vec<(usize, f64, RoadConditions)>,
+}
+
+impl<'a> SteadyPlanner<'a> {
+    fn new(problem: &'a Problem) -> Self {
+        let distance_m = problem.course.distance_m();
+        let breaks = problem.options.interval_breaks_m(distance_m);
+        let pieces = road_pieces(&problem.course, &problem.rider, &problem.environment, &breaks)
+            .into_iter()
+            .map(|piece| {
+                let k = problem.options.interval_index(0.5 * (piece.start_m + piece.end_m), distance_m);
+                (k, piece.end_m - piece.start_m, piece.road)
+            })
+            .collect();
+        Self { problem, model: ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3), pieces }
     }
-    energy
-        .iter()
-        .enumerate()
-        .map(|(k, e)| {
-            let (start, end) = problem.options.interval_bounds_m(k, distance_m);
-            e / (end - start)
-        })
-        .collect()
+
+    /// Each interval's distance-weighted mean of the clipped powers that hold `target_mps`.
+    fn powers_w(&self, target_mps: f64) -> Vec<f64> {
+        let (p, distance_m) = (self.problem, self.problem.course.distance_m());
+        let (lo, hi) = (p.limits.min_power_w, p.limits.max_power_w.unwrap_or(f64::INFINITY));
+        let mut energy = vec![0.0; p.options.interval_count(distance_m)];
+        for (k, length_m, road) in &self.pieces {
+            energy[*k] += self.model.crank_power_w(target_mps, road, 0.0).clamp(lo, hi) * length_m;
+        }
+        energy
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let (start, end) = p.options.interval_bounds_m(k, distance_m);
+                e / (end - start)
+            })
+            .collect()
+    }
+
+    /// [`ForceModel::steady_speed_mps`] by a few Newton steps from `guess_mps`
+    /// (enough for an estimate), falling back to its bisection.
+    fn quick_steady_speed_mps(&self, power_w: f64, road: &RoadConditions, guess_mps: f64) -> f64 {
+        let net = |v: f64| self.model.net_force_n(power_w, v, road);
+        let mut v = guess_mps;
+        for _ in 0..8 {
+            let f = net(v);
+            let slope = (net(v + 1e-6) - f) / 1e-6;
+            let next = v - f / slope;
+            if !(next.is_finite() && next > 1.0) {
+                break;
+            }
+            if (next - v).abs() < 1e-7 {
+                return next;
+            }
+            v = next;
+        }
+        self.model.steady_speed_mps(power_w, road)
+    }
+
+    /// The time-weighted mean power of the plan for `target_mps` ridden
+    /// without inertia: each piece at the steady speed of its interval's
+    /// power. A cheap guide to where the search should start.
+    fn quasi_steady_mean_w(&self, target_mps: f64) -> f64 {
+        let powers = self.powers_w(target_mps);
+        let (mut work_j, mut time_s) = (0.0, 0.0);
+        for (k, length_m, road) in &self.pieces {
+            let v = self.quick_steady_speed_mps(powers[*k], road, target_mps);
+            if v <= 0.0 {
+                return f64::NAN;
+            }
+            time_s += length_m / v;
+            work_j += powers[*k] * length_m / v;
+        }
+        work_j / time_s
+    }
 }
 
 /// How far a ride oversteps the limits that a plan's shape does not already
@@ -372,39 +441,71 @@ fn worst_limit(problem: &Problem, trace: &PowerTrace) -> (&'static str, f64) {
     excess.into_iter().filter_map(|(name, e)| e.map(|e| (name, e))).fold(("", f64::NEG_INFINITY), |w, c| if c.1 > w.1 { c } else { w })
 }
 
-/// Factor between successive target speeds while bracketing.
+/// Factor between the first two target speeds while bracketing from a
+/// flat-road guess (it squares at every further step).
 const BRACKET_STEP: f64 = 1.1;
 /// Lowest and highest target speeds searched by `steady_speed`, m/s.
 const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 
 /// The highest target speed whose `steady_speed` plan keeps the limits, to
-/// 1e-9 m/s or with a binding limit met to 1e-12. The search starts from the
-/// flat steady speed at the tightest power ceiling, brackets the answer in
-/// steps of 10 %, then closes in by regula falsi.
+/// 1e-9 m/s or with a binding limit met to 1e-12. The search starts from
+/// where the mean-power limit is met without inertia (else the flat steady
+/// speed at the tightest power ceiling), brackets the answer in growing
+/// steps, then closes in by regula falsi.
 pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
-    // Each ride's mean power seeds the next one's start-speed search.
-    let last_mean = std::cell::Cell::new(f64::NAN);
+    steady_speed_search(problem).map(|(target, _)| target)
+}
+
+/// [`steady_speed_target_mps`], with the mean power of its ride (which
+/// seeds that ride's start-speed search again, exactly).
+fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanError> {
+    // The rides so far, (target, mean power): the two nearest targets
+    // predict the next ride's mean, which seeds its start-speed search.
+    let rides = std::cell::RefCell::new(Vec::<(f64, f64)>::new());
+    let planner = SteadyPlanner::new(problem);
     let excess = |v: f64| -> Result<f64, SimError> {
-        let profile = steady_speed_profile(problem, v);
-        let guess = if last_mean.get().is_finite() { last_mean.get() } else { profile.nominal_mean_w(problem.course.distance_m()) };
+        let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &planner.powers_w(v));
+        let guess = predicted_mean_w(&rides.borrow(), v).unwrap_or_else(|| profile.nominal_mean_w(problem.course.distance_m()));
         let (ride, _) = evaluate_near(problem, &profile, guess)?;
         let trace = PowerTrace::from_ride(&ride);
-        last_mean.set(trace.work_j() / trace.duration_s());
+        rides.borrow_mut().push((v, trace.work_j() / trace.duration_s()));
         Ok(limit_excess(problem, &trace))
     };
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
     let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);
-    let guess = if tightest.is_finite() { flat_steady_speed_mps(problem, tightest) } else { 10.0 }.clamp(floor, ceiling);
+    let flat_guess = if tightest.is_finite() { flat_steady_speed_mps(problem, tightest) } else { 10.0 }.clamp(floor, ceiling);
+    // With a mean-power limit the ride without inertia says closely where
+    // the answer lies: start there and bracket in small, growing steps.
+    let estimate = problem.limits.mean_power_w.and_then(|mean_w| {
+        let gap = |v: f64| -> Result<f64, SimError> { Ok(planner.quasi_steady_mean_w(v) / mean_w - 1.0) };
+        let (lo_gap, hi_gap) = (gap(floor).ok()?, gap(ceiling).ok()?);
+        if !(lo_gap <= 0.0 && hi_gap > 0.0) {
+            return None;
+        }
+        let v = search_largest(floor, Ok(lo_gap), ceiling, hi_gap, 1e-5, gap).0;
+        // The estimate's slope, relative excess per m/s.
+        let h = 1e-4 * v;
+        let slope = (gap(v + h).ok()? - gap(v).ok()?) / h;
+        Some((v, slope))
+    });
+    let guess = estimate.map_or(flat_guess, |(v, _)| v);
     let fits = |e: &Result<f64, SimError>| !matches!(e, Ok(x) if *x > 0.0);
     let (mut lo, mut lo_excess) = (guess, excess(guess));
+    // From the estimate, the first step is Newton's with the estimate's
+    // slope, a fifth longer so that it brackets; then the steps double.
+    let mut step = match (estimate, &lo_excess) {
+        (Some((v, slope)), Ok(e)) if slope > 0.0 => 1.0 + (1.2 * e.abs() / (slope * v)).clamp(1e-6, BRACKET_STEP - 1.0),
+        _ => BRACKET_STEP,
+    };
     let mut hi = guess;
     let mut hi_excess: f64;
     if fits(&lo_excess) {
         loop {
             if lo >= ceiling {
-                return Ok(ceiling);
+                return Ok((ceiling, None));
             }
-            let up = (lo * BRACKET_STEP).min(ceiling);
+            let up = (lo * step).min(ceiling);
+            step = step * step;
             match excess(up) {
                 Ok(e) if e > 0.0 => {
                     (hi, hi_excess) = (up, e);
@@ -421,7 +522,8 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
                 let (limit, _) = worst_limit(problem, &PowerTrace::from_ride(&ride));
                 return Err(PlanError::Infeasible { limit, message: format!("even holding {floor} m/s breaks it") });
             }
-            let down = (lo / BRACKET_STEP).max(floor);
+            let down = (lo / step).max(floor);
+            step = step * step;
             let e = excess(down);
             if fits(&e) {
                 (lo, lo_excess) = (down, e);
@@ -433,8 +535,21 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
     }
     let (lo, lo_excess) = search_largest(lo, lo_excess, hi, hi_excess, 1e-9, excess);
     match lo_excess {
-        Ok(_) => Ok(lo),
+        Ok(_) => Ok((lo, rides.borrow().iter().find(|r| r.0 == lo).map(|r| r.1))),
         Err(e) => Err(PlanError::Ride(e)),
+    }
+}
+
+/// The mean power at target `v` by linear interpolation (or extrapolation)
+/// between the two rides with the nearest targets; the last ride's alone.
+fn predicted_mean_w(rides: &[(f64, f64)], v: f64) -> Option<f64> {
+    let mut near: Vec<&(f64, f64)> = rides.iter().collect();
+    near.sort_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()));
+    match near.as_slice() {
+        [] => None,
+        [(_, m)] => Some(*m),
+        [(v0, m0), (v1, m1), ..] if (v1 - v0).abs() > 1e-12 => Some(m0 + (m1 - m0) * (v - v0) / (v1 - v0)),
+        [(_, m0), ..] => Some(*m0),
     }
 }
 
@@ -507,3 +622,52 @@ fn search_largest(
 const SEARCH_STEPS: usize = 200;
 /// Relative excess within which a binding limit counts as met exactly.
 const SEARCH_MET: f64 = 1e-12;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem(course: &str, limits: &str) -> Problem {
+        let doc = format!(
+            r#"{{"rider": {{"mass_kg": 80, "cda_m2": 0.258}}, "course": {course}, "environment": {{"air_density_kg_m3": 1.22}},
+                "limits": {limits}, "options": {{"strategy": "steady_speed"}}}}"#
+        );
+        crate::request::parse(&doc).unwrap().into_problem(&|_| Err(String::new())).unwrap()
+    }
+
+    #[test]
+    fn the_mean_of_a_new_ride_is_predicted_from_the_nearest_two() {
+        assert_eq!(predicted_mean_w(&[], 5.0), None);
+        assert_eq!(predicted_mean_w(&[(6.0, 280.0)], 5.0), Some(280.0));
+        let rides = [(6.0, 280.0), (9.0, 400.0), (6.5, 290.0)];
+        // Nearest to 6.2: 6.0 and 6.5 → 280 + 10·0.2/0.5.
+        assert!((predicted_mean_w(&rides, 6.2).unwrap() - 284.0).abs() < 1e-12);
+    }
+
+    /// Newton's steady speed agrees with the bisection's, uphill, downhill
+    /// and into wind, from a poor first guess.
+    #[test]
+    fn the_quick_steady_speed_is_the_steady_speed() {
+        let p = problem(r#"{"segments": [{"length_m": 1000, "grade": 0.0}]}"#, r#"{"mean_power_w": 250}"#);
+        let planner = SteadyPlanner::new(&p);
+        for (grade, wind) in [(0.0, 0.0), (0.06, 0.0), (-0.04, 0.0), (0.0, 6.0)] {
+            let road = RoadConditions::new(grade, 0.004, Some(0.0), wind, 0.0);
+            for power in [50.0, 250.0, 600.0] {
+                let exact = planner.model.steady_speed_mps(power, &road);
+                let quick = planner.quick_steady_speed_mps(power, &road, 25.0);
+                assert!((quick - exact).abs() < 1e-6, "{grade} {wind} {power}: {quick} vs {exact}");
+            }
+        }
+    }
+
+    /// On a flat windless course without bounds the steady-speed plan is one
+    /// constant power, so the estimate without inertia is that power.
+    #[test]
+    fn without_inertia_a_flat_steady_plan_averages_its_power() {
+        let p = problem(r#"{"segments": [{"length_m": 4000, "grade": 0.0}]}"#, r#"{"mean_power_w": 250}"#);
+        let planner = SteadyPlanner::new(&p);
+        let v = flat_steady_speed_mps(&p, 250.0);
+        assert!((planner.quasi_steady_mean_w(v) - 250.0).abs() < 1e-6);
+        assert!((steady_speed_target_mps(&p).unwrap() - v).abs() < 1e-6);
+    }
+}

@@ -226,6 +226,11 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         // if the residual is at the numerical floor.
         let stalled = alpha < STALLED_STEP;
         let Some(next) = accepted.filter(|_| !stalled) else {
+            // No progress from here: judge the point by the better of the
+            // multiplier estimates, the old ones and this QP's (after a
+            // restart the old ones are only a guess).
+            let at_qp = kkt_residual(n_eq, &values, &derivs, &qp.multipliers);
+            let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
             let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::NotConverged };
             return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual));
         };
