@@ -257,7 +257,7 @@ const CONSTANT_SEARCH_CEILING_W: f64 = 2500.0;
 /// The largest constant power the limits allow (SPEC §4 `constant`).
 /// Mean, normalized and peak-30-s power of a constant plan all equal the
 /// power itself; work and W′ balance are monotone in it and are met by
-/// regula falsi to 1e-6 W (or exactly, to 1e-12, when they bind).
+/// regula falsi to 1e-6 W (or exactly, to 1e-11, when they bind).
 pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
     let l = &problem.limits;
     let direct = power_ceiling_w(&problem.limits)?;
@@ -448,7 +448,7 @@ const BRACKET_STEP: f64 = 1.1;
 const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 
 /// The highest target speed whose `steady_speed` plan keeps the limits, to
-/// 1e-9 m/s or with a binding limit met to 1e-12. The search starts from
+/// 1e-9 m/s or with a binding limit met to 1e-11. The search starts from
 /// where the mean-power limit is met without inertia (else the flat steady
 /// speed at the tightest power ceiling), brackets the answer in growing
 /// steps, then closes in by regula falsi.
@@ -565,7 +565,7 @@ enum Moved {
 /// is ≤ 0, given `lo_excess` (≤ 0, or a stall: the answer lies higher) and
 /// `hi_excess` > 0. Illinois regula falsi, with bisection while the low end
 /// has no value; stops when the bracket is narrower than `tolerance` or the
-/// low end meets its binding limit to 1e-12. Returns the low end and its excess.
+/// low end meets its binding limit to 1e-11. Returns the low end and its excess.
 fn search_largest(
     mut lo: f64,
     mut lo_excess: Result<f64, SimError>,
@@ -620,8 +620,10 @@ fn search_largest(
 
 /// Most steps of [`search_largest`].
 const SEARCH_STEPS: usize = 200;
-/// Relative excess within which a binding limit counts as met exactly.
-const SEARCH_MET: f64 = 1e-12;
+/// Relative excess within which a binding limit counts as met exactly: the
+/// start-speed fixed point settles a ride's mean power to 1e-9 W (a few
+/// parts in 10¹², the finest the excess is known), so closer is noise.
+const SEARCH_MET: f64 = 1e-11;
 
 #[cfg(test)]
 mod tests {
