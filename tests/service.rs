@@ -27,6 +27,20 @@ async fn start(database: &std::path::Path, workers: usize, queue: usize, limit_s
         .unwrap()
 }
 
+/// A service on a fresh database: the database, the service, its first key and its router.
+async fn fresh(name: &str, workers: usize, queue: usize, limit_s: u64) -> (PathBuf, Service, String, Router) {
+    let db = temp_db(name);
+    let service = start(&db, workers, queue, limit_s).await;
+    let (key, _) = service.first_key.clone().expect("a first start makes a key");
+    let router = service.router();
+    (db, service, key, router)
+}
+
+/// The research plan request with the rider and course inline.
+fn research_request() -> Value {
+    plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap())
+}
+
 struct Reply {
     status: StatusCode,
     headers: HeaderMap,
@@ -178,7 +192,7 @@ async fn every_endpoint_walked_as_a_client() {
     assert_eq!(planned.status, StatusCode::CREATED, "{}", planned.text());
     let plan = planned.json();
     conforms("Plan", &plan);
-    let inline = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let inline = research_request();
     let problem = velopace::request::parse(&inline.to_string()).unwrap().into_problem(&|_| Err(String::new())).unwrap();
     let direct = serde_json::to_value(velopace::strategy::plan(&problem).unwrap()).unwrap();
     assert_eq!(plan, direct, "the service plans exactly what the core plans");
@@ -306,11 +320,8 @@ async fn openapi_document_and_router_agree() {
 /// gets a plan or a 503 with Retry-After, and every plan answered is stored.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_queue_answers_503_and_loses_nothing() {
-    let db = temp_db("queue");
-    let service = start(&db, 1, 2, 60).await;
-    let (key, _) = service.first_key.clone().unwrap();
-    let router = service.router();
-    let request = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let (_db, service, key, router) = fresh("queue", 1, 2, 60).await;
+    let request = research_request();
     let tasks: Vec<_> = (0..64)
         .map(|_| {
             let (router, key, request) = (router.clone(), key.clone(), request.clone());
@@ -340,11 +351,8 @@ async fn a_full_queue_answers_503_and_loses_nothing() {
 /// A plan past its time limit is cancelled and reported.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_plan_past_its_time_limit_is_cancelled() {
-    let db = temp_db("timeout");
-    let service = start(&db, 1, 2, 0).await;
-    let (key, _) = service.first_key.clone().unwrap();
-    let router = service.router();
-    let request = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let (_db, service, key, router) = fresh("timeout", 1, 2, 0).await;
+    let request = research_request();
     let reply = post(&router, "/v1/plans", &key, &request).await;
     assert_eq!(problem_of(&reply, StatusCode::GATEWAY_TIMEOUT)["type"], "/problems/plan-timeout");
     assert!(get(&router, "/v1/plans", &key).await.json()["plans"].as_array().unwrap().is_empty());
@@ -355,11 +363,8 @@ async fn a_plan_past_its_time_limit_is_cancelled() {
 /// item has exactly one plan and the ones planned before keep theirs.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_batch_survives_a_restart() {
-    let db = temp_db("restart");
-    let service = start(&db, 2, 4, 60).await;
-    let (key, _) = service.first_key.clone().unwrap();
-    let router = service.router();
-    let request = plan_request(serde_json::from_str(RIDER).unwrap(), serde_json::from_str(RESEARCH).unwrap());
+    let (db, service, key, router) = fresh("restart", 2, 4, 60).await;
+    let request = research_request();
     let items: Vec<Value> = (0..100)
         .map(|i| {
             let mut r = request.clone();
