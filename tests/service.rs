@@ -163,6 +163,11 @@ async fn every_endpoint_walked_as_a_client() {
     assert_eq!(course.status, StatusCode::CREATED, "{}", course.text());
     conforms("Course", &course.json());
     let course_id = course.json()["id"].as_str().unwrap().to_owned();
+    let bare =
+        call(&router, Method::POST, "/v1/courses?name=bare", Some(&key), Some("application/json"), RESEARCH.as_bytes().to_vec()).await;
+    assert_eq!(bare.status, StatusCode::CREATED, "{}", bare.text());
+    assert_eq!(bare.json()["name"], "bare");
+    assert_eq!(bare.json()["summary"], course.json()["summary"]);
     let gpx = include_bytes!("data/ardennes-4078723797.gpx").to_vec();
     let uploaded = call(&router, Method::POST, "/v1/courses?name=ardennes", Some(&key), Some("application/gpx+xml"), gpx).await;
     assert_eq!(uploaded.status, StatusCode::CREATED, "{}", uploaded.text());

@@ -51,6 +51,11 @@ pub async fn store_course(store: &Store, account: i64, name: &str, source: &str,
     Ok(record.id)
 }
 
+/// Whether a JSON body is a `{"name", "course"}` wrapper (else a bare course document).
+fn wrapped(bytes: &[u8]) -> bool {
+    serde_json::from_slice::<Value>(bytes).is_ok_and(|v| v.get("course").is_some())
+}
+
 fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
     if name.trim().is_empty() || name.len() > 200 { Err(ApiError::invalid(pointer, "must be 1 to 200 characters")) } else { Ok(()) }
 }
@@ -83,10 +88,18 @@ pub async fn create(
         other => return Err(ApiError::UnsupportedMediaType(other.to_owned())),
     };
     let (name, source, doc) = match format {
-        None => {
+        // `{"name", "course": {…}}`, or the course document itself named by `?name=`.
+        None if wrapped(&bytes) => {
             let body: CourseBody = document(&bytes)?;
             check_name(&body.name, "/name")?;
             (body.name, "json", body.course)
+        }
+        None => {
+            let Query(query) = query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))?;
+            let name = query.name.unwrap_or_else(|| "course".to_owned());
+            check_name(&name, "name")?;
+            let doc: CourseDoc = document(&bytes)?;
+            (name, "json", doc)
         }
         Some((format, source)) => {
             let Query(query) = query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))?;
