@@ -134,6 +134,11 @@ async fn every_endpoint_walked_as_a_client() {
     // No key, a wrong key → 401.
     problem_of(&call(&router, Method::GET, "/v1/riders", None, None, vec![]).await, StatusCode::UNAUTHORIZED);
     problem_of(&get(&router, "/v1/plans", "vp_not-a-key").await, StatusCode::UNAUTHORIZED);
+    let lower = {
+        let r = Request::builder().uri("/v1/plans").header(header::AUTHORIZATION, format!("bearer {key}"));
+        router.clone().oneshot(r.body(Body::empty()).unwrap()).await.unwrap().status()
+    };
+    assert_eq!(lower, StatusCode::OK, "the scheme is case-insensitive");
 
     // Riders.
     let created = post(&router, "/v1/riders", &key, &json!({"name": "Ana", "rider": serde_json::from_str::<Value>(RIDER).unwrap()})).await;

@@ -44,7 +44,13 @@ impl Pool {
                                 Err(_) => None,
                             };
                             match job {
-                                Some(job) => job(),
+                                // A panicking job drops its result sender (the
+                                // caller sees an internal error); the worker lives on.
+                                Some(job) => {
+                                    if std::panic::catch_unwind(std::panic::AssertUnwindSafe(job)).is_err() {
+                                        tracing::error!("a job panicked on a worker");
+                                    }
+                                }
                                 None => break,
                             }
                         }
@@ -138,6 +144,10 @@ mod tests {
         }
         assert_eq!(got, vec![2, 3]);
         assert_eq!(pool.run(|| 7).await, Ok(7));
+        // A panicking job is reported as lost, and the worker keeps working.
+        let lost = pool.try_run(|| -> i32 { panic!("a bug") }).unwrap();
+        assert!(lost.await.is_err());
+        assert_eq!(pool.run(|| 8).await, Ok(8));
         pool.shutdown();
         assert_eq!(pool.try_run(|| 0).err(), Some(Refused::Closed));
     }
