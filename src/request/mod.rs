@@ -8,7 +8,7 @@ mod doc;
 mod validate;
 
 pub use doc::*;
-pub use validate::{Limits, PlanOptions, Problem, Task};
+pub use validate::{Limits, PlanOptions, Problem, Task, no_files};
 
 use thiserror::Error;
 

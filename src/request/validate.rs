@@ -87,6 +87,11 @@ impl PlanOptions {
 /// the CLI reads the disk, the HTTP service refuses).
 pub type FileLoader<'a> = &'a dyn Fn(&str) -> Result<Vec<u8>, String>;
 
+/// The loader where there are no files to read (the HTTP API): `course.file` is refused.
+pub fn no_files(_: &str) -> Result<Vec<u8>, String> {
+    Err("course files are read by the command line only; send the course itself".to_owned())
+}
+
 fn err(pointer: impl Into<String>, message: impl Into<String>) -> RequestError {
     RequestError::new(pointer, message)
 }
@@ -154,7 +159,7 @@ impl CourseDoc {
     /// Validates and builds the course on its own, errors pointing under
     /// `base`; a `file` course is refused (files are the command line's).
     pub fn to_course(&self, base: &str) -> Result<Course, RequestError> {
-        course(self, &|_| Err("course files are read by the command line only; send the course itself".to_owned()), base)
+        course(self, &no_files, base)
     }
 }
 

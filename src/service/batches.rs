@@ -54,8 +54,7 @@ pub async fn run(app: App, mut stop: watch::Receiver<bool>) {
 /// Plans one item and records the plan or the error.
 async fn work(app: &App, item: PendingItem) {
     let planned = async {
-        let doc: serde_json::Value = serde_json::from_str(&item.request_json).map_err(|e| ApiError::Internal(e.to_string()))?;
-        let problem = problem_of(&doc)?;
+        let problem = problem_of(&item.request_json)?;
         compute_waiting(app, problem).await
     }
     .await;

@@ -122,15 +122,15 @@ impl From<RequestError> for ApiError {
     }
 }
 
-impl From<PlanError> for ApiError {
-    fn from(e: PlanError) -> Self {
+impl ApiError {
+    /// Why the engine gave no plan; `time_limit_s` is the limit a cancelled plan ran past.
+    pub fn from_plan(e: PlanError, time_limit_s: u64) -> Self {
         match e {
             PlanError::Infeasible { limit, message } => Self::invalid(format!("/limits/{limit}"), message),
             PlanError::Unsupported { limit, message } => Self::invalid(format!("/limits/{limit}"), message),
             PlanError::Ride(e) => Self::NoPlan(e.to_string()),
             PlanError::NotConverged { .. } => Self::Internal(e.to_string()),
-            // The caller knows the limit and maps this itself.
-            PlanError::Cancelled => Self::PlanTimeout { limit_s: 0 },
+            PlanError::Cancelled => Self::PlanTimeout { limit_s: time_limit_s },
         }
     }
 }

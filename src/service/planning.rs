@@ -48,9 +48,10 @@ pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Valu
     Ok(doc)
 }
 
-/// Validates a resolved request into a problem within the size limits.
-pub fn problem_of(doc: &Value) -> Result<Problem, ApiError> {
-    let request = request::parse(&doc.to_string())?;
+/// Validates a resolved request (its JSON text, as stored) into a problem
+/// within the size limits.
+pub fn problem_of(text: &str) -> Result<Problem, ApiError> {
+    let request = request::parse(text)?;
     let course = &request.course;
     let counts = [
         ("segments", course.segments.as_ref().map(Vec::len)),
@@ -66,7 +67,7 @@ pub fn problem_of(doc: &Value) -> Result<Problem, ApiError> {
             });
         }
     }
-    let problem = request.into_problem(&|_| Err("course files are read by the command line only; send the course itself".to_owned()))?;
+    let problem = request.into_problem(&request::no_files)?;
     if problem.course.sections().len() > MAX_COURSE_POINTS {
         return Err(ApiError::OverLimit {
             pointer: "/course".into(),
@@ -100,13 +101,10 @@ fn finish(app: &App, outcome: Result<String, PlanError>) -> Result<String, ApiEr
             app.metrics.plans_computed.fetch_add(1, Ordering::Relaxed);
             Ok(json)
         }
-        Err(PlanError::Cancelled) => {
-            app.metrics.plans_timed_out.fetch_add(1, Ordering::Relaxed);
-            Err(ApiError::PlanTimeout { limit_s: app.config.plan_time_limit.as_secs() })
-        }
         Err(e) => {
-            app.metrics.plans_failed.fetch_add(1, Ordering::Relaxed);
-            Err(e.into())
+            let counter = if e == PlanError::Cancelled { &app.metrics.plans_timed_out } else { &app.metrics.plans_failed };
+            counter.fetch_add(1, Ordering::Relaxed);
+            Err(ApiError::from_plan(e, app.config.plan_time_limit.as_secs()))
         }
     }
 }

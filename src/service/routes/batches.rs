@@ -43,9 +43,9 @@ pub async fn create(State(app): State<App>, account: Account, bytes: Result<Byte
     }
     let mut requests = Vec::with_capacity(batch.items.len());
     for (i, item) in batch.items.into_iter().enumerate() {
-        let resolved = resolve(&app, account, item).await.map_err(|e| in_item(i, e))?;
+        let resolved = resolve(&app, account, item).await.map_err(|e| in_item(i, e))?.to_string();
         problem_of(&resolved).map_err(|e| in_item(i, e))?;
-        requests.push(resolved.to_string());
+        requests.push(resolved);
     }
     let id = new_id("b");
     app.store.insert_batch(account.0, &id, &requests).await?;

@@ -2,7 +2,7 @@
 //! FIT file as the raw body. Files are kept as the track points read from
 //! them, so a stored course is always a course document.
 
-use super::{body, document};
+use super::{body, check_name, document};
 use crate::course::Course;
 use crate::course::formats::FileFormat;
 use crate::request::{CourseDoc, PointDoc};
@@ -36,6 +36,11 @@ pub struct FileQuery {
     smoothing_sigma_m: Option<f64>,
 }
 
+/// The query of an upload, or 422 saying what is wrong with it.
+fn query_of(query: Result<Query<FileQuery>, QueryRejection>) -> Result<FileQuery, ApiError> {
+    query.map(|q| q.0).map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))
+}
+
 /// Validates and stores a course; its id.
 pub async fn store_course(store: &Store, account: i64, name: &str, source: &str, doc: CourseDoc) -> Result<String, ApiError> {
     let course = doc.to_course("/course")?;
@@ -54,10 +59,6 @@ pub async fn store_course(store: &Store, account: i64, name: &str, source: &str,
 /// Whether a JSON body is a `{"name", "course"}` wrapper (else a bare course document).
 fn wrapped(bytes: &[u8]) -> bool {
     serde_json::from_slice::<Value>(bytes).is_ok_and(|v| v.get("course").is_some())
-}
-
-fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
-    if name.trim().is_empty() || name.len() > 200 { Err(ApiError::invalid(pointer, "must be 1 to 200 characters")) } else { Ok(()) }
 }
 
 /// The course document of an uploaded file.
@@ -95,14 +96,14 @@ pub async fn create(
             (body.name, "json", body.course)
         }
         None => {
-            let Query(query) = query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))?;
+            let query = query_of(query)?;
             let name = query.name.unwrap_or_else(|| "course".to_owned());
             check_name(&name, "name")?;
             let doc: CourseDoc = document(&bytes)?;
             (name, "json", doc)
         }
         Some((format, source)) => {
-            let Query(query) = query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))?;
+            let query = query_of(query)?;
             let name = query.name.clone().unwrap_or_else(|| format!("uploaded {source} course"));
             check_name(&name, "name")?;
             let doc = file_course(format, &bytes, &query)?;

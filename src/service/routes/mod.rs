@@ -61,6 +61,11 @@ fn body(bytes: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
     })
 }
 
+/// A stored name: 1 to 200 characters, not all blank.
+fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
+    if name.trim().is_empty() || name.len() > 200 { Err(ApiError::invalid(pointer, "must be 1 to 200 characters")) } else { Ok(()) }
+}
+
 /// A JSON document of the API, errors naming the field.
 fn document<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let text = std::str::from_utf8(bytes).map_err(|_| ApiError::invalid("", "the body is not UTF-8 text"))?;

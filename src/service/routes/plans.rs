@@ -20,11 +20,11 @@ const JSON: &str = "application/json";
 
 pub async fn create(State(app): State<App>, account: Account, bytes: Result<Bytes, BytesRejection>) -> Result<Response, ApiError> {
     let doc: Value = document(&body(bytes)?)?;
-    let resolved = resolve(&app, account, doc).await?;
+    let resolved = resolve(&app, account, doc).await?.to_string();
     let problem = problem_of(&resolved)?;
     let plan_json = compute_now(&app, problem).await?;
     let id = new_id("p");
-    app.store.insert_plan(account.0, &id, &resolved.to_string(), &plan_json).await?;
+    app.store.insert_plan(account.0, &id, &resolved, &plan_json).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/plans/{id}")), (header::CONTENT_TYPE, JSON.to_owned())], plan_json)
         .into_response())
 }

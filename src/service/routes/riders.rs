@@ -1,6 +1,6 @@
 //! `/v1/riders`: the rider documents of SPEC §7, stored under a name.
 
-use super::{body, document};
+use super::{body, check_name, document};
 use crate::request::RiderDoc;
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
@@ -26,9 +26,7 @@ struct RiderBody {
 /// Parses and validates a rider body; (name, rider JSON).
 fn rider_body(bytes: &[u8]) -> Result<(String, String), ApiError> {
     let body: RiderBody = document(bytes)?;
-    if body.name.trim().is_empty() || body.name.len() > 200 {
-        return Err(ApiError::invalid("/name", "must be 1 to 200 characters"));
-    }
+    check_name(&body.name, "/name")?;
     body.rider.to_rider()?;
     let json = serde_json::to_string(&body.rider).map_err(|e| ApiError::Internal(e.to_string()))?;
     Ok((body.name, json))
