@@ -12,10 +12,15 @@ thread_local! {
 
 /// Runs `f` with `deadline` in force on this thread (restoring the previous one after).
 pub fn with_deadline<T>(deadline: Instant, f: impl FnOnce() -> T) -> T {
-    let previous = DEADLINE.with(|d| d.replace(Some(deadline)));
-    let out = f();
-    DEADLINE.with(|d| d.set(previous));
-    out
+    /// Puts the previous deadline back, also when `f` panics (the worker lives on).
+    struct Restore(Option<Instant>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            DEADLINE.with(|d| d.set(self.0));
+        }
+    }
+    let _restore = Restore(DEADLINE.with(|d| d.replace(Some(deadline))));
+    f()
 }
 
 /// Whether this thread's deadline has passed.
@@ -34,5 +39,7 @@ mod tests {
         assert!(with_deadline(Instant::now(), expired));
         assert!(!with_deadline(Instant::now() + Duration::from_secs(60), expired));
         assert!(!expired());
+        let past = std::panic::catch_unwind(|| with_deadline(Instant::now(), || panic!("a bug")));
+        assert!(past.is_err() && !expired(), "a panic leaves no deadline behind");
     }
 }
