@@ -294,16 +294,6 @@ mod tests {
         let tau = [7.0, 9.0, 6.0, 8.5, 12.0, 5.0, 14.0];
         let p = [300.0, 250.0, 400.0, 200.0, 350.0, 280.0, 310.0];
         let base = Point::of_trace(&tau, &p);
-        let nudge = |pt: &Point, var: Var, d: f64| {
-            let mut q = pt.clone();
-            match var {
-                Var::Power(n) => q.powers_w[n] += d,
-                Var::Time(n) => q.times_s[n] += d,
-                Var::Work(n) => q.work_j[n] += d,
-                _ => unreachable!(),
-            }
-            q
-        };
         let dense = |s: &Sparse2, var: Var| s.grad.iter().filter(|g| g.0 == var).map(|g| g.1).sum::<f64>();
         let hess = |s: &Sparse2, a: Var, b: Var| s.hess.iter().filter(|h| h.0 == a && h.1 == b).map(|h| h.2).sum::<f64>();
         for i in [0, 3, 4, 6] {
@@ -318,8 +308,8 @@ mod tests {
                     Var::Work(_) => 1e-1,
                     _ => 1e-4,
                 };
-                let up = interval_integral(&nudge(&base, a, h), i);
-                let down = interval_integral(&nudge(&base, a, -h), i);
+                let up = interval_integral(&base.nudged(a, h), i);
+                let down = interval_integral(&base.nudged(a, -h), i);
                 let fd = (up.value - down.value) / (2.0 * h);
                 let g = dense(&f, a);
                 assert!((g - fd).abs() < 1e-6 * (1.0 + fd.abs()), "interval {i} ∂/∂{a:?}: {g} vs {fd}");

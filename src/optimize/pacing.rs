@@ -155,6 +155,18 @@ impl Point {
         }
         Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new(), np_j: Vec::new() }
     }
+
+    /// This point with one power, time or work state moved by `d` (tests).
+    pub(crate) fn nudged(&self, var: Var, d: f64) -> Self {
+        let mut q = self.clone();
+        match var {
+            Var::Power(n) => q.powers_w[n] += d,
+            Var::Time(n) => q.times_s[n] += d,
+            Var::Work(n) => q.work_j[n] += d,
+            other => unreachable!("{other:?} is not nudged in tests"),
+        }
+        q
+    }
 }
 
 impl<'a> PacingNlp<'a> {
@@ -834,16 +846,7 @@ mod tests {
         for (from, n) in [(true, 0), (true, 1), (true, 2), (false, 5), (false, 6), (false, 4)] {
             let eval = |pt: &Point| if from { window_from(pt, n) } else { window_to(pt, n) }.expect("window").value;
             for (var, partial) in if from { window_from(&pt, n) } else { window_to(&pt, n) }.expect("window").first {
-                let nudge = |d: f64| {
-                    let mut q = pt.clone();
-                    match var {
-                        Var::Power(i) => q.powers_w[i] += d,
-                        Var::Time(i) => q.times_s[i] += d,
-                        Var::Work(i) => q.work_j[i] += d,
-                        _ => unreachable!(),
-                    }
-                    eval(&q)
-                };
+                let nudge = |d: f64| eval(&pt.nudged(var, d));
                 let fd = (nudge(h) - nudge(-h)) / (2.0 * h);
                 assert!((fd - partial).abs() < 1e-5, "window {from}/{n} {var:?}: {partial} vs {fd}");
             }
