@@ -2,7 +2,7 @@
 //! or choose the powers by a strategy of SPEC §4.
 
 use crate::optimize::pacing::Row;
-use crate::optimize::{OptimiseError, optimise};
+use crate::optimize::{OptimiseError, Resume, Start, optimise};
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::{Baseline, Plan};
 use crate::request::{Limits, Problem, StrategyName, Task};
@@ -125,7 +125,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     power_ceiling_w(&problem.limits)?;
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
-    let mut warm = match (&baselines.steady, &baselines.constant) {
+    let warm = match (&baselines.steady, &baselines.constant) {
         (Ok((target, ..)), _) => steady_speed_powers(problem, *target),
         (Err(_), Ok((p, ..))) => vec![*p; count],
         (Err(_), Err(constant_err)) => return Err(constant_err.clone()),
@@ -140,19 +140,29 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         (None, Err(_), Some(mean_w)) => flat_steady_speed_mps(problem, mean_w),
         (None, Err(_), None) => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
     };
+    let mut resume: Option<Resume> = None;
+    let (mut iterations, mut qp_iterations) = (0, 0);
     for _ in 0..START_SPEED_ROUNDS {
-        let optimum = optimise(&shooter, start, &problem.limits, &warm).map_err(|e| optimiser_error(problem, e))?;
+        let from = resume.as_ref().map_or(Start::Powers(&warm), Start::Resume);
+        let mut optimum = optimise(&shooter, start, &problem.limits, from).map_err(|e| optimiser_error(problem, e))?;
+        iterations += optimum.report.iterations;
+        qp_iterations += optimum.report.qp_iterations;
         let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &optimum.powers_w);
         let ride = simulate_from(problem, &profile, start)?;
         let trace = PowerTrace::from_ride(&ride);
         let next_start = flat_steady_speed_mps(problem, trace.work_j() / trace.duration_s());
         if problem.options.start_speed_mps.is_some() || (next_start - start).abs() < START_SPEED_TOLERANCE_MPS {
             let mut plan = Plan::new(problem, "optimal", &ride, start);
+            // The work of every start-speed round counts.
+            optimum.report.iterations = iterations;
+            optimum.report.qp_iterations = qp_iterations;
             plan.solver = Some(optimum.report);
             return Ok(plan);
         }
+        // The next round starts where this one ended: the optimum moves
+        // little with the start speed.
         start = next_start;
-        warm = optimum.powers_w;
+        resume = Some(optimum.resume);
     }
     Err(PlanError::NotConverged { what: "the default start speed (flat steady speed at the plan's mean power)" })
 }

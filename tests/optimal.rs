@@ -221,7 +221,7 @@ fn a_binding_w_prime_limit_holds_and_the_answer_is_optimal() {
 /// saw-tooth, the finish times agree to a microsecond.
 #[test]
 fn the_answer_does_not_depend_on_the_warm_start() {
-    use velopace::optimize::optimise;
+    use velopace::optimize::{Start, optimise};
     use velopace::sim::{Shooter, SimOptions};
     let p = problem(&research(), RESEARCH_LIMITS, r#", "start_speed_mps": 11"#);
     let reference = optimal(&p).predicted_time_s;
@@ -230,11 +230,37 @@ fn the_answer_does_not_depend_on_the_warm_start() {
     let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(11.0));
     let n = p.options.interval_count(distance);
     for warm in [vec![289.0; n], (0..n).map(|k| if k % 3 == 0 { 265.0 } else { 310.0 }).collect()] {
-        let optimum = optimise(&shooter, 11.0, &p.limits, &warm).unwrap();
+        let optimum = optimise(&shooter, 11.0, &p.limits, Start::Powers(&warm)).unwrap();
         assert!(optimum.report.converged);
         let t = ride(&p, &optimum.powers_w).time_s;
         assert!((t - reference).abs() < 1e-6, "{t} vs {reference}");
     }
+}
+
+/// An optimum resumed at a slightly different start speed (what the default
+/// start speed's fixed point does) converges in a few iterations, W′
+/// branches and all, to the optimum a fresh solve finds there.
+#[test]
+fn a_resumed_solve_matches_a_fresh_one() {
+    use velopace::optimize::{Start, optimise};
+    use velopace::sim::{Shooter, SimOptions};
+    let limits = r#"{"mean_power_w": 289, "max_power_w": 400, "cp_w": 280, "w_prime_j": 15000}"#;
+    let p = problem(&research(), limits, "");
+    let distance = p.course.distance_m();
+    let breaks = p.options.interval_breaks_m(distance);
+    let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(0.0));
+    let warm = vec![285.0; p.options.interval_count(distance)];
+    let first = optimise(&shooter, 11.0, &p.limits, Start::Powers(&warm)).unwrap();
+    let resumed = optimise(&shooter, 11.01, &p.limits, Start::Resume(&first.resume)).unwrap();
+    let fresh = optimise(&shooter, 11.01, &p.limits, Start::Powers(&warm)).unwrap();
+    assert!(resumed.report.converged && resumed.report.iterations <= 4, "{:?}", resumed.report);
+    assert!(resumed.report.iterations < fresh.report.iterations, "{:?} vs {:?}", resumed.report, fresh.report);
+    let time = |powers: &[f64]| {
+        let doc = r#", "start_speed_mps": 11.01"#;
+        ride(&problem(&research(), limits, doc), powers).time_s
+    };
+    let (t_resumed, t_fresh) = (time(&resumed.powers_w), time(&fresh.powers_w));
+    assert!((t_resumed - t_fresh).abs() < 1e-6, "{t_resumed} vs {t_fresh}");
 }
 
 /// W′ that cannot cover the course even at the floor power names the limit

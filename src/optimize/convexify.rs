@@ -102,9 +102,97 @@ fn band_cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], band: 
     true
 }
 
+/// The positive semidefinite part of a small symmetric matrix (row-major
+/// `n`×`n`, both triangles): its negative eigenvalues set to zero, the
+/// eigenvectors kept. Cyclic Jacobi rotations; meant for the few-variable
+/// curvature blocks of single constraint rows.
+pub fn psd_part(matrix: &[f64], n: usize) -> Vec<f64> {
+    let mut a = matrix.to_vec();
+    let mut vectors = vec![0.0; n * n];
+    for i in 0..n {
+        vectors[i * n + i] = 1.0;
+    }
+    let scale = a.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+    if scale == 0.0 {
+        return a;
+    }
+    for _sweep in 0..JACOBI_SWEEPS {
+        let off: f64 = (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i * n + j].powi(2)).sum();
+        if off.sqrt() <= 1e-15 * scale {
+            break;
+        }
+        for p in 0..n {
+            for q in p + 1..n {
+                let apq = a[p * n + q];
+                if apq.abs() <= 1e-300 {
+                    continue;
+                }
+                // The rotation that zeroes a[p][q].
+                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..n {
+                    let (akp, akq) = (a[k * n + p], a[k * n + q]);
+                    a[k * n + p] = c * akp - s * akq;
+                    a[k * n + q] = s * akp + c * akq;
+                }
+                for k in 0..n {
+                    let (apk, aqk) = (a[p * n + k], a[q * n + k]);
+                    a[p * n + k] = c * apk - s * aqk;
+                    a[q * n + k] = s * apk + c * aqk;
+                }
+                for k in 0..n {
+                    let (vkp, vkq) = (vectors[k * n + p], vectors[k * n + q]);
+                    vectors[k * n + p] = c * vkp - s * vkq;
+                    vectors[k * n + q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    // Σ max(λ, 0)·v vᵀ over the eigenpairs (columns of `vectors`).
+    let mut out = vec![0.0; n * n];
+    for e in 0..n {
+        let lambda = a[e * n + e].max(0.0);
+        if lambda == 0.0 {
+            continue;
+        }
+        for i in 0..n {
+            for j in 0..n {
+                out[i * n + j] += lambda * vectors[i * n + e] * vectors[j * n + e];
+            }
+        }
+    }
+    out
+}
+
+/// Jacobi sweeps for [`psd_part`]; blocks of a handful of variables
+/// converge in well under ten.
+const JACOBI_SWEEPS: usize = 30;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_psd_part_drops_negative_eigenvalues_only() {
+        // [[0, 1], [1, 0]] has eigenvalues ±1 with (1, ±1)/√2: its PSD part is ½[[1, 1], [1, 1]].
+        let p = psd_part(&[0.0, 1.0, 1.0, 0.0], 2);
+        for (got, want) in p.iter().zip([0.5, 0.5, 0.5, 0.5]) {
+            assert!((got - want).abs() < 1e-12, "{p:?}");
+        }
+        // A definite matrix is kept.
+        let m = [4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0];
+        for (got, want) in psd_part(&m, 3).iter().zip(m) {
+            assert!((got - want).abs() < 1e-12);
+        }
+        // diag(2, −3, 1) → diag(2, 0, 1).
+        let d = psd_part(&[2.0, 0.0, 0.0, 0.0, -3.0, 0.0, 0.0, 0.0, 1.0], 3);
+        for (got, want) in d.iter().zip([2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]) {
+            assert!((got - want).abs() < 1e-12, "{d:?}");
+        }
+    }
 
     fn upper(entries: &[(usize, usize, f64)]) -> Triplets {
         let mut t = Triplets::default();

@@ -24,6 +24,8 @@ const BRANCH_MULTIPLIER: f64 = 1e-6;
 /// KKT residual accepted when the line search can make no further progress
 /// (the merit function's decrease is below its rounding).
 pub const KKT_ACCEPTABLE: f64 = 1e-6;
+/// How often one interval's W′ branch may be flipped in one optimisation.
+const MAX_FLIPS: u8 = 2;
 /// Most SQP iterations before giving up.
 pub const MAX_ITERATIONS: usize = 300;
 
@@ -49,6 +51,30 @@ pub struct SolverReport {
 pub struct Optimum {
     pub powers_w: Vec<f64>,
     pub report: SolverReport,
+    /// Where the SQP ended, to resume from for a nearby problem.
+    pub resume: Resume,
+}
+
+/// An SQP end point: variables, multipliers and W′ branches.
+#[derive(Debug, Clone)]
+pub struct Resume {
+    x: Vec<f64>,
+    multipliers: Vec<f64>,
+    branches: Vec<pacing::Branch>,
+    /// How often each interval's branch was flipped.
+    flips: Vec<u8>,
+}
+
+/// Where an optimisation starts.
+#[derive(Debug, Clone, Copy)]
+pub enum Start<'a> {
+    /// From these powers (one per interval, a plan that rides without
+    /// stalling; feasibility is not required), states ridden from them.
+    Powers(&'a [f64]),
+    /// From the end of an earlier solve with the same shooter and limits
+    /// (at another start speed): its variables, multipliers, W′ branches
+    /// and flip counts.
+    Resume(&'a Resume),
 }
 
 /// Why the optimiser gave no plan.
@@ -67,20 +93,30 @@ pub enum OptimiseError {
     Cancelled,
 }
 
-/// Minimises the finishing time from `warm_powers_w` (one per interval, a
-/// plan that rides without stalling; feasibility is not required).
-pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_powers_w: &[f64]) -> Result<Optimum, OptimiseError> {
+/// Minimises the finishing time, starting `from` a plan's powers or from
+/// an earlier solve's end point (same shooter and limits, another start speed).
+pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
     let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits);
-    let start = nlp.consistent_point(warm_powers_w)?;
-    nlp.set_branches(warm_powers_w);
-    let mut x = nlp.pack(&start);
+    let mut flips = vec![0_u8; shooter.interval_count()];
+    let mut x = match from {
+        Start::Powers(powers_w) => {
+            let start = nlp.consistent_point(powers_w)?;
+            nlp.set_branches(powers_w);
+            nlp.pack(&start)
+        }
+        Start::Resume(resume) => {
+            nlp.restore_branches(&resume.branches);
+            nlp.warm_multipliers(resume.multipliers.clone());
+            flips.clone_from(&resume.flips);
+            resume.x.clone()
+        }
+    };
     let settings = sqp::Settings { max_iterations: MAX_ITERATIONS, tolerance: KKT_TOLERANCE, acceptable_tolerance: KKT_ACCEPTABLE };
     let n = x.len();
     let (mut iterations, mut qp_iterations) = (0, 0);
     // The SQP leaves the model's domain only if an accepted point cannot be
     // ridden again: a numerical failure, reported as such.
     let lost = |iterations| OptimiseError::NotConverged { iterations, kkt_residual: f64::NAN };
-    let mut flips = vec![0_u8; shooter.interval_count()];
     let outcome = loop {
         let outcome = sqp::solve(&mut nlp, x, &settings).ok_or_else(|| lost(iterations))?;
         iterations += outcome.iterations;
@@ -91,20 +127,13 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
         if outcome.status != sqp::Status::Converged {
             break outcome;
         }
-        // Intervals held at CP by their W′ branch that would go across: flip
-        // them (each at most twice — one that wants back is optimal at CP).
+        // Intervals held at CP by their W′ branch that would be faster across
+        // it, kink optima aside: flip them, each at most `MAX_FLIPS` times (one
+        // that wants back again is taken as optimal at CP).
         let pressing: Vec<usize> = nlp
-            .rows()
-            .iter()
-            .enumerate()
-            .filter_map(|(r, row)| match row {
-                Row::Branch(i)
-                    if outcome.constraints[r] > -BRANCH_ACTIVE && outcome.multipliers[r] > BRANCH_MULTIPLIER && flips[*i] < 2 =>
-                {
-                    Some(*i)
-                }
-                _ => None,
-            })
+            .pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER)
+            .into_iter()
+            .filter(|&i| flips[i] < MAX_FLIPS)
             .collect();
         if pressing.is_empty() {
             break outcome;
@@ -125,7 +154,11 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, warm_p
         constraints: nlp.rows().len(),
     };
     match outcome.status {
-        sqp::Status::Converged => Ok(Optimum { powers_w: nlp.unpack(&outcome.x).powers_w, report }),
+        sqp::Status::Converged => Ok(Optimum {
+            powers_w: nlp.unpack(&outcome.x).powers_w,
+            report,
+            resume: Resume { x: outcome.x, multipliers: outcome.multipliers, branches: nlp.branches().to_vec(), flips },
+        }),
         sqp::Status::Infeasible => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(&nlp), &outcome.constraints);
             let row = nlp.rows()[worst];

@@ -126,6 +126,8 @@ pub struct PacingNlp<'a> {
     curvature: Vec<Option<Curvature>>,
     /// Each interval's W′ branch (empty without CP/W′).
     branches: Vec<Branch>,
+    /// Multipliers to start the SQP from (a resumed or re-run solve).
+    warm_multipliers: Option<Vec<f64>>,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -223,6 +225,7 @@ impl<'a> PacingNlp<'a> {
             last: None,
             curvature: vec![None; k],
             branches: Vec::new(),
+            warm_multipliers: None,
         }
     }
 
@@ -236,6 +239,55 @@ impl<'a> PacingNlp<'a> {
         if let Some(wp) = self.limits.w_prime {
             self.branches = powers_w.iter().map(|&p| if p > wp.cp_w { Branch::Depletion } else { Branch::Recovery }).collect();
         }
+    }
+
+    /// The intervals held at CP by their W′ branch row that would be faster
+    /// on the other side, at the SQP end point `x` with `constraints` and
+    /// `multipliers`: branch rows within `active` of CP whose multiplier
+    /// exceeds `floor` plus the kink's allowance.
+    ///
+    /// Across CP the balance step's slope in P jumps from −τ (depletion) to
+    /// −τ·(W′ − b)/W′ (recovery), so the Lagrangian's slope in P_i jumps by
+    /// τ·|z|·b/W′, z the balance row's multiplier. A branch row pressing by
+    /// less than that marks a kink optimum (0 lies between the one-sided
+    /// slopes): the interval stays at CP on either branch.
+    pub fn pressing_branches(&self, x: &[f64], constraints: &[f64], multipliers: &[f64], active: f64, floor: f64) -> Vec<usize> {
+        let Some(wp) = self.limits.w_prime else { return Vec::new() };
+        let pt = self.unpack(x);
+        let mut balance_multiplier = vec![0.0; self.intervals];
+        for (r, row) in self.rows.iter().enumerate() {
+            if let Row::Balance(i) = *row {
+                balance_multiplier[i] = multipliers[r];
+            }
+        }
+        self.rows
+            .iter()
+            .enumerate()
+            .filter_map(|(r, row)| match *row {
+                Row::Branch(i) if constraints[r] > -active => {
+                    let tau = pt.times_s[i + 1] - pt.times_s[i];
+                    let jump = tau * pt.balances_j[i].max(0.0) / wp.w_prime_j * POWER_SCALE_W / BALANCE_SCALE_J;
+                    (multipliers[r] > floor + balance_multiplier[i].abs() * jump).then_some(i)
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Each interval's W′ branch (empty without CP/W′).
+    pub fn branches(&self) -> &[Branch] {
+        &self.branches
+    }
+
+    /// Puts the intervals on these W′ branches (from an earlier solve).
+    pub fn restore_branches(&mut self, branches: &[Branch]) {
+        self.branches = branches.to_vec();
+        self.last = None;
+    }
+
+    /// The multipliers the next SQP run starts from instead of the default guess.
+    pub fn warm_multipliers(&mut self, multipliers: Vec<f64>) {
+        self.warm_multipliers = Some(multipliers);
     }
 
     /// Moves interval `i` to the other W′ branch.
@@ -663,6 +715,9 @@ impl Nlp for PacingNlp<'_> {
     /// Clock rows start at 1: each second of an interval is a second of the
     /// finish time (the exact multipliers when no limit binds).
     fn initial_multipliers(&self) -> Vec<f64> {
+        if let Some(z) = &self.warm_multipliers {
+            return z.clone();
+        }
         self.rows.iter().map(|r| if matches!(r, Row::Clock(_)) { 1.0 } else { 0.0 }).collect()
     }
 
@@ -673,6 +728,13 @@ impl Nlp for PacingNlp<'_> {
             }
         }
         self.evaluate(x)
+    }
+
+    /// The states ridden from the powers of `x`.
+    fn corrected(&mut self, x: &[f64]) -> Option<Vec<f64>> {
+        let powers_w: Vec<f64> = x[..self.intervals].iter().map(|p| p * POWER_SCALE_W).collect();
+        let point = self.consistent_point(&powers_w).ok()?;
+        Some(self.pack(&point))
     }
 
     /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k.
@@ -737,7 +799,29 @@ impl Nlp for PacingNlp<'_> {
         for &(r, a, b, v) in &self.second {
             // Each partial is one entry of the symmetric Hessian, kept in the upper triangle.
             exact.push(a.min(b), a.max(b), multipliers[r] * v);
-            convex.push(a.min(b), a.max(b), multipliers[r] * v);
+        }
+        // The stand-in takes each row's curvature made positive semidefinite
+        // (a balance step's is indefinite in b, P and τ, a window's in P and t).
+        for group in self.second.chunk_by(|x, y| x.0 == y.0) {
+            let mut cols: Vec<usize> = group.iter().flat_map(|&(_, a, b, _)| [a, b]).collect();
+            cols.sort_unstable();
+            cols.dedup();
+            let n = cols.len();
+            let at = |c: usize| cols.partition_point(|&x| x < c);
+            let mut block = vec![0.0; n * n];
+            for &(r, a, b, v) in group {
+                let (i, j) = (at(a), at(b));
+                block[i * n + j] += multipliers[r] * v;
+                if i != j {
+                    block[j * n + i] += multipliers[r] * v;
+                }
+            }
+            let psd = super::convexify::psd_part(&block, n);
+            for i in 0..n {
+                for j in i..n {
+                    convex.push(cols[i].min(cols[j]), cols[i].max(cols[j]), psd[i * n + j]);
+                }
+            }
         }
         for i in 0..k {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);

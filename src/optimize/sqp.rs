@@ -27,6 +27,13 @@ pub trait Nlp {
     /// Each variable's place in an ordering that makes the Hessian and the
     /// equality rows banded.
     fn band_position(&self) -> Vec<usize>;
+    /// A second-order correction of the trial point `x`: a point nearby
+    /// that satisfies the equality rows. A full step the line search rejects
+    /// is tried once more from there (against the Maratos effect, where the
+    /// curvature of the equalities makes an excellent step look bad).
+    fn corrected(&mut self, _x: &[f64]) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 /// Two models of the Lagrangian's Hessian, upper triangles: the exact one
@@ -131,6 +138,15 @@ fn violation_l1(n_eq: usize, constraints: &[f64]) -> f64 {
 /// exceeds this and its value lies within `ACTIVE_SLACK` of zero.
 const ACTIVE_MULTIPLIER: f64 = 1e-8;
 const ACTIVE_SLACK: f64 = 1e-3;
+/// QP solves per iteration at most (the first, and again without rows the
+/// step left; see [`rows_left`]).
+const AUGMENT_ATTEMPTS: usize = 3;
+/// An augmented inequality whose linearisation the step leaves by more than
+/// this no longer counts as active.
+const LEFT_SLACK: f64 = 1e-7;
+/// Rows the step left matter once ρ times their slack exceeds this share of
+/// the KKT residual.
+const LEFT_DISTORTION: f64 = 0.1;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
 /// Relative size of rounding in the merit function (integrated times).
@@ -168,25 +184,49 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual));
         }
         let model = nlp.hessian(&x, &multipliers);
-        // Rows whose linearisation the step keeps: equalities, and inequalities
-        // active now with a positive multiplier.
-        let augmented: Vec<bool> =
-            (0..m).map(|r| r < n_eq || (multipliers[r] > ACTIVE_MULTIPLIER && values.constraints[r] > -ACTIVE_SLACK)).collect();
-        let (hessian, rho) = match convexify::augment(n, &model.exact, &derivs.jacobian, &augmented, &position) {
-            Some(aug) => (aug.upper, aug.rho),
-            None => (model.convex, 0.0),
-        };
         let rhs: Vec<f64> = values.constraints.iter().map(|c| -c).collect();
-        let mut qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
-            Ok(qp) => qp,
-            Err(QpFailure::Infeasible) => {
-                return Some(outcome(Status::Infeasible, x, multipliers, values, iteration, qp_iterations, residual));
+        // Rows whose linearisation the step is expected to keep: equalities,
+        // and inequalities active now — near zero, with a multiplier that is
+        // not just an interior-point echo of the row's slack (z·s ≈ μ).
+        let mut augmented: Vec<bool> = (0..m)
+            .map(|r| {
+                let (c, z) = (values.constraints[r], multipliers[r]);
+                r < n_eq || (z > ACTIVE_MULTIPLIER && c > -ACTIVE_SLACK && z > c.abs())
+            })
+            .collect();
+        let mut attempts = 0;
+        let (mut qp, rho) = loop {
+            let (hessian, rho) = match convexify::augment(n, &model.exact, &derivs.jacobian, &augmented, &position) {
+                Some(aug) => (aug.upper, aug.rho),
+                None => (model.convex.clone(), 0.0),
+            };
+            let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
+                Ok(qp) => qp,
+                Err(QpFailure::Infeasible) => {
+                    return Some(outcome(Status::Infeasible, x, multipliers, values, iteration, qp_iterations, residual));
+                }
+                Err(QpFailure::Other(_)) => {
+                    return Some(outcome(Status::NotConverged, x, multipliers, values, iteration, qp_iterations, residual));
+                }
+            };
+            qp_iterations += qp.iterations;
+            attempts += 1;
+            // ρ·J_AᵀJ_A leaves the step alone only if every augmented row stays
+            // active; one the step leaves is pulled back by ρ·|J_r d + c_r|,
+            // which stalls the SQP once that is not small against the
+            // residual. Such rows are dropped and the QP solved again.
+            let left = if rho > 0.0 && attempts < AUGMENT_ATTEMPTS {
+                rows_left(n_eq, &values, &derivs, &qp.step, &augmented, rho, residual)
+            } else {
+                Vec::new()
+            };
+            if left.is_empty() {
+                break (qp, rho);
             }
-            Err(QpFailure::Other(_)) => {
-                return Some(outcome(Status::NotConverged, x, multipliers, values, iteration, qp_iterations, residual));
+            for r in left {
+                augmented[r] = false;
             }
         };
-        qp_iterations += qp.iterations;
         // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
         if rho > 0.0 {
             let mut jd = vec![0.0; m];
@@ -217,6 +257,13 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                     break Some(trial);
                 }
             }
+            if alpha == 1.0 {
+                let corrected =
+                    nlp.corrected(&trial).filter(|c| nlp.values(c).is_some_and(|v| merit(&v) <= here + ARMIJO * slope.min(0.0)));
+                if corrected.is_some() {
+                    break corrected;
+                }
+            }
             alpha *= 0.5;
             if alpha < MIN_STEP {
                 break None;
@@ -241,6 +288,17 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
     let status = if residual < settings.tolerance { Status::Converged } else { Status::NotConverged };
     Some(outcome(status, x, multipliers, values, settings.max_iterations, qp_iterations, residual))
+}
+
+/// The augmented inequality rows a QP step leaves (its linearisation more
+/// than `LEFT_SLACK` inside), if the pull of ρ·J_rᵀJ_r on them distorts the
+/// step by more than `LEFT_DISTORTION` of the KKT residual; empty otherwise.
+fn rows_left(n_eq: usize, values: &Values, derivs: &Derivatives, step: &[f64], augmented: &[bool], rho: f64, residual: f64) -> Vec<usize> {
+    let mut linear = values.constraints.clone();
+    derivs.jacobian.mul_add(step, &mut linear);
+    let left: Vec<usize> = (n_eq..linear.len()).filter(|&r| augmented[r] && linear[r] < -LEFT_SLACK).collect();
+    let distortion = left.iter().fold(0.0_f64, |d, &r| d.max(-rho * linear[r]));
+    if distortion < LEFT_DISTORTION * residual { Vec::new() } else { left }
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
