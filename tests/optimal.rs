@@ -237,6 +237,24 @@ fn the_answer_does_not_depend_on_the_warm_start() {
     }
 }
 
+/// W′ limits on their own and tight: both used to end with the SQP stalled
+/// short of its tolerance (branch rows pinned by the augmentation, steps
+/// cut by the Maratos effect). Each converges, empties W′ and beats both
+/// baselines.
+#[test]
+fn w_prime_alone_and_tight_w_prime_converge() {
+    for limits in [
+        r#"{"cp_w": 280, "w_prime_j": 15000, "max_power_w": 500}"#,
+        r#"{"mean_power_w": 289, "max_power_w": 400, "cp_w": 280, "w_prime_j": 8000}"#,
+    ] {
+        let plan = optimal(&problem(&research(), limits, ""));
+        let lowest = plan.summary.min_w_prime_balance_j.unwrap();
+        assert!(lowest > -1e-3 && lowest < 1.0, "{limits}: lowest W′ balance {lowest} J");
+        assert!(plan.limits.iter().all(|l| l.satisfied), "{limits}: {:?}", plan.limits);
+        assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{limits}: {:?}", plan.baselines);
+    }
+}
+
 /// An optimum resumed at a slightly different start speed (what the default
 /// start speed's fixed point does) converges in a few iterations, W′
 /// branches and all, to the optimum a fresh solve finds there.

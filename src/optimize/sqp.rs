@@ -146,7 +146,7 @@ const AUGMENT_ATTEMPTS: usize = 3;
 const LEFT_SLACK: f64 = 1e-7;
 /// Rows the step left matter once ρ times their slack exceeds this share of
 /// the KKT residual.
-const LEFT_DISTORTION: f64 = 0.1;
+const LEFT_DISTORTION: f64 = 10.0;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
 /// Relative size of rounding in the merit function (integrated times).
