@@ -144,8 +144,8 @@ const AUGMENT_ATTEMPTS: usize = 3;
 /// An augmented inequality whose linearisation the step leaves by more than
 /// this no longer counts as active.
 const LEFT_SLACK: f64 = 1e-7;
-/// Rows the step left matter once ρ times their slack exceeds this share of
-/// the KKT residual.
+/// Rows the step left matter once ρ times their slack exceeds this multiple
+/// of the KKT residual (milder pulls the second-order correction absorbs).
 const LEFT_DISTORTION: f64 = 10.0;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
@@ -292,7 +292,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
 
 /// The augmented inequality rows a QP step leaves (its linearisation more
 /// than `LEFT_SLACK` inside), if the pull of ρ·J_rᵀJ_r on them distorts the
-/// step by more than `LEFT_DISTORTION` of the KKT residual; empty otherwise.
+/// step by more than `LEFT_DISTORTION` times the KKT residual; empty otherwise.
 fn rows_left(n_eq: usize, values: &Values, derivs: &Derivatives, step: &[f64], augmented: &[bool], rho: f64, residual: f64) -> Vec<usize> {
     let mut linear = values.constraints.clone();
     derivs.jacobian.mul_add(step, &mut linear);
