@@ -125,7 +125,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     power_ceiling_w(&problem.limits)?;
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
-    let warm = match (&baselines.steady, &baselines.constant) {
+    let mut warm = match (&baselines.steady, &baselines.constant) {
         (Ok((target, ..)), _) => steady_speed_powers(problem, *target),
         (Err(_), Ok((p, ..))) => vec![*p; count],
         (Err(_), Err(constant_err)) => return Err(constant_err.clone()),
@@ -143,8 +143,17 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     let mut resume: Option<Resume> = None;
     let (mut iterations, mut qp_iterations) = (0, 0);
     for _ in 0..START_SPEED_ROUNDS {
-        let from = resume.as_ref().map_or(Start::Powers(&warm), Start::Resume);
-        let mut optimum = optimise(&shooter, start, &problem.limits, from).map_err(|e| optimiser_error(problem, e))?;
+        let fresh = || optimise(&shooter, start, &problem.limits, Start::Powers(&warm));
+        // A resumed solve that fails is not the last word: a fresh one from
+        // the same powers is.
+        let mut optimum = match &resume {
+            Some(r) => match optimise(&shooter, start, &problem.limits, Start::Resume(r)) {
+                Err(e) if e != OptimiseError::Cancelled => fresh(),
+                resumed => resumed,
+            },
+            None => fresh(),
+        }
+        .map_err(|e| optimiser_error(problem, e))?;
         iterations += optimum.report.iterations;
         qp_iterations += optimum.report.qp_iterations;
         let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &optimum.powers_w);
@@ -162,6 +171,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         // The next round starts where this one ended: the optimum moves
         // little with the start speed.
         start = next_start;
+        warm = optimum.powers_w;
         resume = Some(optimum.resume);
     }
     Err(PlanError::NotConverged { what: "the default start speed (flat steady speed at the plan's mean power)" })

@@ -11,7 +11,7 @@
 
 use super::np::interval_integral;
 use super::qp::Triplets;
-use super::sqp::{Derivatives, HessianModel, Nlp, Values};
+use super::sqp::{Derivatives, Nlp, Values};
 use crate::request::Limits;
 use crate::sim::metrics::WINDOW_S;
 use crate::sim::{IntervalMap, Shooter, SimError, WPrime};
@@ -128,6 +128,10 @@ pub struct PacingNlp<'a> {
     branches: Vec<Branch>,
     /// Multipliers to start the SQP from (a resumed or re-run solve).
     warm_multipliers: Option<Vec<f64>>,
+    /// The stand-in Hessian's interval blocks and floors at the last
+    /// [`Nlp::hessian`], and the multipliers it was taken with (the rows'
+    /// part is added only when [`Nlp::stand_in`] is asked for).
+    stand_in: (Triplets, Vec<f64>),
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -226,6 +230,7 @@ impl<'a> PacingNlp<'a> {
             curvature: vec![None; k],
             branches: Vec::new(),
             warm_multipliers: None,
+            stand_in: (Triplets::default(), Vec::new()),
         }
     }
 
@@ -781,9 +786,8 @@ impl Nlp for PacingNlp<'_> {
     /// The exact Hessian of the Lagrangian: per interval, the second
     /// derivatives of end speed and duration (forward differences of the
     /// exact first derivatives) weighted by the multipliers of the Speed,
-    /// Clock and Energy rows, plus the rows' explicit bilinear terms. The
-    /// stand-in lifts each interval block's eigenvalues to a floor.
-    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> HessianModel {
+    /// Clock and Energy rows, plus the rows' explicit bilinear terms.
+    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
         let k = self.intervals;
         let pt = self.unpack(x);
         let (mut z_speed, mut z_clock, mut z_energy) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
@@ -799,29 +803,6 @@ impl Nlp for PacingNlp<'_> {
         for &(r, a, b, v) in &self.second {
             // Each partial is one entry of the symmetric Hessian, kept in the upper triangle.
             exact.push(a.min(b), a.max(b), multipliers[r] * v);
-        }
-        // The stand-in takes each row's curvature made positive semidefinite
-        // (a balance step's is indefinite in b, P and τ, a window's in P and t).
-        for group in self.second.chunk_by(|x, y| x.0 == y.0) {
-            let mut cols: Vec<usize> = group.iter().flat_map(|&(_, a, b, _)| [a, b]).collect();
-            cols.sort_unstable();
-            cols.dedup();
-            let n = cols.len();
-            let at = |c: usize| cols.partition_point(|&x| x < c);
-            let mut block = vec![0.0; n * n];
-            for &(r, a, b, v) in group {
-                let (i, j) = (at(a), at(b));
-                block[i * n + j] += multipliers[r] * v;
-                if i != j {
-                    block[j * n + i] += multipliers[r] * v;
-                }
-            }
-            let psd = super::convexify::psd_part(&block, n);
-            for i in 0..n {
-                for j in i..n {
-                    convex.push(cols[i].min(cols[j]), cols[i].max(cols[j]), psd[i * n + j]);
-                }
-            }
         }
         for i in 0..k {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
@@ -863,7 +844,38 @@ impl Nlp for PacingNlp<'_> {
         for c in 2 * k - 1..self.dimension() {
             convex.push(c, c, MIN_CURVATURE);
         }
-        HessianModel { exact, convex }
+        self.stand_in = (convex, multipliers.to_vec());
+        exact
+    }
+
+    /// The last Hessian's interval blocks with their eigenvalues lifted to a
+    /// floor, a floor on the states, and each row's own curvature through
+    /// its positive semidefinite part (a balance step's is indefinite in b,
+    /// P and τ, a window's in P and t).
+    fn stand_in(&mut self) -> Triplets {
+        let (mut convex, multipliers) = self.stand_in.clone();
+        for group in self.second.chunk_by(|x, y| x.0 == y.0) {
+            let mut cols: Vec<usize> = group.iter().flat_map(|&(_, a, b, _)| [a, b]).collect();
+            cols.sort_unstable();
+            cols.dedup();
+            let n = cols.len();
+            let at = |c: usize| cols.partition_point(|&x| x < c);
+            let mut block = vec![0.0; n * n];
+            for &(r, a, b, v) in group {
+                let (i, j) = (at(a), at(b));
+                block[i * n + j] += multipliers[r] * v;
+                if i != j {
+                    block[j * n + i] += multipliers[r] * v;
+                }
+            }
+            let psd = super::convexify::psd_part(&block, n);
+            for i in 0..n {
+                for j in i..n {
+                    convex.push(cols[i].min(cols[j]), cols[i].max(cols[j]), psd[i * n + j]);
+                }
+            }
+        }
+        convex
     }
 }
 

@@ -22,8 +22,14 @@ pub trait Nlp {
     fn initial_multipliers(&self) -> Vec<f64> {
         vec![0.0; self.equality_count() + self.inequality_count()]
     }
-    /// The Hessian of the Lagrangian f + zᵀc at `x`, z = `multipliers`.
-    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> HessianModel;
+    /// The Hessian of the Lagrangian f + zᵀc at `x`, z = `multipliers`
+    /// (upper triangle; possibly indefinite — [`convexify::augment`] makes
+    /// it convex when it can).
+    fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets;
+    /// A positive-definite stand-in for the Hessian last returned by
+    /// [`Nlp::hessian`], for when no augmentation makes that one convex
+    /// (built only then: it is the dearer of the two).
+    fn stand_in(&mut self) -> Triplets;
     /// Each variable's place in an ordering that makes the Hessian and the
     /// equality rows banded.
     fn band_position(&self) -> Vec<usize>;
@@ -34,15 +40,6 @@ pub trait Nlp {
     fn corrected(&mut self, _x: &[f64]) -> Option<Vec<f64>> {
         None
     }
-}
-
-/// Two models of the Lagrangian's Hessian, upper triangles: the exact one
-/// (possibly indefinite), made convex by [`convexify::augment`] when it can
-/// be, and a positive-definite stand-in for when it cannot.
-#[derive(Debug, Clone)]
-pub struct HessianModel {
-    pub exact: Triplets,
-    pub convex: Triplets,
 }
 
 /// Objective and constraint values.
@@ -183,7 +180,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         if iteration > 0 && residual < settings.tolerance {
             return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual));
         }
-        let model = nlp.hessian(&x, &multipliers);
+        let exact = nlp.hessian(&x, &multipliers);
+        let mut stand_in: Option<Triplets> = None;
         let rhs: Vec<f64> = values.constraints.iter().map(|c| -c).collect();
         // Rows whose linearisation the step is expected to keep: equalities,
         // and inequalities active now — near zero, with a multiplier that is
@@ -196,9 +194,9 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             .collect();
         let mut attempts = 0;
         let (mut qp, rho) = loop {
-            let (hessian, rho) = match convexify::augment(n, &model.exact, &derivs.jacobian, &augmented, &position) {
+            let (hessian, rho) = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position) {
                 Some(aug) => (aug.upper, aug.rho),
-                None => (model.convex.clone(), 0.0),
+                None => (stand_in.get_or_insert_with(|| nlp.stand_in()).clone(), 0.0),
             };
             let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
                 Ok(qp) => qp,
@@ -311,7 +309,10 @@ mod tests {
 
     /// Rosenbrock-like: min (1 − x)² + 10(y − x²)² s.t. x² + y² ≤ 1.
     /// Optimum on the circle, by a fine scan of the arc: x = 0.788742, y = 0.614724.
-    struct Disk;
+    #[derive(Default)]
+    struct Disk {
+        convex: Triplets,
+    }
 
     impl Nlp for Disk {
         fn dimension(&self) -> usize {
@@ -340,7 +341,10 @@ mod tests {
         fn band_position(&self) -> Vec<usize> {
             vec![0, 1]
         }
-        fn hessian(&mut self, x: &[f64], z: &[f64]) -> HessianModel {
+        fn stand_in(&mut self) -> Triplets {
+            self.convex.clone()
+        }
+        fn hessian(&mut self, x: &[f64], z: &[f64]) -> Triplets {
             let r = x[1] - x[0] * x[0];
             let (hxx, hxy, hyy) = (2.0 - 40.0 * r + 80.0 * x[0] * x[0] + 2.0 * z[0], -40.0 * x[0], 20.0 + 2.0 * z[0]);
             // Convexify by shifting the diagonal when the 2×2 block is indefinite.
@@ -351,17 +355,18 @@ mod tests {
             convex.push(0, 0, hxx + shift);
             convex.push(0, 1, hxy);
             convex.push(1, 1, hyy + shift);
+            self.convex = convex;
             let mut exact = Triplets::default();
             exact.push(0, 0, hxx);
             exact.push(0, 1, hxy);
             exact.push(1, 1, hyy);
-            HessianModel { exact, convex }
+            exact
         }
     }
 
     #[test]
     fn finds_the_constrained_minimum() {
-        let out = solve(&mut Disk, vec![0.0, 0.0], &Settings::default()).expect("domain");
+        let out = solve(&mut Disk::default(), vec![0.0, 0.0], &Settings::default()).expect("domain");
         assert_eq!(out.status, Status::Converged, "{out:?}");
         assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
         assert!(out.multipliers[0] > 0.0);
