@@ -949,6 +949,66 @@ mod tests {
         }
     }
 
+    /// An interval at CP with W′ left is a kink optimum while its branch row
+    /// presses by less than τ·|z|·b/W′ — and wants across beyond that; with
+    /// W′ empty any push counts.
+    #[test]
+    fn a_branch_row_presses_only_beyond_the_kink() {
+        use crate::course::{Course, SegmentSpec};
+        use crate::physics::{Rider, Wind};
+        use crate::sim::SimOptions;
+        let seg = SegmentSpec { length_m: 240.0, grade: 0.0, heading_deg: Some(0.0), crr: None, corner_radius_m: None };
+        let course = Course::from_segments(&[seg]).expect("course");
+        let rider = Rider::with_defaults(75.0, 0.26);
+        let env = crate::physics::Environment { air_density_kg_m3: 1.2, wind: Wind::constant(0.0, 0.0) };
+        let shooter = Shooter::new(&course, &rider, &env, &[80.0, 160.0], &SimOptions::with_start_speed(10.0));
+        let wp = WPrime { cp_w: 280.0, w_prime_j: 20_000.0 };
+        let limits = Limits {
+            mean_power_w: None,
+            work_j: None,
+            normalized_power_w: None,
+            max_power_w: None,
+            min_power_w: 0.0,
+            peak_30s_w: None,
+            w_prime: Some(wp),
+            max_step_w: None,
+        };
+        let mut nlp = PacingNlp::new(&shooter, 10.0, limits);
+        let z = 0.8;
+        // The first interval is ridden at `first_w`, the second holds CP on the
+        // depletion side with its branch row pressing by `mu`: which intervals
+        // want across, and the kink's allowance for the second.
+        let mut pressing = |first_w: f64, mu: f64| {
+            let powers = [first_w, 280.0, 280.0];
+            nlp.set_branches(&powers);
+            let point = nlp.consistent_point(&powers).expect("ride");
+            let x = nlp.pack(&point);
+            let (values, _) = nlp.evaluate(&x).expect("values");
+            let (b1, tau1) = (point.balances_j[1], point.times_s[2] - point.times_s[1]);
+            let jump = z * tau1 * b1.max(0.0) / wp.w_prime_j * POWER_SCALE_W / BALANCE_SCALE_J;
+            let row = |wanted: Row| nlp.rows().iter().position(|r| *r == wanted).expect("row");
+            let mut multipliers = vec![0.0; nlp.rows().len()];
+            multipliers[row(Row::Balance(1))] = -z;
+            multipliers[row(Row::Branch(1))] = mu;
+            (nlp.pressing_branches(&x, &values.constraints, &multipliers, 1e-6, 1e-6), jump, b1)
+        };
+        // W′ left: a kink, pressed below and beyond its allowance.
+        let (_, jump, b1) = pressing(1_500.0, 0.0);
+        assert!(b1 > 1_000.0 && b1 < 19_000.0 && jump > 1e-3, "{b1} J, {jump}");
+        assert!(pressing(1_500.0, 0.9 * jump).0.is_empty(), "a kink optimum was flipped");
+        assert_eq!(pressing(1_500.0, 1.1 * jump).0, vec![1]);
+        // W′ all but spent (the first power found by a few fixed-point
+        // steps): the branches agree to first order, any push counts.
+        let mut first_w = 1_500.0;
+        for _ in 0..20 {
+            let (_, _, b1) = pressing(first_w, 0.0);
+            first_w += b1 / 6.0;
+        }
+        let (_, jump, b1) = pressing(first_w, 0.0);
+        assert!(b1.abs() < 1.0 && jump < 1e-4, "{b1} J, {jump}");
+        assert_eq!(pressing(first_w, 1e-3).0, vec![1]);
+    }
+
     #[test]
     fn balance_partials_match_finite_differences() {
         let wp = WPrime { cp_w: 280.0, w_prime_j: 18_000.0 };

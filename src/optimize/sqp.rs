@@ -364,6 +364,26 @@ mod tests {
         }
     }
 
+    /// A row the step leaves counts once ρ times its slack outweighs the
+    /// residual; rows it keeps never do.
+    #[test]
+    fn rows_a_step_leaves_are_found_when_their_pull_matters() {
+        // Rows: one equality, then x₀ ≤ 0 (kept by the step) and x₁ ≤ 0 (left by 10⁻³).
+        let values = Values { objective: 0.0, constraints: vec![0.0, 0.0, 0.0] };
+        let mut jacobian = Triplets::default();
+        jacobian.push(0, 0, 1.0);
+        jacobian.push(0, 1, 1.0);
+        jacobian.push(1, 0, 1.0);
+        jacobian.push(2, 1, 1.0);
+        let derivs = Derivatives { gradient: vec![0.0, 0.0], jacobian };
+        let step = [0.0, -1e-3];
+        let augmented = [true, true, true];
+        assert_eq!(rows_left(1, &values, &derivs, &step, &augmented, 10.0, 1e-6), vec![2]);
+        // The same pull is small against a large residual, and nothing is left unaugmented.
+        assert!(rows_left(1, &values, &derivs, &step, &augmented, 10.0, 1.0).is_empty());
+        assert!(rows_left(1, &values, &derivs, &step, &[true, true, false], 10.0, 1e-6).is_empty());
+    }
+
     #[test]
     fn finds_the_constrained_minimum() {
         let out = solve(&mut Disk::default(), vec![0.0, 0.0], &Settings::default()).expect("domain");
