@@ -34,6 +34,8 @@ pub const MAX_ITERATIONS: usize = 300;
 pub struct SolverReport {
     /// Always "sqp": SQP over multiple shooting, QPs by clarabel.
     pub method: &'static str,
+    /// SQP iterations over every W′ branch round (and, in a plan, every
+    /// start-speed round).
     pub iterations: usize,
     pub converged: bool,
     /// First-order optimality measure at the answer: the largest of the
