@@ -2,7 +2,8 @@
 //! min f(x) s.t. c_E(x) = 0, c_I(x) ≤ 0: each iteration linearises the
 //! constraints, takes the step of a convex QP (solved by clarabel) and
 //! globalises it with a backtracking line search on the ℓ1 merit function
-//! f + ρ(Σ|c_E| + Σ max(0, c_I)).
+//! f + ρ(Σ|c_E| + Σ max(0, c_I)), trying a rejected full step once more
+//! after the NLP's second-order correction.
 
 use super::convexify;
 use super::qp::{self, QpFailure, Triplets};
@@ -211,8 +212,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             attempts += 1;
             // ρ·J_AᵀJ_A leaves the step alone only if every augmented row stays
             // active; one the step leaves is pulled back by ρ·|J_r d + c_r|,
-            // which stalls the SQP once that is not small against the
-            // residual. Such rows are dropped and the QP solved again.
+            // which stalls the SQP once that outweighs the residual. Such
+            // rows are dropped and the QP solved again.
             let left = if rho > 0.0 && attempts < AUGMENT_ATTEMPTS {
                 rows_left(n_eq, &values, &derivs, &qp.step, &augmented, rho, residual)
             } else {
