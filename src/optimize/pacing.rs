@@ -129,9 +129,9 @@ pub struct PacingNlp<'a> {
     /// Multipliers to start the SQP from (a resumed or re-run solve).
     warm_multipliers: Option<Vec<f64>>,
     /// The stand-in Hessian's interval blocks and floors at the last
-    /// [`Nlp::hessian`], and the multipliers it was taken with (the rows'
-    /// part is added only when [`Nlp::stand_in`] is asked for).
-    stand_in: (Triplets, Vec<f64>),
+    /// [`Nlp::hessian`] (the rows' part is added only when
+    /// [`Nlp::stand_in`] is asked for).
+    stand_in: Triplets,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -230,7 +230,7 @@ impl<'a> PacingNlp<'a> {
             curvature: vec![None; k],
             branches: Vec::new(),
             warm_multipliers: None,
-            stand_in: (Triplets::default(), Vec::new()),
+            stand_in: Triplets::default(),
         }
     }
 
@@ -844,7 +844,7 @@ impl Nlp for PacingNlp<'_> {
         for c in 2 * k - 1..self.dimension() {
             convex.push(c, c, MIN_CURVATURE);
         }
-        self.stand_in = (convex, multipliers.to_vec());
+        self.stand_in = convex;
         exact
     }
 
@@ -852,8 +852,8 @@ impl Nlp for PacingNlp<'_> {
     /// floor, a floor on the states, and each row's own curvature through
     /// its positive semidefinite part (a balance step's is indefinite in b,
     /// P and τ, a window's in P and t).
-    fn stand_in(&mut self) -> Triplets {
-        let (mut convex, multipliers) = self.stand_in.clone();
+    fn stand_in(&mut self, multipliers: &[f64]) -> Triplets {
+        let mut convex = self.stand_in.clone();
         for group in self.second.chunk_by(|x, y| x.0 == y.0) {
             let mut cols: Vec<usize> = group.iter().flat_map(|&(_, a, b, _)| [a, b]).collect();
             cols.sort_unstable();

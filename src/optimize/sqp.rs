@@ -28,9 +28,10 @@ pub trait Nlp {
     /// it convex when it can).
     fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets;
     /// A positive-definite stand-in for the Hessian last returned by
-    /// [`Nlp::hessian`], for when no augmentation makes that one convex
-    /// (built only then: it is the dearer of the two).
-    fn stand_in(&mut self) -> Triplets;
+    /// [`Nlp::hessian`] (with the same `multipliers`), for when no
+    /// augmentation makes that one convex (built only then: it is the
+    /// dearer of the two).
+    fn stand_in(&mut self, multipliers: &[f64]) -> Triplets;
     /// Each variable's place in an ordering that makes the Hessian and the
     /// equality rows banded.
     fn band_position(&self) -> Vec<usize>;
@@ -197,7 +198,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         let (mut qp, rho) = loop {
             let (hessian, rho) = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position) {
                 Some(aug) => (aug.upper, aug.rho),
-                None => (stand_in.get_or_insert_with(|| nlp.stand_in()).clone(), 0.0),
+                None => (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0),
             };
             let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
                 Ok(qp) => qp,
@@ -342,7 +343,7 @@ mod tests {
         fn band_position(&self) -> Vec<usize> {
             vec![0, 1]
         }
-        fn stand_in(&mut self) -> Triplets {
+        fn stand_in(&mut self, _multipliers: &[f64]) -> Triplets {
             self.convex.clone()
         }
         fn hessian(&mut self, x: &[f64], z: &[f64]) -> Triplets {
