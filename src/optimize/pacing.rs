@@ -735,6 +735,10 @@ impl Nlp for PacingNlp<'_> {
         self.evaluate(x)
     }
 
+    fn local_row(&self, row: usize) -> bool {
+        !matches!(self.rows[row], Row::MeanPower | Row::Work | Row::NormalizedPower)
+    }
+
     /// The states ridden from the powers of `x`.
     fn corrected(&mut self, x: &[f64]) -> Option<Vec<f64>> {
         let powers_w: Vec<f64> = x[..self.intervals].iter().map(|p| p * POWER_SCALE_W).collect();

@@ -42,6 +42,12 @@ pub trait Nlp {
     fn corrected(&mut self, _x: &[f64]) -> Option<Vec<f64>> {
         None
     }
+    /// Whether inequality row `row` is local — it bounds a few neighbouring
+    /// variables — so that leaving it out of a QP while it has slack cannot
+    /// free the whole step (see `screened_qp`). Whole-ride rows are not.
+    fn local_row(&self, _row: usize) -> bool {
+        false
+    }
 }
 
 /// Objective and constraint values.
@@ -146,6 +152,11 @@ const LEFT_SLACK: f64 = 1e-7;
 /// Rows the step left matter once ρ times their slack exceeds this multiple
 /// of the KKT residual (milder pulls the second-order correction absorbs).
 const LEFT_DISTORTION: f64 = 10.0;
+/// A local inequality row is left out of the QP while its slack exceeds
+/// both this (scaled units: 20 W, 0.2 kJ) and `SCREEN_MARGIN` times the
+/// change the last step made to it — unless the step would break it.
+const SCREEN_SLACK: f64 = 0.2;
+const SCREEN_MARGIN: f64 = 30.0;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
 /// Relative size of rounding in the merit function (integrated times).
@@ -165,6 +176,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     let mut qp_iterations = 0;
     let (mut values, mut derivs) = nlp.derivatives(&x)?;
     let position = nlp.band_position();
+    let mut last_change = vec![f64::INFINITY; m];
+    let local: Vec<bool> = (0..m).map(|r| r >= n_eq && nlp.local_row(r)).collect();
     let outcome = |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual| Outcome {
         status,
         x,
@@ -194,13 +207,17 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 r < n_eq || (z > ACTIVE_MULTIPLIER && c > -ACTIVE_SLACK && z > c.abs())
             })
             .collect();
+        // Inequalities far from their bounds are left out of the QP until a
+        // step would break one (see `screened_qp`).
+        let mut kept: Vec<bool> =
+            (0..m).map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r])).collect();
         let mut attempts = 0;
         let (mut qp, rho) = loop {
             let (hessian, rho) = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position) {
                 Some(aug) => (aug.upper, aug.rho),
                 None => (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0),
             };
-            let qp = match qp::solve(n, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, n_eq) {
+            let qp = match screened_qp(n, &hessian, &derivs, &rhs, n_eq, &mut kept) {
                 Ok(qp) => qp,
                 Err(QpFailure::Infeasible) => {
                     return Some(outcome(Status::Infeasible, x, multipliers, values, iteration, qp_iterations, residual));
@@ -227,6 +244,11 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 augmented[r] = false;
             }
         };
+        last_change.fill(0.0);
+        derivs.jacobian.mul_add(&qp.step, &mut last_change);
+        for c in &mut last_change {
+            *c = c.abs();
+        }
         // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
         if rho > 0.0 {
             let mut jd = vec![0.0; m];
@@ -299,6 +321,53 @@ fn rows_left(n_eq: usize, values: &Values, derivs: &Derivatives, step: &[f64], a
     let left: Vec<usize> = (n_eq..linear.len()).filter(|&r| augmented[r] && linear[r] < -LEFT_SLACK).collect();
     let distortion = left.iter().fold(0.0_f64, |d, &r| d.max(-rho * linear[r]));
     if distortion < LEFT_DISTORTION * residual { Vec::new() } else { left }
+}
+
+/// The QP of the rows marked in `kept` (equalities always): solved, its
+/// step checked against the linearisations of the rows left out, and solved
+/// again with the rows it would break until it breaks none. Its minimiser
+/// then satisfies every row, so it is the full QP's own (the full QP's
+/// feasible set is a subset), with zero multipliers on the rows left out.
+fn screened_qp(
+    n: usize,
+    hessian: &Triplets,
+    derivs: &Derivatives,
+    rhs: &[f64],
+    n_eq: usize,
+    kept: &mut [bool],
+) -> Result<qp::QpSolution, QpFailure> {
+    let m = rhs.len();
+    let mut iterations = 0;
+    loop {
+        let mut place = vec![usize::MAX; m];
+        let mut rows = Vec::with_capacity(m);
+        for r in (0..m).filter(|&r| kept[r]) {
+            place[r] = rows.len();
+            rows.push(r);
+        }
+        let mut jacobian = Triplets::default();
+        for (r, c, v) in derivs.jacobian.entries().filter(|e| kept[e.0]) {
+            jacobian.push(place[r], c, v);
+        }
+        let reduced_rhs: Vec<f64> = rows.iter().map(|&r| rhs[r]).collect();
+        let solution = qp::solve(n, hessian, &derivs.gradient, &jacobian, &reduced_rhs, n_eq)?;
+        iterations += solution.iterations;
+        let mut linear: Vec<f64> = rhs.iter().map(|b| -b).collect();
+        derivs.jacobian.mul_add(&solution.step, &mut linear);
+        if (n_eq..m).all(|r| kept[r] || linear[r] <= 0.0) {
+            let mut multipliers = vec![0.0; m];
+            for (z, &r) in solution.multipliers.iter().zip(&rows) {
+                multipliers[r] = *z;
+            }
+            return Ok(qp::QpSolution { step: solution.step, multipliers, iterations });
+        }
+        // With the rows it breaks, those it comes close to (the next QP's
+        // step moves them too).
+        let close: Vec<usize> = (n_eq..m).filter(|&r| !kept[r] && linear[r] > -SCREEN_SLACK).collect();
+        for r in close {
+            kept[r] = true;
+        }
+    }
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -384,6 +453,29 @@ mod tests {
         // The same pull is small against a large residual, and nothing is left unaugmented.
         assert!(rows_left(1, &values, &derivs, &step, &augmented, 10.0, 1.0).is_empty());
         assert!(rows_left(1, &values, &derivs, &step, &[true, true, false], 10.0, 1e-6).is_empty());
+    }
+
+    /// A QP with its rows left out answers as the full QP does: the row the
+    /// first step breaks is taken in, the one it keeps stays out (zero multiplier).
+    #[test]
+    fn a_screened_qp_is_the_full_qp() {
+        // min ½(x² + y²) − 3x − y  s.t.  x ≤ 1, y ≤ 10: x = 1 (multiplier 2), y = 1.
+        let mut hessian = Triplets::default();
+        hessian.push(0, 0, 1.0);
+        hessian.push(1, 1, 1.0);
+        let mut jacobian = Triplets::default();
+        jacobian.push(0, 0, 1.0);
+        jacobian.push(1, 1, 1.0);
+        let derivs = Derivatives { gradient: vec![-3.0, -1.0], jacobian };
+        let rhs = [1.0, 10.0];
+        let full = qp::solve(2, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, 0).expect("full");
+        let mut kept = [false, false];
+        let screened = screened_qp(2, &hessian, &derivs, &rhs, 0, &mut kept).expect("screened");
+        assert_eq!(kept, [true, false]);
+        for (a, b) in screened.step.iter().chain(&screened.multipliers).zip(full.step.iter().chain(&full.multipliers)) {
+            assert!((a - b).abs() < 1e-6, "{screened:?} vs {full:?}");
+        }
+        assert!((screened.step[0] - 1.0).abs() < 1e-6 && (screened.multipliers[0] - 2.0).abs() < 1e-6);
     }
 
     #[test]
