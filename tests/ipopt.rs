@@ -3,6 +3,9 @@
 //! its answers are committed in tests/data/ipopt/*.ipopt.json). IPOPT must
 //! not find a plan more than 0.05 % faster — here the two agree to 10⁻⁵ —
 //! and IPOPT's own plan, ridden in velopace's engine, is no faster than ours.
+//! The two CP/W′ problems are ones where W′ is traded between intervals at
+//! CP: on `rolling-wind-w-prime` the branch model alone stopped 1.1 % slower
+//! than IPOPT, which is what the smooth polish in `optimize` is for.
 
 use std::path::Path;
 use velopace::request::parse;
@@ -13,7 +16,8 @@ use velopace::strategy::{evaluate, plan};
 fn ipopt_finds_no_faster_plan() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ipopt");
     let mut checked = 0;
-    for name in ["research-mean-bounds", "rolling-wind-mean-max", "undulating-work-only"] {
+    let names = ["research-mean-bounds", "rolling-wind-mean-max", "undulating-work-only", "research-w-prime", "rolling-wind-w-prime"];
+    for name in names {
         let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();
         let problem = parse(&text).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
         let ours = plan(&problem).unwrap();
@@ -37,5 +41,5 @@ fn ipopt_finds_no_faster_plan() {
         );
         checked += 1;
     }
-    assert_eq!(checked, 3);
+    assert_eq!(checked, names.len());
 }

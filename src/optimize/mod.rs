@@ -11,7 +11,7 @@ pub mod sqp;
 
 use crate::request::Limits;
 use crate::sim::{Shooter, SimError};
-use pacing::{PacingNlp, Row};
+use pacing::{Kink, PacingNlp, Row};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -26,6 +26,13 @@ const BRANCH_MULTIPLIER: f64 = 1e-6;
 pub const KKT_ACCEPTABLE: f64 = 1e-6;
 /// How often one interval's W′ branch may be flipped in one optimisation.
 const MAX_FLIPS: u8 = 2;
+/// SQP iterations of the smooth model that probe a branch optimum whose
+/// intervals still press across CP; the polish goes on only if, by then, the
+/// finish time has improved by more than `POLISH_GAIN` of itself (or the
+/// iterate is not yet within `POLISH_FEASIBLE` of feasible).
+const POLISH_PROBE: usize = 6;
+const POLISH_GAIN: f64 = 1e-6;
+const POLISH_FEASIBLE: f64 = 1e-4;
 /// Most SQP iterations before giving up.
 pub const MAX_ITERATIONS: usize = 300;
 
@@ -60,6 +67,8 @@ pub struct Optimum {
 /// An SQP end point: variables, multipliers and W′ branches.
 #[derive(Debug, Clone)]
 pub struct Resume {
+    /// How the solve modelled the W′ kink (the layout of `x`).
+    kink: Kink,
     x: Vec<f64>,
     multipliers: Vec<f64>,
     branches: Vec<pacing::Branch>,
@@ -97,8 +106,21 @@ pub enum OptimiseError {
 
 /// Minimises the finishing time, starting `from` a plan's powers or from
 /// an earlier solve's end point (same shooter and limits, another start speed).
+///
+/// With CP/W′ the W′ kink is first handled by branches (fast); an answer
+/// that still has intervals pressing across CP when their flips run out is
+/// not an optimum of SPEC's problem, and is polished by the smooth model
+/// ([`Kink::Smooth`]) from there.
 pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
-    let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits);
+    if let Start::Resume(resume) = from {
+        if resume.kink == Kink::Smooth {
+            let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
+            nlp.warm_multipliers(resume.multipliers.clone());
+            let outcome = run(&mut nlp, resume.x.clone(), MAX_ITERATIONS, 0)?;
+            return finish(&nlp, outcome, Vec::new(), (0, 0));
+        }
+    }
+    let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Branches);
     let mut flips = vec![0_u8; shooter.interval_count()];
     let mut x = match from {
         Start::Powers(powers_w) => {
@@ -113,56 +135,107 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             resume.x.clone()
         }
     };
-    let settings = sqp::Settings { max_iterations: MAX_ITERATIONS, tolerance: KKT_TOLERANCE, acceptable_tolerance: KKT_ACCEPTABLE };
-    let n = x.len();
     let (mut iterations, mut qp_iterations) = (0, 0);
-    // The SQP leaves the model's domain only if an accepted point cannot be
-    // ridden again: a numerical failure, reported as such.
-    let lost = |iterations| OptimiseError::NotConverged { iterations, kkt_residual: f64::NAN };
-    let outcome = loop {
-        let outcome = sqp::solve(&mut nlp, x, &settings).ok_or_else(|| lost(iterations))?;
+    let (outcome, stuck) = loop {
+        let outcome = run(&mut nlp, x, MAX_ITERATIONS, iterations)?;
         iterations += outcome.iterations;
         qp_iterations += outcome.qp_iterations;
-        if outcome.status == sqp::Status::Cancelled {
-            return Err(OptimiseError::Cancelled);
-        }
         if outcome.status != sqp::Status::Converged {
-            break outcome;
+            break (outcome, false);
         }
         // Intervals held at CP by their W′ branch that would be faster across
-        // it, kink optima aside: flip them, each at most `MAX_FLIPS` times (one
-        // that wants back again is taken as optimal at CP).
-        let pressing: Vec<usize> = nlp
-            .pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER)
-            .into_iter()
-            .filter(|&i| flips[i] < MAX_FLIPS)
-            .collect();
-        if pressing.is_empty() {
-            break outcome;
+        // it, kink optima aside: flip them, each at most `MAX_FLIPS` times.
+        let pressing = nlp.pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER);
+        let flippable: Vec<usize> = pressing.iter().copied().filter(|&i| flips[i] < MAX_FLIPS).collect();
+        if flippable.is_empty() {
+            break (outcome, !pressing.is_empty());
         }
-        for i in pressing {
+        for i in flippable {
             nlp.flip_branch(i);
             flips[i] += 1;
         }
         x = outcome.x;
     };
+    let before = (iterations - outcome.iterations, qp_iterations - outcome.qp_iterations);
+    // The branch optimum, with `extra` (SQP, QP) iterations of a polish that did not replace it.
+    let branched = |outcome, extra: (usize, u32)| {
+        finish(&nlp, outcome, nlp.branches().to_vec(), (before.0 + extra.0, before.1 + extra.1)).map(|mut o| {
+            o.resume.flips = flips.clone();
+            o
+        })
+    };
+    if !stuck {
+        return branched(outcome, (0, 0));
+    }
+    // Intervals that keep wanting across CP: the optimum may trade W′
+    // between intervals at CP, which branches cannot reach. The smooth
+    // model can: a few of its iterations show whether that is worth much.
+    let branch_time_s = nlp.unpack(&outcome.x).times_s[shooter.interval_count()];
+    let mut smooth = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
+    let start = smooth.pack(&smooth.consistent_point(&nlp.unpack(&outcome.x).powers_w)?);
+    let probe = run(&mut smooth, start, POLISH_PROBE, iterations)?;
+    let mut polish_before = (iterations, qp_iterations);
+    let polished = match probe.status {
+        sqp::Status::NotConverged if probe.iterations == POLISH_PROBE => {
+            let gain_s = branch_time_s - smooth.unpack(&probe.x).times_s[shooter.interval_count()];
+            let feasible = sqp::feasibility_violation(sqp::Nlp::equality_count(&smooth), &probe.constraints) < POLISH_FEASIBLE;
+            if feasible && gain_s < POLISH_GAIN * branch_time_s {
+                // Worth less than rounding the cues: the branch optimum stands.
+                return branched(outcome, (probe.iterations, probe.qp_iterations));
+            }
+            polish_before = (iterations + probe.iterations, qp_iterations + probe.qp_iterations);
+            smooth.warm_multipliers(probe.multipliers);
+            run(&mut smooth, probe.x, MAX_ITERATIONS, polish_before.0)?
+        }
+        _ => probe,
+    };
+    if polished.status == sqp::Status::NotConverged {
+        // The smooth model's SQP can stall far from an optimum (its free
+        // recovery directions); the branch optimum is then the answer.
+        let spent = (polish_before.0 - iterations + polished.iterations, polish_before.1 - qp_iterations + polished.qp_iterations);
+        return branched(outcome, spent);
+    }
+    finish(&smooth, polished, Vec::new(), polish_before)
+}
+
+/// One SQP run of at most `max_iterations`; `done` iterations went before (for the error).
+fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize) -> Result<sqp::Outcome, OptimiseError> {
+    let settings = sqp::Settings { max_iterations, tolerance: KKT_TOLERANCE, acceptable_tolerance: KKT_ACCEPTABLE };
+    // The SQP leaves the model's domain only if an accepted point cannot be
+    // ridden again: a numerical failure, reported as such.
+    let outcome = sqp::solve(nlp, x, &settings).ok_or(OptimiseError::NotConverged { iterations: done, kkt_residual: f64::NAN })?;
+    if outcome.status == sqp::Status::Cancelled {
+        return Err(OptimiseError::Cancelled);
+    }
+    Ok(outcome)
+}
+
+/// The optimum (or the error) at the end of the last SQP run, with the
+/// iterations of the runs before it (`before`: SQP, QP).
+fn finish(
+    nlp: &PacingNlp<'_>,
+    outcome: sqp::Outcome,
+    branches: Vec<pacing::Branch>,
+    before: (usize, u32),
+) -> Result<Optimum, OptimiseError> {
+    let iterations = before.0 + outcome.iterations;
     let report = SolverReport {
         method: "sqp",
         iterations,
         converged: outcome.status == sqp::Status::Converged,
         kkt_residual: outcome.kkt_residual,
-        qp_iterations,
-        variables: n,
+        qp_iterations: before.1 + outcome.qp_iterations,
+        variables: outcome.x.len(),
         constraints: nlp.rows().len(),
     };
     match outcome.status {
         sqp::Status::Converged => Ok(Optimum {
             powers_w: nlp.unpack(&outcome.x).powers_w,
             report,
-            resume: Resume { x: outcome.x, multipliers: outcome.multipliers, branches: nlp.branches().to_vec(), flips },
+            resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branches, flips: Vec::new() },
         }),
         sqp::Status::Infeasible => {
-            let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(&nlp), &outcome.constraints);
+            let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
             let row = nlp.rows()[worst];
             Err(OptimiseError::Infeasible { row, interval: row_interval(row) })
         }
@@ -184,6 +257,8 @@ fn row_interval(row: Row) -> usize {
         | Row::StepDown(i)
         | Row::PeakFrom(i)
         | Row::NpStep(i)
+        | Row::RecoveryFloor(i)
+        | Row::RecoveryCover(i)
         | Row::Branch(i) => i,
         Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
         Row::MeanPower | Row::Work | Row::NormalizedPower => 0,

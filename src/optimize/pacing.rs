@@ -2,7 +2,8 @@
 //!
 //! Variables: the power of every cue interval and, at every cue boundary,
 //! the speed, the elapsed time, the work done, with a CP/W′ pair the W′
-//! balance, and with an NP limit the integral ∫ Pbar30⁴ dt. Each interval is ridden on its own by the [`Shooter`], which
+//! balance (and per interval its recovery power, see [`Var::Recovery`]), and
+//! with an NP limit the integral ∫ Pbar30⁴ dt. Each interval is ridden on its own by the [`Shooter`], which
 //! gives its end speed and duration with exact derivatives; the boundary
 //! states are tied together by equality rows. The objective is the finish
 //! time t_K and every limit is a short row in a few neighbouring boundary
@@ -54,20 +55,39 @@ pub enum Row {
     /// The NP integral at boundary k + 1 is that at k plus interval k's.
     NpStep(usize),
     NormalizedPower,
-    /// Interval k's power stays on the side of CP its W′ branch models.
+    /// Interval k's recovery power is ≥ 0 ([`Kink::Smooth`]).
+    RecoveryFloor(usize),
+    /// Interval k's recovery power is ≥ CP − P_k ([`Kink::Smooth`]).
+    RecoveryCover(usize),
+    /// Interval k's power stays on the side of CP its W′ branch models
+    /// ([`Kink::Branches`]).
     Branch(usize),
 }
 
-/// Which side of CP an interval's W′ balance is modelled on: the Skiba
-/// model is linear above CP and exponential below, with a kink at CP that a
-/// smooth SQP cannot cross. Each interval keeps one branch per SQP run, held
-/// by a [`Row::Branch`] row; the driver flips the branch of an interval that
+/// How the NLP models the Skiba step's kink at CP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kink {
+    /// Each interval on one side of CP, its [`Branch`], held there by a
+    /// [`Row::Branch`] row; the driver flips branches between SQP runs. No
+    /// extra variables, and the reduced Hessian stays definite, but an
+    /// optimum that trades W′ between intervals at CP can be out of reach.
+    Branches,
+    /// A recovery power per interval ([`Var::Recovery`]): smooth and exact
+    /// across CP, at the price of variables whose free directions make the
+    /// SQP's model indefinite far from an optimum.
+    Smooth,
+}
+
+/// Which side of CP an interval's W′ balance is modelled on with
+/// [`Kink::Branches`]: the Skiba model is linear above CP and exponential
+/// below. Each interval keeps one branch per SQP run, held by a
+/// [`Row::Branch`] row; the driver flips the branch of an interval that
 /// presses against CP and runs again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Branch {
-    /// P ≥ CP: W′ falls linearly.
+    /// P ≥ CP: W′ falls linearly (recovery power 0).
     Depletion,
-    /// P ≤ CP: W′ recovers exponentially.
+    /// P ≤ CP: W′ recovers exponentially (recovery power CP − P).
     Recovery,
 }
 
@@ -81,6 +101,13 @@ pub enum Var {
     Balance(usize),
     /// ∫ Pbar30⁴ dt up to a boundary (normalized power).
     Np(usize),
+    /// Interval k's recovery power r ≥ max(0, CP − P) ([`Kink::Smooth`];
+    /// with branches r is 0 or CP − P by the branch), in the smooth form
+    /// of the Skiba step (see [`balance_step`]): W′ recovers at the rate of
+    /// r and falls at the rate of P − CP + r. With r = max(0, CP − P) that is
+    /// the SPEC's step; any larger r only lowers the balance, so the
+    /// constraint set in the powers is exactly the SPEC's, without its kink.
+    Recovery(usize),
 }
 
 /// One row's value and first and second partial derivatives in physical
@@ -124,7 +151,9 @@ pub struct PacingNlp<'a> {
     last: Option<(Vec<f64>, Values, Derivatives)>,
     /// Each interval's map curvature, where it was last taken.
     curvature: Vec<Option<Curvature>>,
-    /// Each interval's W′ branch (empty without CP/W′).
+    /// Whether recovery powers are variables ([`Kink::Smooth`] with CP/W′).
+    smooth: bool,
+    /// Each interval's W′ branch ([`Kink::Branches`] with CP/W′; else empty).
     branches: Vec<Branch>,
     /// Multipliers to start the SQP from (a resumed or re-run solve).
     warm_multipliers: Option<Vec<f64>>,
@@ -148,6 +177,8 @@ pub struct Point {
     pub balances_j: Vec<f64>,
     /// ∫ Pbar30⁴ dt up to boundaries 0..=K, W⁴·s (empty without an NP limit).
     pub np_j: Vec<f64>,
+    /// Each interval's recovery power, W (empty without CP/W′).
+    pub recovery_w: Vec<f64>,
 }
 
 #[cfg(test)]
@@ -159,7 +190,15 @@ impl Point {
             times_s.push(times_s[times_s.len() - 1] + t);
             work_j.push(work_j[work_j.len() - 1] + t * w);
         }
-        Point { powers_w: p.to_vec(), speeds_mps: vec![10.0; p.len()], times_s, work_j, balances_j: Vec::new(), np_j: Vec::new() }
+        Point {
+            powers_w: p.to_vec(),
+            speeds_mps: vec![10.0; p.len()],
+            times_s,
+            work_j,
+            balances_j: Vec::new(),
+            np_j: Vec::new(),
+            recovery_w: Vec::new(),
+        }
     }
 
     /// This point with one power, time or work state moved by `d` (tests).
@@ -176,8 +215,9 @@ impl Point {
 }
 
 impl<'a> PacingNlp<'a> {
-    pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits) -> Self {
+    pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits, kink: Kink) -> Self {
         let k = shooter.interval_count();
+        let smooth = kink == Kink::Smooth && limits.w_prime.is_some();
         let has_work =
             limits.mean_power_w.is_some() || limits.work_j.is_some() || limits.peak_30s_w.is_some() || limits.normalized_power_w.is_some();
         let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Speed).collect();
@@ -207,7 +247,12 @@ impl<'a> PacingNlp<'a> {
         }
         if limits.w_prime.is_some() {
             rows.extend((1..=k).map(Row::BalanceFloor));
-            rows.extend((0..k).map(Row::Branch));
+            if smooth {
+                rows.extend((0..k).map(Row::RecoveryFloor));
+                rows.extend((0..k).map(Row::RecoveryCover));
+            } else {
+                rows.extend((0..k).map(Row::Branch));
+            }
         }
         if limits.peak_30s_w.is_some() {
             rows.extend((0..k).map(Row::PeakFrom));
@@ -228,10 +273,16 @@ impl<'a> PacingNlp<'a> {
             second: Vec::new(),
             last: None,
             curvature: vec![None; k],
+            smooth,
             branches: Vec::new(),
             warm_multipliers: None,
             stand_in: Triplets::default(),
         }
+    }
+
+    /// How this NLP models the W′ kink.
+    pub fn kink(&self) -> Kink {
+        if self.smooth { Kink::Smooth } else { Kink::Branches }
     }
 
     /// What each constraint row stands for.
@@ -309,9 +360,11 @@ impl<'a> PacingNlp<'a> {
         let k = self.intervals;
         let work_base = 2 * k - 1 + k;
         let balance_base = work_base + if self.has_work { k } else { 0 };
-        let np_base = balance_base + if self.limits.w_prime.is_some() { k } else { 0 };
+        let recovery_base = balance_base + if self.limits.w_prime.is_some() { k } else { 0 };
+        let np_base = recovery_base + if self.smooth { k } else { 0 };
         match var {
             Var::Power(i) => Some(i),
+            Var::Recovery(i) => self.smooth.then_some(recovery_base + i),
             Var::Speed(0) | Var::Time(0) | Var::Work(0) | Var::Balance(0) | Var::Np(0) => None,
             Var::Speed(n) => Some(k + n - 1),
             Var::Time(n) => Some(2 * k - 1 + n - 1),
@@ -324,7 +377,7 @@ impl<'a> PacingNlp<'a> {
     /// Physical units of one scaled variable.
     fn unit(&self, var: Var) -> f64 {
         match var {
-            Var::Power(_) => POWER_SCALE_W,
+            Var::Power(_) | Var::Recovery(_) => POWER_SCALE_W,
             Var::Speed(_) | Var::Time(_) => 1.0,
             Var::Work(_) => WORK_SCALE_J,
             Var::Balance(_) => BALANCE_SCALE_J,
@@ -347,6 +400,9 @@ impl<'a> PacingNlp<'a> {
         }
         if self.limits.w_prime.is_some() {
             x.extend(point.balances_j[1..].iter().map(|b| b / BALANCE_SCALE_J));
+        }
+        if self.smooth {
+            x.extend(point.recovery_w.iter().map(|r| r / POWER_SCALE_W));
         }
         if self.limits.normalized_power_w.is_some() {
             x.extend(point.np_j[1..].iter().map(|q| q / self.np_scale()));
@@ -372,19 +428,35 @@ impl<'a> PacingNlp<'a> {
         } else {
             Vec::new()
         };
-        let balances_j = match &self.limits.w_prime {
+        let powers_w: Vec<f64> = x[..k].iter().map(|p| p * POWER_SCALE_W).collect();
+        let (balances_j, recovery_w) = match &self.limits.w_prime {
             Some(wp) => {
                 at += k;
-                with_start(wp.w_prime_j, &x[at - k..at], BALANCE_SCALE_J)
+                let balances = with_start(wp.w_prime_j, &x[at - k..at], BALANCE_SCALE_J);
+                let recovery = if self.smooth {
+                    at += k;
+                    x[at - k..at].iter().map(|r| r * POWER_SCALE_W).collect()
+                } else {
+                    self.branches.iter().zip(&powers_w).map(|(b, p)| if *b == Branch::Recovery { wp.cp_w - p } else { 0.0 }).collect()
+                };
+                (balances, recovery)
             }
-            None => Vec::new(),
+            None => (Vec::new(), Vec::new()),
         };
         let np_j = if self.limits.normalized_power_w.is_some() { with_start(0.0, &x[at..at + k], self.np_scale()) } else { Vec::new() };
-        Point { powers_w: x[..k].iter().map(|p| p * POWER_SCALE_W).collect(), speeds_mps, times_s, work_j, balances_j, np_j }
+        Point { powers_w, speeds_mps, times_s, work_j, balances_j, np_j, recovery_w }
     }
 
-    /// The consistent point for `powers_w`: every state by riding the intervals in order.
+    /// The consistent point for `powers_w`: every state by riding the
+    /// intervals in order, recovery powers max(0, CP − P) (the SPEC's step).
     pub fn consistent_point(&self, powers_w: &[f64]) -> Result<Point, SimError> {
+        let recovery_w = self.limits.w_prime.map(|wp| powers_w.iter().map(|p| (wp.cp_w - p).max(0.0)).collect()).unwrap_or_default();
+        self.ridden(powers_w, recovery_w)
+    }
+
+    /// Every state ridden from these powers and recovery powers (one each
+    /// per interval; the latter empty without CP/W′).
+    fn ridden(&self, powers_w: &[f64], recovery_w: Vec<f64>) -> Result<Point, SimError> {
         let k = self.intervals;
         let (mut speeds_mps, mut times_s, mut work_j) = (vec![self.start_speed_mps], vec![0.0], vec![0.0]);
         let mut balances_j = self.limits.w_prime.map(|wp| vec![wp.w_prime_j]).unwrap_or_default();
@@ -398,10 +470,10 @@ impl<'a> PacingNlp<'a> {
             times_s.push(times_s[i] + tau);
             work_j.push(work_j[i] + p * tau);
             if let Some(wp) = &self.limits.w_prime {
-                balances_j.push(wp.step(balances_j[i], p, tau));
+                balances_j.push(balance_step(wp, balances_j[i], p, recovery_w[i], tau).value);
             }
         }
-        let mut point = Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j, np_j: Vec::new() };
+        let mut point = Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j, np_j: Vec::new(), recovery_w };
         if self.limits.normalized_power_w.is_some() {
             let mut np_j = vec![0.0];
             for i in 0..k {
@@ -429,13 +501,15 @@ impl<'a> PacingNlp<'a> {
             | Row::StepDown(_)
             | Row::PeakFrom(_)
             | Row::PeakTo(_)
+            | Row::RecoveryFloor(_)
+            | Row::RecoveryCover(_)
             | Row::Branch(_) => POWER_SCALE_W,
         }
     }
 
     /// A row's terms at `point` given the interval maps.
     fn row_terms(&self, row: Row, pt: &Point, maps: &[IntervalMap]) -> RowTerms {
-        use Var::{Balance, Power, Speed, Time, Work};
+        use Var::{Balance, Power, Recovery, Speed, Time, Work};
         let k = self.intervals;
         let l = &self.limits;
         match row {
@@ -465,19 +539,27 @@ impl<'a> PacingNlp<'a> {
             Row::Balance(i) => {
                 let wp = l.w_prime.unwrap_or(WPrime { cp_w: 0.0, w_prime_j: 1.0 });
                 let tau = pt.times_s[i + 1] - pt.times_s[i];
-                let s = balance_step(&wp, pt.balances_j[i], pt.powers_w[i], tau, self.branches[i]);
+                let mut s = balance_step(&wp, pt.balances_j[i], pt.powers_w[i], pt.recovery_w[i], tau);
+                if self.branches.get(i) == Some(&Branch::Recovery) {
+                    s = s.with_recovery_tied_to_power();
+                }
                 RowTerms::new(s.value - pt.balances_j[i + 1])
                     .d(Balance(i), s.d_balance)
                     .d(Balance(i + 1), -1.0)
                     .d(Power(i), s.d_power)
+                    .d(Recovery(i), s.d_recovery)
                     .d(Time(i + 1), s.d_tau)
                     .d(Time(i), -s.d_tau)
-                    .dd(Power(i), Time(i + 1), s.d_tau_power)
-                    .dd(Power(i), Time(i), -s.d_tau_power)
+                    .dd(Power(i), Time(i + 1), s.d_power_tau)
+                    .dd(Power(i), Time(i), -s.d_power_tau)
                     .dd(Balance(i), Power(i), s.d_balance_power)
+                    .dd(Power(i), Power(i), s.d_power_power)
+                    .dd(Balance(i), Recovery(i), s.d_balance_recovery)
                     .dd(Balance(i), Time(i + 1), s.d_balance_tau)
                     .dd(Balance(i), Time(i), -s.d_balance_tau)
-                    .dd(Power(i), Power(i), s.d_power_power)
+                    .dd(Recovery(i), Recovery(i), s.d_recovery_recovery)
+                    .dd(Recovery(i), Time(i + 1), s.d_recovery_tau)
+                    .dd(Recovery(i), Time(i), -s.d_recovery_tau)
                     .dd(Time(i + 1), Time(i + 1), s.d_tau_tau)
                     .dd(Time(i), Time(i), s.d_tau_tau)
                     .dd(Time(i), Time(i + 1), -s.d_tau_tau)
@@ -504,12 +586,17 @@ impl<'a> PacingNlp<'a> {
                 terms.second.extend(inc.hess.into_iter().map(|(a, b, v)| (a, b, if a == b { v } else { 0.5 * v })));
                 terms
             }
+            Row::RecoveryFloor(i) => RowTerms::new(-pt.recovery_w[i]).d(Recovery(i), -1.0),
             Row::Branch(i) => {
                 let cp = l.w_prime.map_or(0.0, |wp| wp.cp_w);
                 match self.branches[i] {
                     Branch::Depletion => RowTerms::new(cp - pt.powers_w[i]).d(Power(i), -1.0),
                     Branch::Recovery => RowTerms::new(pt.powers_w[i] - cp).d(Power(i), 1.0),
                 }
+            }
+            Row::RecoveryCover(i) => {
+                let cp = l.w_prime.map_or(0.0, |wp| wp.cp_w);
+                RowTerms::new(cp - pt.powers_w[i] - pt.recovery_w[i]).d(Power(i), -1.0).d(Recovery(i), -1.0)
             }
             Row::NormalizedPower => {
                 let n4 = self.np_scale();
@@ -559,11 +646,12 @@ impl<'a> PacingNlp<'a> {
                 }
             }
         }
-        let values = Values { objective: pt.times_s[self.intervals], constraints };
+        let objective = pt.times_s[self.intervals];
         let mut gradient = vec![0.0; self.dimension()];
         if let Some(c) = self.col(Var::Time(self.intervals)) {
             gradient[c] = 1.0;
         }
+        let values = Values { objective, constraints };
         self.maps = maps;
         self.second = second;
         Some((values, Derivatives { gradient, jacobian }))
@@ -571,47 +659,69 @@ impl<'a> PacingNlp<'a> {
 }
 
 /// The W′ balance after one interval and its first and second partials in
-/// the start balance b, the power P and the duration τ.
+/// the start balance b, the power P, the recovery power r and the duration τ.
 #[derive(Debug, Clone, Copy, Default)]
 struct BalanceStep {
     value: f64,
     d_balance: f64,
     d_power: f64,
+    d_recovery: f64,
     d_tau: f64,
-    d_tau_power: f64,
+    d_power_tau: f64,
     d_balance_power: f64,
-    d_balance_tau: f64,
     d_power_power: f64,
+    d_balance_recovery: f64,
+    d_balance_tau: f64,
+    d_recovery_recovery: f64,
+    d_recovery_tau: f64,
     d_tau_tau: f64,
 }
 
-/// The W′ balance after `tau` s at `p` W from `b0` on `branch` (SPEC §4:
-/// linear depletion above CP, exact exponential recovery at or below it;
-/// the two agree at CP).
-fn balance_step(wp: &WPrime, b0: f64, p: f64, tau: f64, branch: Branch) -> BalanceStep {
-    if branch == Branch::Depletion {
+/// The W′ balance after `tau` s at `p` W from `b0`, recovering at the rate
+/// of `r` W and depleting at that of P − CP + r: first the exact
+/// exponential recovery W′ − (W′ − b)·exp(−r·τ/W′), then the linear drop
+/// (P − CP + r)·τ. With r = max(0, CP − P) this is SPEC §4's step on either
+/// side of CP; for b ≥ 0 every larger r gives less (exp(−x) ≥ 1 − x), and
+/// the step grows with b, so over a ride this balance never exceeds the
+/// SPEC's — a plan feasible here is feasible there, and the SPEC's own
+/// balance is this one at r = max(0, CP − P). Smooth in all four.
+fn balance_step(wp: &WPrime, b0: f64, p: f64, r: f64, tau: f64) -> BalanceStep {
+    let w = wp.w_prime_j;
+    let deficit = w - b0;
+    let e = (-r * tau / w).exp();
+    let drop = p - wp.cp_w + r;
+    let de = deficit * e;
+    BalanceStep {
+        value: w - de - drop * tau,
+        d_balance: e,
+        d_power: -tau,
+        d_recovery: de * tau / w - tau,
+        d_tau: de * r / w - drop,
+        d_power_tau: -1.0,
+        d_balance_power: 0.0,
+        d_power_power: 0.0,
+        d_balance_recovery: -e * tau / w,
+        d_balance_tau: -e * r / w,
+        d_recovery_recovery: -de * (tau / w).powi(2),
+        d_recovery_tau: de / w * (1.0 - r * tau / w) - 1.0,
+        d_tau_tau: -de * (r / w).powi(2),
+    }
+}
+
+impl BalanceStep {
+    /// The same step with r = CP − P (a [`Branch::Recovery`] interval): the
+    /// partials in r folded into those in P by the chain rule, and zeroed.
+    fn with_recovery_tied_to_power(self) -> Self {
         BalanceStep {
-            value: b0 - (p - wp.cp_w) * tau,
-            d_balance: 1.0,
-            d_power: -tau,
-            d_tau: -(p - wp.cp_w),
-            d_tau_power: -1.0,
-            ..BalanceStep::default()
-        }
-    } else {
-        let deficit = wp.w_prime_j - b0;
-        let rate = (wp.cp_w - p) / wp.w_prime_j;
-        let e = (-rate * tau).exp();
-        BalanceStep {
-            value: wp.w_prime_j - deficit * e,
-            d_balance: e,
-            d_power: -deficit * e * tau / wp.w_prime_j,
-            d_tau: deficit * e * rate,
-            d_tau_power: deficit / wp.w_prime_j * e * (rate * tau - 1.0),
-            d_balance_power: e * tau / wp.w_prime_j,
-            d_balance_tau: -rate * e,
-            d_power_power: -deficit * e * (tau / wp.w_prime_j).powi(2),
-            d_tau_tau: -deficit * rate * rate * e,
+            d_power: self.d_power - self.d_recovery,
+            d_recovery: 0.0,
+            d_power_tau: self.d_power_tau - self.d_recovery_tau,
+            d_recovery_tau: 0.0,
+            d_balance_power: -self.d_balance_recovery,
+            d_balance_recovery: 0.0,
+            d_power_power: self.d_recovery_recovery,
+            d_recovery_recovery: 0.0,
+            ..self
         }
     }
 }
@@ -697,7 +807,8 @@ impl PacingNlp<'_> {
 impl Nlp for PacingNlp<'_> {
     fn dimension(&self) -> usize {
         let k = self.intervals;
-        let optional = [self.has_work, self.limits.w_prime.is_some(), self.limits.normalized_power_w.is_some()];
+        // With CP/W′: balances and recovery powers.
+        let optional = [self.has_work, self.limits.w_prime.is_some(), self.smooth, self.limits.normalized_power_w.is_some()];
         3 * k - 1 + k * optional.iter().filter(|&&on| on).count()
     }
 
@@ -739,14 +850,15 @@ impl Nlp for PacingNlp<'_> {
         !matches!(self.rows[row], Row::MeanPower | Row::Work | Row::NormalizedPower)
     }
 
-    /// The states ridden from the powers of `x`.
+    /// The states ridden from the powers (and recovery powers) of `x`;
+    /// with branches, the balance by SPEC's step.
     fn corrected(&mut self, x: &[f64]) -> Option<Vec<f64>> {
-        let powers_w: Vec<f64> = x[..self.intervals].iter().map(|p| p * POWER_SCALE_W).collect();
-        let point = self.consistent_point(&powers_w).ok()?;
-        Some(self.pack(&point))
+        let trial = self.unpack(x);
+        let point = if self.smooth { self.ridden(&trial.powers_w, trial.recovery_w) } else { self.consistent_point(&trial.powers_w) };
+        Some(self.pack(&point.ok()?))
     }
 
-    /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k.
+    /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k, r_k.
     fn band_position(&self) -> Vec<usize> {
         let k = self.intervals;
         let mut key = vec![0; self.dimension()];
@@ -761,6 +873,9 @@ impl Nlp for PacingNlp<'_> {
             if self.limits.w_prime.is_some() {
                 vars.push(Var::Balance(n));
             }
+            if self.smooth && n < k {
+                vars.push(Var::Recovery(n));
+            }
             if self.limits.normalized_power_w.is_some() {
                 vars.push(Var::Np(n));
             }
@@ -772,9 +887,10 @@ impl Nlp for PacingNlp<'_> {
                         Var::Time(_) => 2,
                         Var::Work(_) => 3,
                         Var::Balance(_) => 4,
-                        Var::Np(_) => 5,
+                        Var::Recovery(_) => 5,
+                        Var::Np(_) => 6,
                     };
-                    key[c] = 6 * n + slot;
+                    key[c] = 7 * n + slot;
                 }
             }
         }
@@ -848,6 +964,16 @@ impl Nlp for PacingNlp<'_> {
         for c in 2 * k - 1..self.dimension() {
             convex.push(c, c, MIN_CURVATURE);
         }
+        // A recovery power whose balance no floor downstream presses on is
+        // free along r (P fixed): the same floor in the model itself damps
+        // that drift (a proximal term; it leaves the NLP's answer alone).
+        if self.smooth {
+            for i in 0..k {
+                if let Some(c) = self.col(Var::Recovery(i)) {
+                    exact.push(c, c, MIN_CURVATURE);
+                }
+            }
+        }
         self.stand_in = convex;
         exact
     }
@@ -859,28 +985,39 @@ impl Nlp for PacingNlp<'_> {
     fn stand_in(&mut self, multipliers: &[f64]) -> Triplets {
         let mut convex = self.stand_in.clone();
         for group in self.second.chunk_by(|x, y| x.0 == y.0) {
-            let mut cols: Vec<usize> = group.iter().flat_map(|&(_, a, b, _)| [a, b]).collect();
-            cols.sort_unstable();
-            cols.dedup();
-            let n = cols.len();
-            let at = |c: usize| cols.partition_point(|&x| x < c);
-            let mut block = vec![0.0; n * n];
-            for &(r, a, b, v) in group {
-                let (i, j) = (at(a), at(b));
-                block[i * n + j] += multipliers[r] * v;
-                if i != j {
-                    block[j * n + i] += multipliers[r] * v;
-                }
-            }
-            let psd = super::convexify::psd_part(&block, n);
-            for i in 0..n {
-                for j in i..n {
-                    convex.push(cols[i].min(cols[j]), cols[i].max(cols[j]), psd[i * n + j]);
-                }
+            for (a, b, v) in psd_block(group, multipliers) {
+                convex.push(a, b, v);
             }
         }
         convex
     }
+}
+
+/// The positive semidefinite part of one row's curvature (its explicit
+/// second partials `group`, weighted by the row's multiplier), as
+/// upper-triangle entries.
+fn psd_block(group: &[(usize, usize, usize, f64)], multipliers: &[f64]) -> Vec<(usize, usize, f64)> {
+    let mut cols: Vec<usize> = group.iter().flat_map(|&(_, a, b, _)| [a, b]).collect();
+    cols.sort_unstable();
+    cols.dedup();
+    let n = cols.len();
+    let at = |c: usize| cols.partition_point(|&x| x < c);
+    let mut block = vec![0.0; n * n];
+    for &(r, a, b, v) in group {
+        let (i, j) = (at(a), at(b));
+        block[i * n + j] += multipliers[r] * v;
+        if i != j {
+            block[j * n + i] += multipliers[r] * v;
+        }
+    }
+    let psd = super::convexify::psd_part(&block, n);
+    let mut entries = Vec::with_capacity(n * (n + 1) / 2);
+    for i in 0..n {
+        for j in i..n {
+            entries.push((cols[i], cols[j], psd[i * n + j]));
+        }
+    }
+    entries
 }
 
 /// The symmetric 2×2 [[a, b], [b, c]] with its eigenvalues below `floor`
@@ -977,7 +1114,7 @@ mod tests {
             w_prime: Some(wp),
             max_step_w: None,
         };
-        let mut nlp = PacingNlp::new(&shooter, 10.0, limits);
+        let mut nlp = PacingNlp::new(&shooter, 10.0, limits, Kink::Branches);
         let z = 0.8;
         // The first interval is ridden at `first_w`, the second holds CP on the
         // depletion side with its branch row pressing by `mu`: which intervals
@@ -1013,28 +1150,72 @@ mod tests {
         assert_eq!(pressing(first_w, 1e-3).0, vec![1]);
     }
 
+    /// The smooth step's partials in b, P, r and τ — and, with r tied to
+    /// CP − P (a recovery branch), in b, P and τ — match central differences.
     #[test]
     fn balance_partials_match_finite_differences() {
         let wp = WPrime { cp_w: 280.0, w_prime_j: 18_000.0 };
-        let h = 1e-6;
-        for &(b0, p, tau) in &[(15_000.0, 350.0, 8.0), (9_000.0, 200.0, 12.0)] {
-            let branch = if p > wp.cp_w { Branch::Depletion } else { Branch::Recovery };
-            let s = balance_step(&wp, b0, p, tau, branch);
-            let f = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau, branch).value;
-            assert!((s.d_balance - (f(b0 + h, p, tau) - f(b0 - h, p, tau)) / (2.0 * h)).abs() < 1e-5);
-            assert!((s.d_power - (f(b0, p + h, tau) - f(b0, p - h, tau)) / (2.0 * h)).abs() < 1e-4);
-            assert!((s.d_tau - (f(b0, p, tau + h) - f(b0, p, tau - h)) / (2.0 * h)).abs() < 1e-4);
-            let cross = (balance_step(&wp, b0, p + h, tau, branch).d_tau - balance_step(&wp, b0, p - h, tau, branch).d_tau) / (2.0 * h);
-            assert!((s.d_tau_power - cross).abs() < 1e-5, "{} vs {cross}", s.d_tau_power);
-            let at = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, tau, branch);
+        let h = 1e-4;
+        for &(b0, p, r, tau) in &[(15_000.0, 350.0, 0.0, 8.0), (9_000.0, 200.0, 80.0, 12.0), (4_000.0, 300.0, 45.0, 6.0)] {
+            let s = balance_step(&wp, b0, p, r, tau);
+            // Variables in order b, P, r, τ; first partials and the Hessian.
+            let at = |x: [f64; 4]| balance_step(&wp, x[0], x[1], x[2], x[3]);
+            let first = |s: &BalanceStep| [s.d_balance, s.d_power, s.d_recovery, s.d_tau];
+            let hess = [
+                [0.0, s.d_balance_power, s.d_balance_recovery, s.d_balance_tau],
+                [s.d_balance_power, s.d_power_power, 0.0, s.d_power_tau],
+                [s.d_balance_recovery, 0.0, s.d_recovery_recovery, s.d_recovery_tau],
+                [s.d_balance_tau, s.d_power_tau, s.d_recovery_tau, s.d_tau_tau],
+            ];
+            let x0 = [b0, p, r, tau];
+            for j in 0..4 {
+                let (mut up, mut down) = (x0, x0);
+                up[j] += h;
+                down[j] -= h;
+                let fd = (at(up).value - at(down).value) / (2.0 * h);
+                assert!((first(&s)[j] - fd).abs() < 1e-6 * (1.0 + fd.abs()), "d/d{j}: {} vs {fd}", first(&s)[j]);
+                let (f_up, f_down) = (first(&at(up)), first(&at(down)));
+                for (i, row) in hess.iter().enumerate() {
+                    let fd = (f_up[i] - f_down[i]) / (2.0 * h);
+                    assert!((row[j] - fd).abs() < 1e-6 * (1.0 + fd.abs()), "d²/d{i}d{j}: {} vs {fd}", row[j]);
+                }
+            }
+            // Tied to CP − P: partials of b' (b, P, CP − P, τ) in b, P and τ.
+            let tied = |b0: f64, p: f64, tau: f64| balance_step(&wp, b0, p, wp.cp_w - p, tau);
+            let t = tied(b0, p, tau).with_recovery_tied_to_power();
+            let fd_p = (tied(b0, p + h, tau).value - tied(b0, p - h, tau).value) / (2.0 * h);
+            assert!((t.d_power - fd_p).abs() < 1e-6 * (1.0 + fd_p.abs()), "{} vs {fd_p}", t.d_power);
+            let tied_first = |b0: f64, p: f64, tau: f64| {
+                let s = tied(b0, p, tau).with_recovery_tied_to_power();
+                [s.d_balance, s.d_power, s.d_tau]
+            };
             let checks = [
-                (s.d_balance_power, (at(b0, p + h, tau).d_balance - at(b0, p - h, tau).d_balance) / (2.0 * h)),
-                (s.d_balance_tau, (at(b0, p, tau + h).d_balance - at(b0, p, tau - h).d_balance) / (2.0 * h)),
-                (s.d_power_power, (at(b0, p + h, tau).d_power - at(b0, p - h, tau).d_power) / (2.0 * h)),
-                (s.d_tau_tau, (at(b0, p, tau + h).d_tau - at(b0, p, tau - h).d_tau) / (2.0 * h)),
+                (t.d_balance_power, (tied_first(b0, p + h, tau)[0] - tied_first(b0, p - h, tau)[0]) / (2.0 * h)),
+                (t.d_power_power, (tied_first(b0, p + h, tau)[1] - tied_first(b0, p - h, tau)[1]) / (2.0 * h)),
+                (t.d_power_tau, (tied_first(b0, p + h, tau)[2] - tied_first(b0, p - h, tau)[2]) / (2.0 * h)),
             ];
             for (exact, fd) in checks {
-                assert!((exact - fd).abs() < 1e-6 * (1.0 + fd.abs()), "{exact} vs {fd}");
+                assert!((exact - fd).abs() < 1e-6 * (1.0 + fd.abs()), "tied: {exact} vs {fd}");
+            }
+        }
+    }
+
+    /// At r = max(0, CP − P) the smooth step is SPEC's, on either side of
+    /// CP; any larger r leaves less W′ (for b ≥ 0), so the smooth model's
+    /// feasible powers are SPEC's.
+    #[test]
+    fn the_smooth_step_is_the_skiba_step_or_less() {
+        let wp = WPrime { cp_w: 280.0, w_prime_j: 18_000.0 };
+        for &b0 in &[0.0, 500.0, 9_000.0, 18_000.0] {
+            for &p in &[0.0, 150.0, 279.0, 280.0, 281.0, 420.0] {
+                for &tau in &[0.5, 8.0, 30.0] {
+                    let spec = wp.step(b0, p, tau);
+                    let least = (wp.cp_w - p).max(0.0);
+                    assert!((balance_step(&wp, b0, p, least, tau).value - spec).abs() < 1e-9, "b {b0} P {p} τ {tau}");
+                    for extra in [1e-3, 1.0, 50.0, 400.0] {
+                        assert!(balance_step(&wp, b0, p, least + extra, tau).value <= spec + 1e-9, "b {b0} P {p} τ {tau} +{extra}");
+                    }
+                }
             }
         }
     }

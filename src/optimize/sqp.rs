@@ -265,6 +265,13 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         let merit = |v: &Values| v.objective + penalty * violation_l1(n_eq, &v.constraints);
         let here = merit(&values);
         let slope = dot(&derivs.gradient, &qp.step) - penalty * violation_l1(n_eq, &values.constraints);
+        // Near the answer the predicted decrease falls below the merit
+        // function's rounding: a full step (or its correction) that does not
+        // add to the violation is taken on the model's word.
+        let in_noise = |v: &Values| {
+            slope.abs() < MERIT_NOISE * (1.0 + here.abs())
+                && violation_l1(n_eq, &v.constraints) <= 2.0 * violation_l1(n_eq, &values.constraints) + 1e-10
+        };
         let mut alpha = 1.0;
         let accepted = loop {
             let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
@@ -272,16 +279,14 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 // Near the answer the predicted decrease falls below the merit
                 // function's rounding: a full step that does not add to the
                 // violation is taken on the model's word.
-                let in_noise = alpha == 1.0
-                    && slope.abs() < MERIT_NOISE * (1.0 + here.abs())
-                    && violation_l1(n_eq, &v.constraints) <= 2.0 * violation_l1(n_eq, &values.constraints) + 1e-10;
-                if in_noise || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
+                if (alpha == 1.0 && in_noise(&v)) || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
                     break Some(trial);
                 }
             }
             if alpha == 1.0 {
-                let corrected =
-                    nlp.corrected(&trial).filter(|c| nlp.values(c).is_some_and(|v| merit(&v) <= here + ARMIJO * slope.min(0.0)));
+                let corrected = nlp
+                    .corrected(&trial)
+                    .filter(|c| nlp.values(c).is_some_and(|v| in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)));
                 if corrected.is_some() {
                     break corrected;
                 }

@@ -8,9 +8,18 @@ the distance-domain equation of SPEC §2 is integrated by classical RK4 on
 u = v²/2 (with time as a second state) in fixed steps of at most 2.5 m, never
 across a change of gradient or wind. Multiple shooting: speed, time and work
 at every cue boundary are variables tied by equality constraints; the finish
-time is minimised under the request's mean-power, work and power-bound
-limits (the subset of SPEC §7 used by tests/data/ipopt/*.json: segments
-courses without corners, constant wind, a given start speed).
+time is minimised under the request's mean-power, work, power-bound and
+CP/W′ limits (the subset of SPEC §7 used by tests/data/ipopt/*.json:
+segments courses without corners, constant wind, a given start speed).
+
+W′ balance (SPEC §4, Skiba): each interval gets a recovery power
+r ≥ max(0, CP − P) — two smooth constraints — and its balance step is
+b' = W′ − (W′ − b)·exp(−r·τ/W′) − (P − CP + r)·τ, τ the interval's time.
+At r = max(0, CP − P) this is SPEC's step on either side of CP; for b ≥ 0
+any larger r gives a lower b' (exp(−x) ≥ 1 − x) and b' grows with b, so
+every feasible point here has SPEC's balance ≥ 0 too, and SPEC's optimum
+is feasible here: the optimal times agree, without the kink at CP.
+b' ≥ 0 at every cue boundary (the balance is monotone within an interval).
 
 Usage: python3 ipopt_check.py REQUEST.json OUT.json
 writes {"predicted_time_s": T, "per_interval_w": [...], "solver": "..."}.
@@ -95,7 +104,10 @@ def main(request_path, out_path):
     cache = {}
     powers = ca.MX.sym('P', k_count)
     speeds = ca.MX.sym('v', k_count - 1)
-    x = ca.vertcat(powers, speeds)
+    cp, w_prime = limits.get('cp_w'), limits.get('w_prime_j')
+    recovery = ca.MX.sym('r', k_count if cp is not None else 0)
+    x = ca.vertcat(powers, speeds, recovery)
+    balance = w_prime
     g, lbg, ubg = [], [], []
     total_t = 0
     total_w = 0
@@ -108,6 +120,12 @@ def main(request_path, out_path):
         v_end, tau = cache[key](v, powers[k])
         total_t = total_t + tau
         total_w = total_w + powers[k] * tau
+        if cp is not None:
+            r = recovery[k]
+            balance = w_prime - (w_prime - balance) * ca.exp(-r * tau / w_prime) - (powers[k] - cp + r) * tau
+            g += [balance, r + powers[k] - cp]
+            lbg += [0.0, 0.0]
+            ubg += [ca.inf, ca.inf]
         if k + 1 < k_count:
             g.append(v_end - speeds[k])
             lbg.append(0.0)
@@ -126,8 +144,11 @@ def main(request_path, out_path):
     guess_p = limits.get('mean_power_w', 250.0)
     nlp = {'x': x, 'f': total_t, 'g': ca.vertcat(*g)}
     solver = ca.nlpsol('pacing', 'ipopt', nlp, {'ipopt.tol': 1e-10, 'ipopt.print_level': 0, 'print_time': False})
-    sol = solver(x0=[guess_p] * k_count + [v0] * (k_count - 1), lbx=[lo] * k_count + [0.5] * (k_count - 1),
-                 ubx=[hi] * k_count + [40.0] * (k_count - 1), lbg=lbg, ubg=ubg)
+    n_r = k_count if cp is not None else 0
+    guess_r = max(0.0, cp - guess_p) if cp is not None else 0.0
+    sol = solver(x0=[guess_p] * k_count + [v0] * (k_count - 1) + [guess_r] * n_r,
+                 lbx=[lo] * k_count + [0.5] * (k_count - 1) + [0.0] * n_r,
+                 ubx=[hi] * k_count + [40.0] * (k_count - 1) + [ca.inf] * n_r, lbg=lbg, ubg=ubg)
     stats = solver.stats()
     result = {
         'request': request_path.split('/')[-1],
