@@ -74,6 +74,9 @@ pub struct Resume {
     branches: Vec<pacing::Branch>,
     /// How often each interval's branch was flipped.
     flips: Vec<u8>,
+    /// Whether a smooth probe already found this branch optimum not worth
+    /// polishing (a resumed solve then does not probe again).
+    declined: bool,
 }
 
 /// Where an optimisation starts.
@@ -122,6 +125,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     }
     let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Branches);
     let mut flips = vec![0_u8; shooter.interval_count()];
+    let mut declined = false;
     let mut x = match from {
         Start::Powers(powers_w) => {
             let start = nlp.consistent_point(powers_w)?;
@@ -132,6 +136,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             nlp.restore_branches(&resume.branches);
             nlp.warm_multipliers(resume.multipliers.clone());
             flips.clone_from(&resume.flips);
+            declined = resume.declined;
             resume.x.clone()
         }
     };
@@ -158,14 +163,15 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     };
     let before = (iterations - outcome.iterations, qp_iterations - outcome.qp_iterations);
     // The branch optimum, with `extra` (SQP, QP) iterations of a polish that did not replace it.
-    let branched = |outcome, extra: (usize, u32)| {
+    let branched = |outcome, extra: (usize, u32), declined| {
         finish(&nlp, outcome, nlp.branches().to_vec(), (before.0 + extra.0, before.1 + extra.1)).map(|mut o| {
             o.resume.flips = flips.clone();
+            o.resume.declined = declined;
             o
         })
     };
-    if !stuck {
-        return branched(outcome, (0, 0));
+    if !stuck || declined {
+        return branched(outcome, (0, 0), declined);
     }
     // Intervals that keep wanting across CP: the optimum may trade W′
     // between intervals at CP, which branches cannot reach. The smooth
@@ -181,7 +187,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             let feasible = sqp::feasibility_violation(sqp::Nlp::equality_count(&smooth), &probe.constraints) < POLISH_FEASIBLE;
             if feasible && gain_s < POLISH_GAIN * branch_time_s {
                 // Worth less than rounding the cues: the branch optimum stands.
-                return branched(outcome, (probe.iterations, probe.qp_iterations));
+                return branched(outcome, (probe.iterations, probe.qp_iterations), true);
             }
             polish_before = (iterations + probe.iterations, qp_iterations + probe.qp_iterations);
             smooth.warm_multipliers(probe.multipliers);
@@ -193,7 +199,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         // The smooth model's SQP can stall far from an optimum (its free
         // recovery directions); the branch optimum is then the answer.
         let spent = (polish_before.0 - iterations + polished.iterations, polish_before.1 - qp_iterations + polished.qp_iterations);
-        return branched(outcome, spent);
+        return branched(outcome, spent, true);
     }
     finish(&smooth, polished, Vec::new(), polish_before)
 }
@@ -232,7 +238,7 @@ fn finish(
         sqp::Status::Converged => Ok(Optimum {
             powers_w: nlp.unpack(&outcome.x).powers_w,
             report,
-            resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branches, flips: Vec::new() },
+            resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branches, flips: Vec::new(), declined: false },
         }),
         sqp::Status::Infeasible => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
