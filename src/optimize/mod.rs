@@ -238,7 +238,14 @@ fn finish(
         sqp::Status::Converged => Ok(Optimum {
             powers_w: nlp.unpack(&outcome.x).powers_w,
             report,
-            resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branches, flips: Vec::new(), declined: false },
+            resume: Resume {
+                kink: nlp.kink(),
+                x: outcome.x,
+                multipliers: outcome.multipliers,
+                branches,
+                flips: Vec::new(),
+                declined: false,
+            },
         }),
         sqp::Status::Infeasible => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
