@@ -111,9 +111,9 @@ pub enum OptimiseError {
 /// an earlier solve's end point (same shooter and limits, another start speed).
 ///
 /// With CP/W′ the W′ kink is first handled by branches (fast); an answer
-/// that still has intervals pressing across CP when their flips run out is
-/// not an optimum of SPEC's problem, and is polished by the smooth model
-/// ([`Kink::Smooth`]) from there.
+/// that still has intervals pressing across CP when their flips run out may
+/// not be an optimum of SPEC's problem, and is polished by the smooth model
+/// ([`Kink::Smooth`]) from there — kept only if that converges.
 pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {
@@ -179,7 +179,11 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     let branch_time_s = nlp.unpack(&outcome.x).times_s[shooter.interval_count()];
     let mut smooth = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
     let start = smooth.pack(&smooth.consistent_point(&nlp.unpack(&outcome.x).powers_w)?);
-    let probe = run(&mut smooth, start, POLISH_PROBE, iterations)?;
+    let probe = match run(&mut smooth, start, POLISH_PROBE, iterations) {
+        Ok(probe) => probe,
+        Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
+        Err(_) => return branched(outcome, (0, 0), true),
+    };
     let mut polish_before = (iterations, qp_iterations);
     let polished = match probe.status {
         sqp::Status::NotConverged if probe.iterations == POLISH_PROBE => {
@@ -191,13 +195,20 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             }
             polish_before = (iterations + probe.iterations, qp_iterations + probe.qp_iterations);
             smooth.warm_multipliers(probe.multipliers);
-            run(&mut smooth, probe.x, MAX_ITERATIONS, polish_before.0)?
+            match run(&mut smooth, probe.x, MAX_ITERATIONS, polish_before.0) {
+                Ok(polished) => polished,
+                Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
+                Err(_) => return branched(outcome, (probe.iterations, probe.qp_iterations), true),
+            }
         }
         _ => probe,
     };
-    if polished.status == sqp::Status::NotConverged {
+    let slower = smooth.unpack(&polished.x).times_s[shooter.interval_count()] > branch_time_s;
+    if polished.status != sqp::Status::Converged || slower {
         // The smooth model's SQP can stall far from an optimum (its free
-        // recovery directions); the branch optimum is then the answer.
+        // recovery directions), its linearised rows can look inconsistent
+        // there, or it can end at another, slower local optimum; the branch
+        // optimum, feasible and converged, is then the answer.
         let spent = (polish_before.0 - iterations + polished.iterations, polish_before.1 - qp_iterations + polished.qp_iterations);
         return branched(outcome, spent, true);
     }
