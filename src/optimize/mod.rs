@@ -30,7 +30,7 @@ const MAX_FLIPS: u8 = 2;
 /// intervals still press across CP; the polish goes on only if, by then, the
 /// finish time has improved by more than `POLISH_GAIN` of itself (or the
 /// iterate is not yet within `POLISH_FEASIBLE` of feasible).
-const POLISH_PROBE: usize = 6;
+const POLISH_PROBE: usize = 3;
 const POLISH_GAIN: f64 = 1e-6;
 const POLISH_FEASIBLE: f64 = 1e-4;
 /// Most SQP iterations before giving up.
