@@ -302,3 +302,43 @@ fn a_step_limit_holds_between_neighbouring_cues() {
     assert!(stepped.predicted_time_s > free.predicted_time_s);
     assert!(stepped.limits.iter().all(|l| l.satisfied), "{:?}", stepped.limits);
 }
+
+/// The 40 km CP/W′ benchmark plan ends its branch rounds with intervals
+/// still pressing across CP; the smooth probe finds less than 10⁻⁶ of the
+/// time to gain there, so the branch optimum stands. It must hold every
+/// limit, and no feasible ±2 W change of one interval may beat it by more
+/// than that 10⁻⁶.
+#[test]
+fn a_declined_w_prime_polish_leaves_a_plan_no_single_change_beats() {
+    let doc = format!(
+        r#"{{"rider": {{"mass_kg": 78, "cda_m2": 0.24}}, "course": {}, "environment": {{"air_density_kg_m3": 1.2, "wind_speed_mps": 3, "wind_from_deg": 30}},
+            "limits": {{"mean_power_w": 300, "max_power_w": 400, "peak_30s_w": 340, "cp_w": 290, "w_prime_j": 20000}},
+            "options": {{"include_profile": false}}}}"#,
+        include_str!("../courses/flat-40km-out-and-back.json")
+    );
+    let p = parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = optimal(&p);
+    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
+    let best = powers(&plan);
+    let wp = p.limits.w_prime.unwrap();
+    let judge = |powers: &[f64]| {
+        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
+        let m = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), Some(&wp));
+        let ok = m.min_w_prime_balance_j.unwrap() >= 0.0 && m.mean_power_w <= 300.0 + 1e-9 && m.max_30s_power_w <= 340.0 + 1e-9;
+        (ok, ride.time_s())
+    };
+    let (_, t_best) = judge(&best);
+    let mut tried = 0;
+    for i in 0..best.len() {
+        for delta in [-2.0, 2.0] {
+            let mut trial = best.clone();
+            trial[i] = (trial[i] + delta).clamp(0.0, 400.0);
+            let (ok, t) = judge(&trial);
+            if ok {
+                tried += 1;
+                assert!(t >= t_best * (1.0 - 1e-6), "changing interval {i} by {delta} W is faster: {t} < {t_best}");
+            }
+        }
+    }
+    assert!(tried > 50, "only {tried} feasible changes");
+}
