@@ -41,6 +41,25 @@ fn ride(problem: &Problem, powers: &[f64]) -> RideMetrics {
     RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), None)
 }
 
+/// Asserts that no ±2 W change of one interval of `best` (kept within
+/// 0..=`max_w`) that `judge` finds feasible rides faster than `t_best_s`
+/// less `slack_s`; `judge` gives (feasible, time). Returns how many were feasible.
+fn no_single_change_is_faster(best: &[f64], max_w: f64, t_best_s: f64, slack_s: f64, judge: impl Fn(&[f64]) -> (bool, f64)) -> usize {
+    let mut tried = 0;
+    for i in 0..best.len() {
+        for delta in [-2.0, 2.0] {
+            let mut trial = best.to_vec();
+            trial[i] = (trial[i] + delta).clamp(0.0, max_w);
+            let (ok, t) = judge(&trial);
+            if ok {
+                tried += 1;
+                assert!(t >= t_best_s - slack_s, "changing interval {i} by {delta} W is faster: {t} < {t_best_s}");
+            }
+        }
+    }
+    tried
+}
+
 /// The published case: 289 W constant is 1048.0 s here (1047 s published);
 /// the optimum under mean 289 W within 260–318 W is 1026.72 s, saving 21.3 s.
 #[test]
@@ -201,18 +220,7 @@ fn a_binding_w_prime_limit_holds_and_the_answer_is_optimal() {
         let m = RideMetrics::of(&ride, &trace, Some(&wp));
         (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.mean_power_w <= 289.0 + 1e-9, ride.time_s())
     };
-    let mut tried = 0;
-    for i in 0..best.len() {
-        for delta in [-2.0, 2.0] {
-            let mut trial = best.clone();
-            trial[i] = (trial[i] + delta).clamp(0.0, 400.0);
-            let (ok, t) = feasible(&trial);
-            if ok {
-                tried += 1;
-                assert!(t >= ride_best.time_s() - 1e-6, "changing interval {i} by {delta} W is faster: {t} < {}", ride_best.time_s());
-            }
-        }
-    }
+    let tried = no_single_change_is_faster(&best, 400.0, ride_best.time_s(), 1e-6, feasible);
     assert!(tried > 10, "only {tried} feasible changes");
 }
 
@@ -328,17 +336,6 @@ fn a_declined_w_prime_polish_leaves_a_plan_no_single_change_beats() {
         (ok, ride.time_s())
     };
     let (_, t_best) = judge(&best);
-    let mut tried = 0;
-    for i in 0..best.len() {
-        for delta in [-2.0, 2.0] {
-            let mut trial = best.clone();
-            trial[i] = (trial[i] + delta).clamp(0.0, 400.0);
-            let (ok, t) = judge(&trial);
-            if ok {
-                tried += 1;
-                assert!(t >= t_best * (1.0 - 1e-6), "changing interval {i} by {delta} W is faster: {t} < {t_best}");
-            }
-        }
-    }
+    let tried = no_single_change_is_faster(&best, 400.0, t_best, t_best * 1e-6, judge);
     assert!(tried > 50, "only {tried} feasible changes");
 }

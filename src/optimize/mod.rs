@@ -176,9 +176,10 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     // Intervals that keep wanting across CP: the optimum may trade W′
     // between intervals at CP, which branches cannot reach. The smooth
     // model can: a few of its iterations show whether that is worth much.
-    let branch_time_s = nlp.unpack(&outcome.x).times_s[shooter.interval_count()];
+    let branch_point = nlp.unpack(&outcome.x);
+    let branch_time_s = branch_point.times_s[shooter.interval_count()];
     let mut smooth = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
-    let start = smooth.pack(&smooth.consistent_point(&nlp.unpack(&outcome.x).powers_w)?);
+    let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
     let probe = match run(&mut smooth, start, POLISH_PROBE, iterations) {
         Ok(probe) => probe,
         Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),

@@ -646,12 +646,11 @@ impl<'a> PacingNlp<'a> {
                 }
             }
         }
-        let objective = pt.times_s[self.intervals];
+        let values = Values { objective: pt.times_s[self.intervals], constraints };
         let mut gradient = vec![0.0; self.dimension()];
         if let Some(c) = self.col(Var::Time(self.intervals)) {
             gradient[c] = 1.0;
         }
-        let values = Values { objective, constraints };
         self.maps = maps;
         self.second = second;
         Some((values, Derivatives { gradient, jacobian }))
