@@ -117,15 +117,22 @@ impl Baselines {
     }
 }
 
-/// The `optimal` plan (SPEC §4): SQP from the steady-speed plan (or, when
-/// that breaks a limit, the constant one). Without a given start speed the
+/// The `optimal` plan (SPEC §4): SQP from the faster baseline plan (with
+/// CP/W′ the steady-speed one unless it breaks a limit). Without a given start speed the
 /// start is the flat steady speed at the plan's own mean power; the
 /// optimiser holds it fixed and the pair is iterated to a fixed point.
 fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanError> {
     power_ceiling_w(&problem.limits)?;
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
+    // The faster baseline is the nearer start, but with CP/W′ the steady-speed
+    // plan also seeds the W′ branches better: its powers straddle CP as the
+    // optimum's do, where constant power puts every interval on one side
+    // and the branch rounds of the optimiser take longer.
     let mut warm = match (&baselines.steady, &baselines.constant) {
+        (Ok((_, steady, _)), Ok((p, constant, _))) if problem.limits.w_prime.is_none() && constant.time_s() < steady.time_s() => {
+            vec![*p; count]
+        }
         (Ok((target, ..)), _) => steady_speed_powers(problem, *target),
         (Err(_), Ok((p, ..))) => vec![*p; count],
         (Err(_), Err(constant_err)) => return Err(constant_err.clone()),
@@ -602,10 +609,13 @@ fn search_largest(
             break;
         }
         let mid = 0.5 * (lo + hi);
+        // A secant point within rounding of an end (the root sits at that
+        // end) is moved half the tolerance inside: one more ride then
+        // closes the bracket, where bisection would take dozens.
         let x = match fa {
             Some(a) if fb.is_finite() => {
                 let x = lo + (hi - lo) * a / (a - fb);
-                if x > lo && x < hi { x } else { mid }
+                if x.is_finite() { x.clamp(lo + 0.5 * tolerance, hi - 0.5 * tolerance) } else { mid }
             }
             _ => mid,
         };

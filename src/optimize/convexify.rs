@@ -6,8 +6,8 @@
 //! positive definite. Adding ρ·J_Aᵀ J_A, J_A the equality rows and the
 //! inequalities expected to stay active, leaves the QP's minimiser unchanged
 //! — on J_A d = −c_A the added term is the constant ρ|c_A|² — and for ρ
-//! large enough makes the whole matrix positive definite, which a banded
-//! Cholesky factorisation confirms.
+//! large enough makes the whole matrix positive definite, which a Cholesky
+//! factorisation (within each row's envelope) confirms.
 
 use super::qp::Triplets;
 
@@ -21,14 +21,23 @@ pub struct Augmented {
 /// Smallest Cholesky pivot accepted, relative to H's largest diagonal entry.
 const PIVOT_FLOOR: f64 = 1e-9;
 
-/// H + ρ·J_Aᵀ J_A for the smallest ρ in {0, 10⁻³, 10⁻², …, 10⁹} whose sum
-/// factors. `upper` is H's upper triangle; J_A are the rows of `jacobian`
-/// marked in `augmented` — the equalities and the inequalities expected to
-/// stay active, whose linearisations the QP step keeps fixed too.
+/// The ρ tried, smallest first. Beyond 10⁴ (in the NLP's scaled units,
+/// where H's entries are of order 1) a sum that factors is only ρ·J_AᵀJ_A
+/// rounding over an indefinite H: clarabel then fails on the QP (seen at
+/// 10⁹ on a 40 km NP + W′ plan), where the stand-in serves.
+const RHO_LADDER: [f64; 9] = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4];
+
+/// H + ρ·J_Aᵀ J_A for the smallest ρ of `RHO_LADDER` whose sum factors.
+/// `upper` is H's upper triangle; J_A are the rows of `jacobian` marked in
+/// `augmented` — the equalities and the inequalities expected to stay
+/// active, whose linearisations the QP step keeps fixed too.
 /// `position[i]` is variable i's place in an ordering that makes the matrix
-/// banded. `None` when no ρ works (the reduced Hessian itself is not
-/// positive definite).
-pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[bool], position: &[usize]) -> Option<Augmented> {
+/// banded. The search starts at `hint` (the last iteration's ρ, which
+/// rarely changes) and moves down or up the ladder from there: a sum that
+/// factors for one ρ factors for every larger one, so the answer is a scan
+/// from 0's, found with a factorisation or two. `None` when no ρ works
+/// (the reduced Hessian itself is not positive definite).
+pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[bool], position: &[usize], hint: f64) -> Option<Augmented> {
     let mut by_row: Vec<Vec<(usize, f64)>> = vec![Vec::new(); augmented.len()];
     for (r, c, v) in jacobian.entries().filter(|e| augmented[e.0]) {
         by_row[r].push((c, v));
@@ -43,21 +52,32 @@ pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[boo
             }
         }
     }
-    let band = upper.entries().chain(gram.entries()).fold(0, |w, (r, c, _)| w.max(position[r].abs_diff(position[c])));
     // Pivots are judged against H's own scale: ρ·J_AᵀJ_A adds nothing along
     // the directions the dynamics leave free.
     let scale = diagonal_scale(n, upper);
-    let rhos = std::iter::once(0.0).chain((-3..=9).map(|e| 10f64.powi(e)));
-    for rho in rhos {
+    let factors = |at: usize| {
         let mut sum = upper.clone();
         for (r, c, v) in gram.entries() {
-            sum.push(r, c, rho * v);
+            sum.push(r, c, RHO_LADDER[at] * v);
         }
-        if band_cholesky_succeeds(n, &sum, position, band, scale) {
-            return Some(Augmented { upper: sum, rho });
+        cholesky_succeeds(n, &sum, position, scale).then_some(Augmented { upper: sum, rho: RHO_LADDER[at] })
+    };
+    let mut at = RHO_LADDER.iter().position(|&rho| rho >= hint).unwrap_or(RHO_LADDER.len() - 1);
+    match factors(at) {
+        Some(mut found) => {
+            // Down while the next smaller ρ still factors.
+            while at > 0 {
+                at -= 1;
+                match factors(at) {
+                    Some(smaller) => found = smaller,
+                    None => break,
+                }
+            }
+            Some(found)
         }
+        // Up to the first ρ that factors.
+        None => (at + 1..RHO_LADDER.len()).find_map(factors),
     }
-    None
 }
 
 /// Largest diagonal entry (in size) of the n×n matrix given by its upper
@@ -72,30 +92,43 @@ fn diagonal_scale(n: usize, upper: &Triplets) -> f64 {
 
 /// Whether the symmetric matrix with upper triangle `upper`, reordered by
 /// `position`, has a Cholesky factor with every pivot above `PIVOT_FLOOR·scale`.
-fn band_cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], band: usize, scale: f64) -> bool {
-    let w = band + 1;
-    // a[i][d] = M[i][i − d] in the new order, d = 0..=band (lower band).
-    let mut a = vec![0.0; n * w];
+/// Each row of the factor lives within that row's envelope (its first
+/// nonzero to the diagonal), stored contiguously: the work is the sum of the
+/// squared row widths, and the few long rows (30 s windows) cost only themselves.
+fn cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], scale: f64) -> bool {
+    let lower = |r: usize, c: usize| (position[r].max(position[c]), position[r].min(position[c]));
+    let mut first: Vec<usize> = (0..n).collect();
+    for (r, c, _) in upper.entries() {
+        let (i, j) = lower(r, c);
+        first[i] = first[i].min(j);
+    }
+    // Row i holds columns first[i]..=i from start[i] on.
+    let mut start = Vec::with_capacity(n);
+    let mut len = 0;
+    for (i, &f) in first.iter().enumerate() {
+        start.push(len);
+        len += i - f + 1;
+    }
+    let mut l = vec![0.0; len];
     for (r, c, v) in upper.entries() {
-        let (i, j) = (position[r].max(position[c]), position[r].min(position[c]));
-        a[i * w + (i - j)] += v;
+        let (i, j) = lower(r, c);
+        l[start[i] + j - first[i]] += v;
     }
     for i in 0..n {
-        for d in (0..=band.min(i)).rev() {
-            let j = i - d;
-            // L[i][j] = (M[i][j] − Σ_k L[i][k]·L[j][k]) / L[j][j], k over the
-            // shared band i − band ≤ k < j (so j − k ≤ band as well).
-            let mut s = a[i * w + d];
-            for k in i.saturating_sub(band)..j {
-                s -= a[i * w + (i - k)] * a[j * w + (j - k)];
-            }
-            if d == 0 {
+        let (fi, si) = (first[i], start[i]);
+        for j in fi..=i {
+            let (fj, sj) = (first[j], start[j]);
+            // L[i][j] = (M[i][j] − Σ_k L[i][k]·L[j][k]) / L[j][j], k over both envelopes below j.
+            let from = fi.max(fj);
+            let dot: f64 = l[si + from - fi..si + j - fi].iter().zip(&l[sj + from - fj..sj + j - fj]).map(|(a, b)| a * b).sum();
+            let s = l[si + j - fi] - dot;
+            if j == i {
                 if s <= PIVOT_FLOOR * scale {
                     return false;
                 }
-                a[i * w] = s.sqrt();
+                l[si + j - fi] = s.sqrt();
             } else {
-                a[i * w + d] = s / a[j * w];
+                l[si + j - fi] = s / l[sj + j - fj];
             }
         }
     }
@@ -205,9 +238,9 @@ mod tests {
     fn cholesky_tells_definite_from_indefinite() {
         let identity: Vec<usize> = (0..3).collect();
         let definite = upper(&[(0, 0, 4.0), (0, 1, 1.0), (1, 1, 3.0), (1, 2, 1.0), (2, 2, 2.0)]);
-        assert!(band_cholesky_succeeds(3, &definite, &identity, 1, 4.0));
+        assert!(cholesky_succeeds(3, &definite, &identity, 4.0));
         let indefinite = upper(&[(0, 0, 1.0), (0, 1, 2.0), (1, 1, 1.0), (2, 2, 1.0)]);
-        assert!(!band_cholesky_succeeds(3, &indefinite, &identity, 1, 1.0));
+        assert!(!cholesky_succeeds(3, &indefinite, &identity, 1.0));
     }
 
     /// H = diag(1, −1) is indefinite but positive on the constraint x₁ = 0:
@@ -216,9 +249,9 @@ mod tests {
     fn augmentation_fixes_a_hessian_that_is_definite_on_the_constraints() {
         let h = upper(&[(0, 0, 1.0), (1, 1, -1.0)]);
         let j = upper(&[(0, 1, 1.0)]);
-        let aug = augment(2, &h, &j, &[true], &[0, 1]).expect("some ρ works");
+        let aug = augment(2, &h, &j, &[true], &[0, 1], 0.0).expect("some ρ works");
         assert!(aug.rho > 1.0, "{}", aug.rho);
         // Without the constraint nothing works.
-        assert!(augment(2, &h, &Triplets::default(), &[], &[0, 1]).is_none());
+        assert!(augment(2, &h, &Triplets::default(), &[], &[0, 1], 0.0).is_none());
     }
 }

@@ -33,6 +33,10 @@ const MAX_FLIPS: u8 = 2;
 const POLISH_PROBE: usize = 3;
 const POLISH_GAIN: f64 = 1e-6;
 const POLISH_FEASIBLE: f64 = 1e-4;
+/// KKT residual at which a W′ branch run stops to flip the branches that
+/// press across CP: the rounds before the last need not converge fully
+/// (the last one, with no branch left to flip, does).
+const FLIP_TOLERANCE: f64 = 1e-2;
 /// Most SQP iterations before giving up.
 pub const MAX_ITERATIONS: usize = 300;
 
@@ -119,7 +123,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         if resume.kink == Kink::Smooth {
             let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
             nlp.warm_multipliers(resume.multipliers.clone());
-            let outcome = run(&mut nlp, resume.x.clone(), MAX_ITERATIONS, 0)?;
+            let outcome = run(&mut nlp, resume.x.clone(), MAX_ITERATIONS, 0, true)?;
             return finish(&nlp, outcome, Vec::new(), (0, 0));
         }
     }
@@ -141,8 +145,14 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         }
     };
     let (mut iterations, mut qp_iterations) = (0, 0);
+    // Flipped branches and resumed solves start next to the answer.
+    let mut warm = matches!(from, Start::Resume(_));
+    // Branch rounds stop early to flip, but a resumed solve's branches are
+    // an optimum's already.
+    let mut loose = limits.w_prime.is_some() && !warm;
     let (outcome, stuck) = loop {
-        let outcome = run(&mut nlp, x, MAX_ITERATIONS, iterations)?;
+        let tolerance = if loose { FLIP_TOLERANCE } else { KKT_TOLERANCE };
+        let outcome = run_to(&mut nlp, x, MAX_ITERATIONS, iterations, warm, tolerance)?;
         iterations += outcome.iterations;
         qp_iterations += outcome.qp_iterations;
         if outcome.status != sqp::Status::Converged {
@@ -152,6 +162,13 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         // it, kink optima aside: flip them, each at most `MAX_FLIPS` times.
         let pressing = nlp.pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER);
         let flippable: Vec<usize> = pressing.iter().copied().filter(|&i| flips[i] < MAX_FLIPS).collect();
+        if flippable.is_empty() && loose {
+            loose = false;
+            nlp.warm_multipliers(outcome.multipliers);
+            x = outcome.x;
+            warm = true;
+            continue;
+        }
         if flippable.is_empty() {
             break (outcome, !pressing.is_empty());
         }
@@ -160,6 +177,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             flips[i] += 1;
         }
         x = outcome.x;
+        warm = true;
     };
     let before = (iterations - outcome.iterations, qp_iterations - outcome.qp_iterations);
     // The branch optimum, with `extra` (SQP, QP) iterations of a polish that did not replace it.
@@ -180,7 +198,9 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     let branch_time_s = branch_point.times_s[shooter.interval_count()];
     let mut smooth = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
     let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
-    let probe = match run(&mut smooth, start, POLISH_PROBE, iterations) {
+    // Not a warm start: the recovery powers and their rows are new, and the
+    // first step can move them far.
+    let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, false) {
         Ok(probe) => probe,
         Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
         Err(_) => return branched(outcome, (0, 0), true),
@@ -196,7 +216,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             }
             polish_before = (iterations + probe.iterations, qp_iterations + probe.qp_iterations);
             smooth.warm_multipliers(probe.multipliers);
-            match run(&mut smooth, probe.x, MAX_ITERATIONS, polish_before.0) {
+            match run(&mut smooth, probe.x, MAX_ITERATIONS, polish_before.0, true) {
                 Ok(polished) => polished,
                 Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
                 Err(_) => return branched(outcome, (probe.iterations, probe.qp_iterations), true),
@@ -216,9 +236,21 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     finish(&smooth, polished, Vec::new(), polish_before)
 }
 
-/// One SQP run of at most `max_iterations`; `done` iterations went before (for the error).
-fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize) -> Result<sqp::Outcome, OptimiseError> {
-    let settings = sqp::Settings { max_iterations, tolerance: KKT_TOLERANCE, acceptable_tolerance: KKT_ACCEPTABLE };
+/// One SQP run of at most `max_iterations`, `warm` if `x` lies near the
+/// answer; `done` iterations went before (for the error).
+fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize, warm: bool) -> Result<sqp::Outcome, OptimiseError> {
+    run_to(nlp, x, max_iterations, done, warm, KKT_TOLERANCE)
+}
+
+fn run_to(
+    nlp: &mut PacingNlp<'_>,
+    x: Vec<f64>,
+    max_iterations: usize,
+    done: usize,
+    warm: bool,
+    tolerance: f64,
+) -> Result<sqp::Outcome, OptimiseError> {
+    let settings = sqp::Settings { max_iterations, tolerance, acceptable_tolerance: KKT_ACCEPTABLE.max(tolerance), warm_start: warm };
     // The SQP leaves the model's domain only if an accepted point cannot be
     // ridden again: a numerical failure, reported as such.
     let outcome = sqp::solve(nlp, x, &settings).ok_or(OptimiseError::NotConverged { iterations: done, kkt_residual: f64::NAN })?;

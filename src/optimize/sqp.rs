@@ -73,11 +73,15 @@ pub struct Settings {
     /// When no step can improve the merit function any more (its decrease
     /// is lost in rounding), a residual below this still counts as converged.
     pub acceptable_tolerance: f64,
+    /// Whether `x0` lies near the answer (a re-run after a small change of
+    /// the model or its data): the first QP then leaves out rows on their
+    /// slack alone, as later ones do, instead of taking in every row.
+    pub warm_start: bool,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Self { max_iterations: 200, tolerance: 1e-6, acceptable_tolerance: 1e-5 }
+        Self { max_iterations: 200, tolerance: 1e-6, acceptable_tolerance: 1e-5, warm_start: false }
     }
 }
 
@@ -173,10 +177,14 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     let mut x = x0;
     let mut multipliers = nlp.initial_multipliers();
     let mut penalty = 1.0_f64;
+    // Where the search for the augmentation's ρ starts (its last value).
+    let mut rho_hint = 0.0;
     let mut qp_iterations = 0;
     let (mut values, mut derivs) = nlp.derivatives(&x)?;
     let position = nlp.band_position();
-    let mut last_change = vec![f64::INFINITY; m];
+    // The last step's change to each row (unknown before the first step:
+    // every row may move far, unless the start is warm).
+    let mut last_change = vec![if settings.warm_start { 0.0 } else { f64::INFINITY }; m];
     let local: Vec<bool> = (0..m).map(|r| r >= n_eq && nlp.local_row(r)).collect();
     let outcome = |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual| Outcome {
         status,
@@ -213,8 +221,11 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             (0..m).map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r])).collect();
         let mut attempts = 0;
         let (mut qp, rho) = loop {
-            let (hessian, rho) = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position) {
-                Some(aug) => (aug.upper, aug.rho),
+            let (hessian, rho) = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint) {
+                Some(aug) => {
+                    rho_hint = aug.rho;
+                    (aug.upper, aug.rho)
+                }
                 None => (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0),
             };
             let qp = match screened_qp(n, &hessian, &derivs, &rhs, n_eq, &mut kept) {
