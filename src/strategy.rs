@@ -290,12 +290,12 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
     let direct = power_ceiling_w(&problem.limits)?;
     let needs_search = l.work_j.is_some() || l.w_prime.is_some();
     // How far a constant power oversteps the work and W′ limits (Err: stall).
-    let excess = |p: f64| -> Result<f64, SimError> {
+    let excess = |p: f64| -> Result<Excess, SimError> {
         let (ride, _) = evaluate(problem, &PowerProfile::constant(p))?;
         let trace = PowerTrace::from_ride(&ride);
-        let work = l.work_j.map_or(f64::NEG_INFINITY, |w| trace.work_j() / w - 1.0);
-        let balance = l.w_prime.map_or(f64::NEG_INFINITY, |wp| -trace.lowest_w_prime_balance_j(&wp) / wp.w_prime_j);
-        Ok(work.max(balance))
+        let work = l.work_j.map(|w| trace.work_j() / w - 1.0);
+        let balance = l.w_prime.map(|wp| -trace.lowest_w_prime_balance_j(&wp) / wp.w_prime_j);
+        Ok(Excess(work.into_iter().chain(balance).collect()))
     };
     if !needs_search {
         return Ok(direct);
@@ -303,23 +303,23 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
     let limit = if l.work_j.is_some() { "work_j" } else { "w_prime_j" };
     let hi_cap = direct.min(CONSTANT_SEARCH_CEILING_W);
     let hi_excess = match excess(hi_cap) {
-        Ok(e) if e <= 0.0 && direct.is_finite() => return Ok(direct),
-        Ok(e) if e <= 0.0 => {
+        Ok(e) if e.worst() <= 0.0 && direct.is_finite() => return Ok(direct),
+        Ok(e) if e.worst() <= 0.0 => {
             return Err(PlanError::Infeasible {
                 limit,
                 message: format!("the limits allow more than {CONSTANT_SEARCH_CEILING_W} W; give max_power_w or mean_power_w too"),
             });
         }
-        Ok(e) => e,
-        Err(_) => f64::INFINITY,
+        Ok(e) => Some(e),
+        Err(_) => None,
     };
     let lo = l.min_power_w;
     let (lo, lo_excess) = match excess(lo) {
-        Ok(e) if e > 0.0 => (lo, Ok(e)),
+        Ok(e) if e.worst() > 0.0 => (lo, Ok(e)),
         lo_excess => search_largest(lo, lo_excess, hi_cap, hi_excess, 1e-6, excess),
     };
     match lo_excess {
-        Ok(e) if e <= 0.0 => Ok(lo),
+        Ok(e) if e.worst() <= 0.0 => Ok(lo),
         Ok(_) => Err(PlanError::Infeasible { limit, message: constant_shortfall(problem, lo) }),
         Err(e) => Err(PlanError::Ride(e)),
     }
@@ -446,16 +446,11 @@ impl<'a> SteadyPlanner<'a> {
     }
 }
 
-/// How far a ride oversteps the limits that a plan's shape does not already
-/// guarantee: the largest relative excess of mean, work, normalized and 30 s
-/// power over their limits, and the W′ deficit as a fraction of W′.
-/// ≤ 0 when all are kept; −∞ when there are none.
-fn limit_excess(problem: &Problem, trace: &PowerTrace) -> f64 {
-    worst_limit(problem, trace).1
-}
-
-/// The limit a ride's power trace oversteps most (see [`limit_excess`]) and by how much.
-fn worst_limit(problem: &Problem, trace: &PowerTrace) -> (&'static str, f64) {
+/// How far a ride oversteps each limit that a plan's shape does not already
+/// guarantee, the ones the problem sets: the relative excess of mean, work,
+/// normalized and 30 s power over their limits, and the W′ deficit as a
+/// fraction of W′ (≤ 0 when kept).
+fn limit_excesses(problem: &Problem, trace: &PowerTrace) -> Vec<(&'static str, f64)> {
     let l = &problem.limits;
     // Only the figures a limit asks for: NP and the 30 s peak cost more than the ride.
     let excess = [
@@ -465,7 +460,30 @@ fn worst_limit(problem: &Problem, trace: &PowerTrace) -> (&'static str, f64) {
         ("peak_30s_w", l.peak_30s_w.map(|v| trace.max_30s_power_w() / v - 1.0)),
         ("w_prime_j", l.w_prime.map(|wp| -trace.lowest_w_prime_balance_j(&wp) / wp.w_prime_j)),
     ];
-    excess.into_iter().filter_map(|(name, e)| e.map(|e| (name, e))).fold(("", f64::NEG_INFINITY), |w, c| if c.1 > w.1 { c } else { w })
+    excess.into_iter().filter_map(|(name, e)| e.map(|e| (name, e))).collect()
+}
+
+/// The limit a ride's power trace oversteps most (see [`limit_excesses`])
+/// and by how much; ("", −∞) when the problem sets none.
+fn worst_limit(problem: &Problem, trace: &PowerTrace) -> (&'static str, f64) {
+    limit_excesses(problem, trace).into_iter().fold(("", f64::NEG_INFINITY), |w, c| if c.1 > w.1 { c } else { w })
+}
+
+/// A ride's relative excess over each limit a search keeps (> 0: broken),
+/// in an order fixed for the search.
+#[derive(Debug, Clone, PartialEq)]
+struct Excess(Vec<f64>);
+
+impl Excess {
+    /// The largest excess: ≤ 0 when every limit is kept (−∞ with none).
+    fn worst(&self) -> f64 {
+        self.0.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Which limit is broken worst (`None` with none).
+    fn worst_limit(&self) -> Option<usize> {
+        (0..self.0.len()).max_by(|&a, &b| self.0[a].total_cmp(&self.0[b]))
+    }
 }
 
 /// Factor between the first two target speeds while bracketing from a
@@ -490,13 +508,13 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
     // predict the next ride's mean, which seeds its start-speed search.
     let rides = std::cell::RefCell::new(Vec::<(f64, f64)>::new());
     let planner = SteadyPlanner::new(problem);
-    let excess = |v: f64| -> Result<f64, SimError> {
+    let excess = |v: f64| -> Result<Excess, SimError> {
         let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &planner.powers_w(v));
         let guess = predicted_mean_w(&rides.borrow(), v).unwrap_or_else(|| profile.nominal_mean_w(problem.course.distance_m()));
         let (ride, _) = evaluate_near(problem, &profile, guess)?;
         let trace = PowerTrace::from_ride(&ride);
         rides.borrow_mut().push((v, trace.work_j() / trace.duration_s()));
-        Ok(limit_excess(problem, &trace))
+        Ok(Excess(limit_excesses(problem, &trace).into_iter().map(|(_, e)| e).collect()))
     };
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
     let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);
@@ -509,23 +527,24 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
         if !(lo_gap <= 0.0 && hi_gap > 0.0) {
             return None;
         }
-        let v = search_largest(floor, Ok(lo_gap), ceiling, hi_gap, 1e-5, gap).0;
+        let gap_excess = |v: f64| gap(v).map(|g| Excess(vec![g]));
+        let v = search_largest(floor, Ok(Excess(vec![lo_gap])), ceiling, Some(Excess(vec![hi_gap])), 1e-5, gap_excess).0;
         // The estimate's slope, relative excess per m/s.
         let h = 1e-4 * v;
         let slope = (gap(v + h).ok()? - gap(v).ok()?) / h;
         Some((v, slope))
     });
     let guess = estimate.map_or(flat_guess, |(v, _)| v);
-    let fits = |e: &Result<f64, SimError>| !matches!(e, Ok(x) if *x > 0.0);
+    let fits = |e: &Result<Excess, SimError>| !matches!(e, Ok(x) if x.worst() > 0.0);
     let (mut lo, mut lo_excess) = (guess, excess(guess));
     // From the estimate, the first step is Newton's with the estimate's
     // slope, a fifth longer so that it brackets; then the steps double.
     let mut step = match (estimate, &lo_excess) {
-        (Some((v, slope)), Ok(e)) if slope > 0.0 => 1.0 + (1.2 * e.abs() / (slope * v)).clamp(1e-6, BRACKET_STEP - 1.0),
+        (Some((v, slope)), Ok(e)) if slope > 0.0 => 1.0 + (1.2 * e.worst().abs() / (slope * v)).clamp(1e-6, BRACKET_STEP - 1.0),
         _ => BRACKET_STEP,
     };
     let mut hi = guess;
-    let mut hi_excess: f64;
+    let mut hi_excess: Option<Excess>;
     if fits(&lo_excess) {
         loop {
             if lo >= ceiling {
@@ -534,15 +553,15 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
             let up = (lo * step).min(ceiling);
             step = step * step;
             match excess(up) {
-                Ok(e) if e > 0.0 => {
-                    (hi, hi_excess) = (up, e);
+                Ok(e) if e.worst() > 0.0 => {
+                    (hi, hi_excess) = (up, Some(e));
                     break;
                 }
                 other => (lo, lo_excess) = (up, other),
             }
         }
     } else {
-        hi_excess = lo_excess.clone().unwrap_or(f64::INFINITY);
+        hi_excess = lo_excess.clone().ok();
         loop {
             if lo <= floor {
                 let (ride, _) = evaluate(problem, &steady_speed_profile(problem, floor))?;
@@ -556,7 +575,7 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
                 (lo, lo_excess) = (down, e);
                 break;
             }
-            (hi, hi_excess) = (down, e.unwrap_or(f64::INFINITY));
+            (hi, hi_excess) = (down, e.ok());
             lo = down;
         }
     }
@@ -588,58 +607,67 @@ enum Moved {
     Neither,
 }
 
-/// Finds the largest x in [lo, hi] whose limit excess (see [`limit_excess`])
-/// is ≤ 0, given `lo_excess` (≤ 0, or a stall: the answer lies higher) and
-/// `hi_excess` > 0. Illinois regula falsi, with bisection while the low end
-/// has no value; stops when the bracket is narrower than `tolerance` or the
-/// low end meets its binding limit to 1e-11. Returns the low end and its excess.
+/// Finds the largest x in [lo, hi] whose worst limit excess is ≤ 0, given
+/// `lo_excess` (≤ 0, or a stall: the answer lies higher) and `hi_excess`
+/// (> 0; `None` when unknown). Illinois regula falsi on the excess of the
+/// limit broken worst at the high end — the worst excess bends where the
+/// worst limit changes, that limit's own excess does not — with bisection
+/// while an end has no value; stops when the bracket is narrower than
+/// `tolerance` or the low end meets its binding limit to 1e-11. Returns the
+/// low end and its excess.
 fn search_largest(
     mut lo: f64,
-    mut lo_excess: Result<f64, SimError>,
+    mut lo_excess: Result<Excess, SimError>,
     mut hi: f64,
-    hi_excess: f64,
+    mut hi_excess: Option<Excess>,
     tolerance: f64,
-    excess: impl Fn(f64) -> Result<f64, SimError>,
-) -> (f64, Result<f64, SimError>) {
-    let mut fa = lo_excess.as_ref().ok().copied().filter(|v| v.is_finite());
-    let mut fb = hi_excess;
+    excess: impl Fn(f64) -> Result<Excess, SimError>,
+) -> (f64, Result<Excess, SimError>) {
+    // Illinois weights on the two ends' values of the limit interpolated.
+    let (mut lo_weight, mut hi_weight) = (1.0, 1.0);
     let mut moved = Moved::Neither;
+    let mut limit = None;
     for _ in 0..SEARCH_STEPS {
-        if hi - lo <= tolerance || matches!(lo_excess, Ok(v) if v >= -SEARCH_MET) {
+        if hi - lo <= tolerance || matches!(&lo_excess, Ok(e) if e.worst() >= -SEARCH_MET) {
             break;
         }
-        let mid = 0.5 * (lo + hi);
+        let crossing = hi_excess.as_ref().and_then(Excess::worst_limit);
+        if crossing != limit {
+            (lo_weight, hi_weight, moved, limit) = (1.0, 1.0, Moved::Neither, crossing);
+        }
+        let ends = match (crossing, &lo_excess, &hi_excess) {
+            (Some(j), Ok(a), Some(b)) => Some((lo_weight * a.0[j], hi_weight * b.0[j])).filter(|(a, b)| a.is_finite() && b.is_finite()),
+            _ => None,
+        };
         // A secant point within rounding of an end (the root sits at that
         // end) is moved half the tolerance inside: one more ride then
         // closes the bracket, where bisection would take dozens.
-        let x = match fa {
-            Some(a) if fb.is_finite() => {
-                let x = lo + (hi - lo) * a / (a - fb);
-                if x.is_finite() { x.clamp(lo + 0.5 * tolerance, hi - 0.5 * tolerance) } else { mid }
-            }
-            _ => mid,
+        let x = match ends {
+            Some((a, b)) => lo + (hi - lo) * a / (a - b),
+            None => f64::NAN,
         };
+        let x = if x.is_finite() { x.max(lo + 0.5 * tolerance).min(hi - 0.5 * tolerance) } else { 0.5 * (lo + hi) };
         match excess(x) {
-            Ok(v) if v > 0.0 => {
+            Ok(e) if e.worst() > 0.0 => {
                 hi = x;
-                fb = v;
+                hi_excess = Some(e);
                 if moved == Moved::High {
-                    fa = fa.map(|a| 0.5 * a);
+                    lo_weight *= 0.5;
                 }
+                hi_weight = 1.0;
                 moved = Moved::High;
             }
-            Ok(v) => {
+            Ok(e) => {
                 lo = x;
-                fa = Some(v).filter(|v| v.is_finite());
-                lo_excess = Ok(v);
+                lo_excess = Ok(e);
                 if moved == Moved::Low {
-                    fb *= 0.5;
+                    hi_weight *= 0.5;
                 }
+                lo_weight = 1.0;
                 moved = Moved::Low;
             }
             Err(e) => {
                 lo = x;
-                fa = None;
                 lo_excess = Err(e);
                 moved = Moved::Neither;
             }
@@ -658,6 +686,39 @@ const SEARCH_MET: f64 = 1e-11;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Runs `search_largest` on [lo, hi] for a made-up excess, counting its evaluations.
+    fn searched(lo: f64, hi: f64, tolerance: f64, f: impl Fn(f64) -> Vec<f64>) -> (f64, usize) {
+        let calls = std::cell::Cell::new(0);
+        let excess = |x: f64| {
+            calls.set(calls.get() + 1);
+            Ok(Excess(f(x)))
+        };
+        let (lo_e, hi_e) = (excess(lo), excess(hi).ok());
+        let (x, e) = search_largest(lo, lo_e, hi, hi_e, tolerance, &excess);
+        assert!(e.expect("no stall").worst() <= 0.0);
+        (x, calls.get() - 2)
+    }
+
+    /// Two limits, one worst at the low end and the other crossing zero: the
+    /// search interpolates the crossing limit and lands on its root at once,
+    /// where interpolating the worst excess (bent where the worst limit
+    /// changes) creeps up on it.
+    #[test]
+    fn the_search_follows_the_limit_that_crosses() {
+        let (x, rides) = searched(0.0, 3.0, 1e-9, |x| vec![x - 2.0, 0.1 * x - 0.5]);
+        assert!((x - 2.0).abs() < 1e-9, "{x}");
+        assert!(rides <= 2, "{rides} rides");
+    }
+
+    /// A root within rounding of the high end: one step just inside it closes
+    /// the bracket (bisection towards it took dozens of rides).
+    #[test]
+    fn a_root_at_the_bracket_end_takes_one_more_ride() {
+        let (x, rides) = searched(0.0, 3.0, 1e-9, |x| vec![x - 3.0 + 1e-14]);
+        assert!(3.0 - x <= 1e-9, "{x}");
+        assert!(rides <= 2, "{rides} rides");
+    }
 
     fn problem(course: &str, limits: &str) -> Problem {
         let doc = format!(
