@@ -695,7 +695,7 @@ mod tests {
             Ok(Excess(f(x)))
         };
         let (lo_e, hi_e) = (excess(lo), excess(hi).ok());
-        let (x, e) = search_largest(lo, lo_e, hi, hi_e, tolerance, &excess);
+        let (x, e) = search_largest(lo, lo_e, hi, hi_e, tolerance, excess);
         assert!(e.expect("no stall").worst() <= 0.0);
         (x, calls.get() - 2)
     }
