@@ -29,8 +29,10 @@ const MAX_FLIPS: u8 = 2;
 /// SQP iterations of the smooth model that probe a branch optimum whose
 /// intervals still press across CP; the polish goes on only if, by then, the
 /// finish time has improved by more than `POLISH_GAIN` of itself (or the
-/// iterate is not yet within `POLISH_FEASIBLE` of feasible).
-const POLISH_PROBE: usize = 3;
+/// iterate is not yet within `POLISH_FEASIBLE` of feasible). Two tell the
+/// cases apart as well as three and six did: 4·10⁻⁵ s gained on the 40 km
+/// W′ benchmark plan, 1.4 s on the rolling W′ problem of `tests/ipopt.rs`.
+const POLISH_PROBE: usize = 2;
 const POLISH_GAIN: f64 = 1e-6;
 const POLISH_FEASIBLE: f64 = 1e-4;
 /// KKT residual at which a W′ branch run stops to flip the branches that
@@ -172,10 +174,17 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         if flippable.is_empty() {
             break (outcome, !pressing.is_empty());
         }
+        // The next round starts from this one's multipliers, but a flipped
+        // branch row bounds P from the other side: its multiplier starts at 0.
+        let mut multipliers = outcome.multipliers;
         for i in flippable {
             nlp.flip_branch(i);
             flips[i] += 1;
+            if let Some(r) = nlp.rows().iter().position(|row| *row == Row::Branch(i)) {
+                multipliers[r] = 0.0;
+            }
         }
+        nlp.warm_multipliers(multipliers);
         x = outcome.x;
         warm = true;
     };
