@@ -207,9 +207,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     let branch_time_s = branch_point.times_s[shooter.interval_count()];
     let mut smooth = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
     let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
-    // Not a warm start: the recovery powers and their rows are new, and the
-    // first step can move them far.
-    let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, false) {
+    let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, true) {
         Ok(probe) => probe,
         Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
         Err(_) => return branched(outcome, (0, 0), true),
