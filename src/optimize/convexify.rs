@@ -254,4 +254,38 @@ mod tests {
         // Without the constraint nothing works.
         assert!(augment(2, &h, &Triplets::default(), &[], &[0, 1], 0.0).is_none());
     }
+
+    /// The search from a hint finds what a scan from ρ = 0 finds, wherever
+    /// it starts: diag(1, −c) + ρ·e₂e₂ᵀ is definite for ρ > c.
+    #[test]
+    fn the_rho_search_finds_the_smallest_rho_from_any_hint() {
+        let j = upper(&[(0, 1, 1.0)]);
+        for (c, smallest) in [(1.0, 10.0), (50.0, 100.0), (0.5, 1.0)] {
+            let h = upper(&[(0, 0, 1.0), (1, 1, -c)]);
+            for hint in RHO_LADDER.iter().copied().chain([5.0, 1e6]) {
+                let aug = augment(2, &h, &j, &[true], &[0, 1], hint).expect("some ρ works");
+                assert_eq!(aug.rho, smallest, "c = {c}, hint {hint}");
+            }
+        }
+        // Past the ladder's top: none.
+        let h = upper(&[(0, 0, 1.0), (1, 1, -1e5)]);
+        assert!(augment(2, &h, &j, &[true], &[0, 1], 1.0).is_none());
+    }
+
+    /// A long row (first and last variable coupled) inside an otherwise
+    /// tridiagonal matrix, in either order: definite while the coupling is
+    /// weak, not once its 2×2 minor [[4, a], [a, 4]] is indefinite.
+    #[test]
+    fn the_envelope_cholesky_handles_a_long_row() {
+        let matrix = |a: f64| {
+            let mut entries: Vec<(usize, usize, f64)> = (0..5).map(|i| (i, i, 4.0)).collect();
+            entries.extend((0..4).map(|i| (i, i + 1, 1.0)));
+            entries.push((0, 4, a));
+            upper(&entries)
+        };
+        for position in [vec![0, 1, 2, 3, 4], vec![4, 3, 2, 1, 0]] {
+            assert!(cholesky_succeeds(5, &matrix(1.0), &position, 4.0));
+            assert!(!cholesky_succeeds(5, &matrix(10.0), &position, 4.0));
+        }
+    }
 }
