@@ -31,7 +31,9 @@ const MAX_FLIPS: u8 = 2;
 /// finish time has improved by more than `POLISH_GAIN` of itself (or the
 /// iterate is not yet within `POLISH_FEASIBLE` of feasible). Two tell the
 /// cases apart as well as three and six did: 4·10⁻⁵ s gained on the 40 km
-/// W′ benchmark plan, 1.4 s on the rolling W′ problem of `tests/ipopt.rs`.
+/// W′ benchmark plan, 1.4 s on the rolling W′ problem of `tests/ipopt.rs`
+/// (one did too, 10⁻⁵ s against 0.66 s; two leave margin for a gain that
+/// shows later).
 const POLISH_PROBE: usize = 2;
 const POLISH_GAIN: f64 = 1e-6;
 const POLISH_FEASIBLE: f64 = 1e-4;
@@ -249,6 +251,8 @@ fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize,
     run_to(nlp, x, max_iterations, done, warm, KKT_TOLERANCE)
 }
 
+/// [`run`], stopping at a KKT residual of `tolerance` (a stall then counts
+/// as converged below the larger of it and `KKT_ACCEPTABLE`).
 fn run_to(
     nlp: &mut PacingNlp<'_>,
     x: Vec<f64>,
