@@ -117,26 +117,31 @@ impl Baselines {
     }
 }
 
-/// The `optimal` plan (SPEC §4): SQP from the faster baseline plan (with
-/// CP/W′ the steady-speed one unless it breaks a limit). Without a given start speed the
-/// start is the flat steady speed at the plan's own mean power; the
+/// The `optimal` plan (SPEC §4): SQP from the faster baseline plan, its W′
+/// branches seeded by the steady-speed plan. Without a given start speed
+/// the start is the flat steady speed at the plan's own mean power; the
 /// optimiser holds it fixed and the pair is iterated to a fixed point.
 fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanError> {
     power_ceiling_w(&problem.limits)?;
     let distance_m = problem.course.distance_m();
     let count = problem.options.interval_count(distance_m);
-    // The faster baseline is the nearer start, but with CP/W′ the steady-speed
-    // plan also seeds the W′ branches better: its powers straddle CP as the
+    // The faster baseline is the nearer start. The steady-speed plan, where
+    // there is one, seeds the W′ branches: its powers straddle CP as the
     // optimum's do, where constant power puts every interval on one side
-    // and the branch rounds of the optimiser take longer.
-    let mut warm = match (&baselines.steady, &baselines.constant) {
-        (Ok((_, steady, _)), Ok((p, constant, _))) if problem.limits.w_prime.is_none() && constant.time_s() < steady.time_s() => {
-            vec![*p; count]
-        }
-        (Ok((target, ..)), _) => steady_speed_powers(problem, *target),
-        (Err(_), Ok((p, ..))) => vec![*p; count],
-        (Err(_), Err(constant_err)) => return Err(constant_err.clone()),
+    // (and the branch rounds take longer, or end at a slower branch optimum).
+    let steady_w = baselines.steady.as_ref().ok().map(|(target, ..)| steady_speed_powers(problem, *target));
+    let constant_faster = match (&baselines.constant, &baselines.steady) {
+        (Ok((_, constant, _)), Ok((_, steady, _))) => constant.time_s() < steady.time_s(),
+        (Ok(_), Err(_)) => true,
+        (Err(_), _) => false,
     };
+    let mut warm = match (&baselines.constant, &steady_w) {
+        (Ok((p, ..)), _) if constant_faster => vec![*p; count],
+        (_, Some(powers)) => powers.clone(),
+        (Ok((p, ..)), None) => vec![*p; count],
+        (Err(constant_err), None) => return Err(constant_err.clone()),
+    };
+    let seeds = steady_w.unwrap_or_else(|| warm.clone());
     let breaks = problem.options.interval_breaks_m(distance_m);
     let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &sim_options(problem, 0.0));
     // An optimum spends about what the best constant power does (all of a
@@ -150,7 +155,12 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     let mut resume: Option<Resume> = None;
     let (mut iterations, mut qp_iterations) = (0, 0);
     for _ in 0..START_SPEED_ROUNDS {
-        let fresh = || optimise(&shooter, start, &problem.limits, Start::Powers(&warm));
+        // The first round from the baseline; a later one that must start
+        // afresh, from the last round's optimum.
+        let fresh = || match resume {
+            None => optimise(&shooter, start, &problem.limits, Start::Seeded { powers_w: &warm, branch_powers_w: &seeds }),
+            Some(_) => optimise(&shooter, start, &problem.limits, Start::Powers(&warm)),
+        };
         // A resumed solve that fails is not the last word: a fresh one from
         // the same powers is.
         let mut optimum = match &resume {

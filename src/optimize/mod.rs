@@ -93,6 +93,11 @@ pub enum Start<'a> {
     /// From these powers (one per interval, a plan that rides without
     /// stalling; feasibility is not required), states ridden from them.
     Powers(&'a [f64]),
+    /// From `powers_w`, as [`Start::Powers`], but with each interval's W′
+    /// branch on the side of CP that `branch_powers_w` (another plan's
+    /// powers) puts it: a start near the optimum in time can be far from it
+    /// in which intervals lie above CP.
+    Seeded { powers_w: &'a [f64], branch_powers_w: &'a [f64] },
     /// From the end of an earlier solve with the same shooter and limits
     /// (at another start speed): its variables, multipliers, W′ branches
     /// and flip counts.
@@ -135,9 +140,9 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     let mut flips = vec![0_u8; shooter.interval_count()];
     let mut declined = false;
     let mut x = match from {
-        Start::Powers(powers_w) => {
+        Start::Powers(powers_w) | Start::Seeded { powers_w, .. } => {
             let start = nlp.consistent_point(powers_w)?;
-            nlp.set_branches(powers_w);
+            nlp.set_branches(if let Start::Seeded { branch_powers_w, .. } = from { branch_powers_w } else { powers_w });
             nlp.pack(&start)
         }
         Start::Resume(resume) => {
