@@ -339,3 +339,34 @@ fn a_declined_w_prime_polish_leaves_a_plan_no_single_change_beats() {
     let tried = no_single_change_is_faster(&best, 400.0, t_best, t_best * 1e-6, judge);
     assert!(tried > 50, "only {tried} feasible changes");
 }
+
+/// The 40 km plan with NP and CP/W′ limits: its branch optimum still has
+/// intervals pressing across CP, and the smooth polish fails there, so the
+/// branch answer stands (the fallback of `optimize::optimise` when the
+/// polish fails; IPOPT has no NP limit to check it by). It must
+/// converge, hold every limit, beat both baselines, and no feasible ±2 W
+/// change of one interval may beat it by more than 10⁻⁶ of the time.
+#[test]
+fn the_np_and_w_prime_plan_on_40_km_holds_and_no_single_change_beats_it() {
+    let doc = format!(
+        r#"{{"rider": {{"mass_kg": 78, "cda_m2": 0.24}}, "course": {}, "environment": {{"air_density_kg_m3": 1.2, "wind_speed_mps": 3, "wind_from_deg": 30}},
+            "limits": {{"normalized_power_w": 305, "max_power_w": 400, "cp_w": 295, "w_prime_j": 15000}},
+            "options": {{"include_profile": false}}}}"#,
+        include_str!("../courses/flat-40km-out-and-back.json")
+    );
+    let p = parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = optimal(&p);
+    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
+    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+    let best = powers(&plan);
+    let wp = p.limits.w_prime.unwrap();
+    let judge = |powers: &[f64]| {
+        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
+        let m = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), Some(&wp));
+        let ok = m.min_w_prime_balance_j.unwrap() >= 0.0 && m.normalized_power_w <= 305.0 + 1e-9;
+        (ok, ride.time_s())
+    };
+    let (_, t_best) = judge(&best);
+    let tried = no_single_change_is_faster(&best, 400.0, t_best, t_best * 1e-6, judge);
+    assert!(tried > 50, "only {tried} feasible changes");
+}
