@@ -255,15 +255,15 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 augmented[r] = false;
             }
         };
-        last_change.fill(0.0);
-        derivs.jacobian.mul_add(&qp.step, &mut last_change);
-        for c in &mut last_change {
-            *c = c.abs();
+        // Each row's change under the step, J·d: what the next QP screens
+        // by, and what the augmentation shifts multipliers by.
+        let mut jd = vec![0.0; m];
+        derivs.jacobian.mul_add(&qp.step, &mut jd);
+        for (last, change) in last_change.iter_mut().zip(&jd) {
+            *last = change.abs();
         }
         // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
         if rho > 0.0 {
-            let mut jd = vec![0.0; m];
-            derivs.jacobian.mul_add(&qp.step, &mut jd);
             for r in (0..m).filter(|&r| augmented[r]) {
                 qp.multipliers[r] += rho * jd[r];
                 if r >= n_eq {
