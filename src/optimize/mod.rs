@@ -79,6 +79,12 @@ pub struct Resume {
     kink: Kink,
     x: Vec<f64>,
     multipliers: Vec<f64>,
+    branch: BranchState,
+}
+
+/// Where the W′ branch rounds of a solve ended (empty for a smooth answer).
+#[derive(Debug, Clone, Default)]
+struct BranchState {
     branches: Vec<pacing::Branch>,
     /// How often each interval's branch was flipped.
     flips: Vec<u8>,
@@ -133,7 +139,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
             nlp.warm_multipliers(resume.multipliers.clone());
             let outcome = run(&mut nlp, resume.x.clone(), MAX_ITERATIONS, 0, true)?;
-            return finish(&nlp, outcome, Vec::new(), (0, 0));
+            return finish(&nlp, outcome, BranchState::default(), (0, 0));
         }
     }
     let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Branches);
@@ -146,10 +152,10 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
             nlp.pack(&start)
         }
         Start::Resume(resume) => {
-            nlp.restore_branches(&resume.branches);
+            nlp.restore_branches(&resume.branch.branches);
             nlp.warm_multipliers(resume.multipliers.clone());
-            flips.clone_from(&resume.flips);
-            declined = resume.declined;
+            flips.clone_from(&resume.branch.flips);
+            declined = resume.branch.declined;
             resume.x.clone()
         }
     };
@@ -170,26 +176,21 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         // Intervals held at CP by their W′ branch that would be faster across
         // it, kink optima aside: flip them, each at most `MAX_FLIPS` times.
         let pressing = nlp.pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER);
-        let flippable: Vec<usize> = pressing.iter().copied().filter(|&i| flips[i] < MAX_FLIPS).collect();
-        if flippable.is_empty() && loose {
-            loose = false;
-            nlp.warm_multipliers(outcome.multipliers);
-            x = outcome.x;
-            warm = true;
-            continue;
-        }
+        let flippable: Vec<(usize, usize)> = pressing.iter().copied().filter(|&(i, _)| flips[i] < MAX_FLIPS).collect();
         if flippable.is_empty() {
-            break (outcome, !pressing.is_empty());
+            if !loose {
+                break (outcome, !pressing.is_empty());
+            }
+            // Nothing to flip at the loose tolerance: run on to the full one.
+            loose = false;
         }
         // The next round starts from this one's multipliers, but a flipped
         // branch row bounds P from the other side: its multiplier starts at 0.
         let mut multipliers = outcome.multipliers;
-        for i in flippable {
+        for (i, row) in flippable {
             nlp.flip_branch(i);
             flips[i] += 1;
-            if let Some(r) = nlp.rows().iter().position(|row| *row == Row::Branch(i)) {
-                multipliers[r] = 0.0;
-            }
+            multipliers[row] = 0.0;
         }
         nlp.warm_multipliers(multipliers);
         x = outcome.x;
@@ -198,11 +199,8 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     let before = (iterations - outcome.iterations, qp_iterations - outcome.qp_iterations);
     // The branch optimum, with `extra` (SQP, QP) iterations of a polish that did not replace it.
     let branched = |outcome, extra: (usize, u32), declined| {
-        finish(&nlp, outcome, nlp.branches().to_vec(), (before.0 + extra.0, before.1 + extra.1)).map(|mut o| {
-            o.resume.flips = flips.clone();
-            o.resume.declined = declined;
-            o
-        })
+        let branch = BranchState { branches: nlp.branches().to_vec(), flips: flips.clone(), declined };
+        finish(&nlp, outcome, branch, (before.0 + extra.0, before.1 + extra.1))
     };
     if !stuck || declined {
         return branched(outcome, (0, 0), declined);
@@ -247,7 +245,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         let spent = (polish_before.0 - iterations + polished.iterations, polish_before.1 - qp_iterations + polished.qp_iterations);
         return branched(outcome, spent, true);
     }
-    finish(&smooth, polished, Vec::new(), polish_before)
+    finish(&smooth, polished, BranchState::default(), polish_before)
 }
 
 /// One SQP run of at most `max_iterations`, `warm` if `x` lies near the
@@ -276,14 +274,10 @@ fn run_to(
     Ok(outcome)
 }
 
-/// The optimum (or the error) at the end of the last SQP run, with the
-/// iterations of the runs before it (`before`: SQP, QP).
-fn finish(
-    nlp: &PacingNlp<'_>,
-    outcome: sqp::Outcome,
-    branches: Vec<pacing::Branch>,
-    before: (usize, u32),
-) -> Result<Optimum, OptimiseError> {
+/// The optimum (or the error) at the end of the last SQP run, with where
+/// its branch rounds ended and the iterations of the runs before it
+/// (`before`: SQP, QP).
+fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, before: (usize, u32)) -> Result<Optimum, OptimiseError> {
     let iterations = before.0 + outcome.iterations;
     let report = SolverReport {
         method: "sqp",
@@ -298,14 +292,7 @@ fn finish(
         sqp::Status::Converged => Ok(Optimum {
             powers_w: nlp.unpack(&outcome.x).powers_w,
             report,
-            resume: Resume {
-                kink: nlp.kink(),
-                x: outcome.x,
-                multipliers: outcome.multipliers,
-                branches,
-                flips: Vec::new(),
-                declined: false,
-            },
+            resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branch },
         }),
         sqp::Status::Infeasible => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);

@@ -300,14 +300,15 @@ impl<'a> PacingNlp<'a> {
     /// The intervals held at CP by their W′ branch row that would be faster
     /// on the other side, at the SQP end point `x` with `constraints` and
     /// `multipliers`: branch rows within `active` of CP whose multiplier
-    /// exceeds `floor` plus the kink's allowance.
+    /// exceeds `floor` plus the kink's allowance. Each comes as (interval,
+    /// its branch row).
     ///
     /// Across CP the balance step's slope in P jumps from −τ (depletion) to
     /// −τ·(W′ − b)/W′ (recovery), so the Lagrangian's slope in P_i jumps by
     /// τ·|z|·b/W′, z the balance row's multiplier. A branch row pressing by
     /// less than that marks a kink optimum (0 lies between the one-sided
     /// slopes): the interval stays at CP on either branch.
-    pub fn pressing_branches(&self, x: &[f64], constraints: &[f64], multipliers: &[f64], active: f64, floor: f64) -> Vec<usize> {
+    pub fn pressing_branches(&self, x: &[f64], constraints: &[f64], multipliers: &[f64], active: f64, floor: f64) -> Vec<(usize, usize)> {
         let Some(wp) = self.limits.w_prime else { return Vec::new() };
         let pt = self.unpack(x);
         let mut balance_multiplier = vec![0.0; self.intervals];
@@ -323,7 +324,7 @@ impl<'a> PacingNlp<'a> {
                 Row::Branch(i) if constraints[r] > -active => {
                     let tau = pt.times_s[i + 1] - pt.times_s[i];
                     let jump = tau * pt.balances_j[i].max(0.0) / wp.w_prime_j * POWER_SCALE_W / BALANCE_SCALE_J;
-                    (multipliers[r] > floor + balance_multiplier[i].abs() * jump).then_some(i)
+                    (multipliers[r] > floor + balance_multiplier[i].abs() * jump).then_some((i, r))
                 }
                 _ => None,
             })
@@ -1130,7 +1131,9 @@ mod tests {
             let mut multipliers = vec![0.0; nlp.rows().len()];
             multipliers[row(Row::Balance(1))] = -z;
             multipliers[row(Row::Branch(1))] = mu;
-            (nlp.pressing_branches(&x, &values.constraints, &multipliers, 1e-6, 1e-6), jump, b1)
+            let intervals: Vec<usize> =
+                nlp.pressing_branches(&x, &values.constraints, &multipliers, 1e-6, 1e-6).into_iter().map(|(i, _)| i).collect();
+            (intervals, jump, b1)
         };
         // W′ left: a kink, pressed below and beyond its allowance.
         let (_, jump, b1) = pressing(1_500.0, 0.0);
