@@ -227,11 +227,7 @@ mod tests {
     }
 
     fn upper(entries: &[(usize, usize, f64)]) -> Triplets {
-        let mut t = Triplets::default();
-        for &(r, c, v) in entries {
-            t.push(r, c, v);
-        }
-        t
+        entries.iter().copied().collect()
     }
 
     #[test]

@@ -41,6 +41,17 @@ impl Triplets {
     }
 }
 
+/// A matrix from its (row, column, value) entries, as [`Triplets::push`] takes them.
+impl FromIterator<(usize, usize, f64)> for Triplets {
+    fn from_iter<I: IntoIterator<Item = (usize, usize, f64)>>(entries: I) -> Self {
+        let mut t = Triplets::default();
+        for (r, c, v) in entries {
+            t.push(r, c, v);
+        }
+        t
+    }
+}
+
 /// The QP's answer: the step and the multipliers of the equality rows, then
 /// of the inequality rows (≥ 0), in the sign convention ∇f + Aᵀz = 0.
 #[derive(Debug, Clone)]
@@ -108,13 +119,8 @@ mod tests {
     /// min ½(3x² + 2y²) − x − y  s.t.  x + y = 1, x ≤ 0.3: the bound is active.
     #[test]
     fn solves_a_small_qp_with_its_multipliers() {
-        let mut h = Triplets::default();
-        h.push(0, 0, 3.0);
-        h.push(1, 1, 2.0);
-        let mut a = Triplets::default();
-        a.push(0, 0, 1.0);
-        a.push(0, 1, 1.0);
-        a.push(1, 0, 1.0);
+        let h: Triplets = [(0, 0, 3.0), (1, 1, 2.0)].into_iter().collect();
+        let a: Triplets = [(0, 0, 1.0), (0, 1, 1.0), (1, 0, 1.0)].into_iter().collect();
         let sol = solve(2, &h, &[-1.0, -1.0], &a, &[1.0, 0.3], 1).expect("solved");
         assert!((sol.step[0] - 0.3).abs() < 1e-7 && (sol.step[1] - 0.7).abs() < 1e-7, "{:?}", sol.step);
         // Stationarity: 2·0.7 − 1 + λ = 0 → λ = −0.4; 3·0.3 − 1 + λ + μ = 0 → μ = 0.5.
@@ -124,9 +130,7 @@ mod tests {
     #[test]
     fn reports_infeasible_constraints() {
         let h = Triplets::default();
-        let mut a = Triplets::default();
-        a.push(0, 0, 1.0);
-        a.push(1, 0, -1.0);
+        let a: Triplets = [(0, 0, 1.0), (1, 0, -1.0)].into_iter().collect();
         // x ≤ −1 and x ≥ 1.
         assert_eq!(solve(1, &h, &[0.0], &a, &[-1.0, -1.0], 0).err(), Some(QpFailure::Infeasible));
     }

@@ -361,10 +361,7 @@ fn screened_qp(
             place[r] = rows.len();
             rows.push(r);
         }
-        let mut jacobian = Triplets::default();
-        for (r, c, v) in derivs.jacobian.entries().filter(|e| kept[e.0]) {
-            jacobian.push(place[r], c, v);
-        }
+        let jacobian: Triplets = derivs.jacobian.entries().filter(|e| kept[e.0]).map(|(r, c, v)| (place[r], c, v)).collect();
         let reduced_rhs: Vec<f64> = rows.iter().map(|&r| rhs[r]).collect();
         let solution = qp::solve(n, hessian, &derivs.gradient, &jacobian, &reduced_rhs, n_eq)?;
         iterations += solution.iterations;
@@ -420,9 +417,7 @@ mod tests {
         fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
             let r = x[1] - x[0] * x[0];
             let gradient = vec![-2.0 * (1.0 - x[0]) - 40.0 * x[0] * r, 20.0 * r];
-            let mut jacobian = Triplets::default();
-            jacobian.push(0, 0, 2.0 * x[0]);
-            jacobian.push(0, 1, 2.0 * x[1]);
+            let jacobian = [(0, 0, 2.0 * x[0]), (0, 1, 2.0 * x[1])].into_iter().collect();
             Some((self.values(x)?, Derivatives { gradient, jacobian }))
         }
         fn band_position(&self) -> Vec<usize> {
@@ -438,16 +433,8 @@ mod tests {
             let trace_half = 0.5 * (hxx + hyy);
             let lowest = trace_half - (0.25 * (hxx - hyy).powi(2) + hxy * hxy).sqrt();
             let shift = if lowest < 1e-3 { 1e-3 - lowest } else { 0.0 };
-            let mut convex = Triplets::default();
-            convex.push(0, 0, hxx + shift);
-            convex.push(0, 1, hxy);
-            convex.push(1, 1, hyy + shift);
-            self.convex = convex;
-            let mut exact = Triplets::default();
-            exact.push(0, 0, hxx);
-            exact.push(0, 1, hxy);
-            exact.push(1, 1, hyy);
-            exact
+            self.convex = [(0, 0, hxx + shift), (0, 1, hxy), (1, 1, hyy + shift)].into_iter().collect();
+            [(0, 0, hxx), (0, 1, hxy), (1, 1, hyy)].into_iter().collect()
         }
     }
 
@@ -457,11 +444,7 @@ mod tests {
     fn rows_a_step_leaves_are_found_when_their_pull_matters() {
         // Rows: one equality, then x₀ ≤ 0 (kept by the step) and x₁ ≤ 0 (left by 10⁻³).
         let values = Values { objective: 0.0, constraints: vec![0.0, 0.0, 0.0] };
-        let mut jacobian = Triplets::default();
-        jacobian.push(0, 0, 1.0);
-        jacobian.push(0, 1, 1.0);
-        jacobian.push(1, 0, 1.0);
-        jacobian.push(2, 1, 1.0);
+        let jacobian = [(0, 0, 1.0), (0, 1, 1.0), (1, 0, 1.0), (2, 1, 1.0)].into_iter().collect();
         let derivs = Derivatives { gradient: vec![0.0, 0.0], jacobian };
         let step = [0.0, -1e-3];
         let augmented = [true, true, true];
@@ -476,12 +459,8 @@ mod tests {
     #[test]
     fn a_screened_qp_is_the_full_qp() {
         // min ½(x² + y²) − 3x − y  s.t.  x ≤ 1, y ≤ 10: x = 1 (multiplier 2), y = 1.
-        let mut hessian = Triplets::default();
-        hessian.push(0, 0, 1.0);
-        hessian.push(1, 1, 1.0);
-        let mut jacobian = Triplets::default();
-        jacobian.push(0, 0, 1.0);
-        jacobian.push(1, 1, 1.0);
+        let hessian: Triplets = [(0, 0, 1.0), (1, 1, 1.0)].into_iter().collect();
+        let jacobian = [(0, 0, 1.0), (1, 1, 1.0)].into_iter().collect();
         let derivs = Derivatives { gradient: vec![-3.0, -1.0], jacobian };
         let rhs = [1.0, 10.0];
         let full = qp::solve(2, &hessian, &derivs.gradient, &derivs.jacobian, &rhs, 0).expect("full");
