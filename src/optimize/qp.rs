@@ -33,6 +33,47 @@ impl Triplets {
         }
     }
 
+    /// The `rows` × `cols` matrix in compressed columns, rows sorted within
+    /// each column and repeats summed in the order they were pushed (as
+    /// clarabel's own `new_from_triplets` does, bit for bit). A counting sort
+    /// by column, then each short column by row: a third of the cost of one
+    /// sort of all the entries.
+    pub fn compressed(&self, rows: usize, cols: usize) -> CscMatrix<f64> {
+        let mut start = vec![0; cols + 1];
+        for &c in &self.cols {
+            start[c + 1] += 1;
+        }
+        for c in 0..cols {
+            start[c + 1] += start[c];
+        }
+        let mut next = start.clone();
+        let mut order = vec![0; self.values.len()];
+        for (k, &c) in self.cols.iter().enumerate() {
+            order[next[c]] = k;
+            next[c] += 1;
+        }
+        let (mut colptr, mut rowval, mut nzval) =
+            (Vec::with_capacity(cols + 1), Vec::with_capacity(order.len()), Vec::with_capacity(order.len()));
+        colptr.push(0);
+        for c in 0..cols {
+            let column = &mut order[start[c]..start[c + 1]];
+            column.sort_by_key(|&k| self.rows[k]);
+            let first = rowval.len();
+            for &k in column.iter() {
+                let r = self.rows[k];
+                debug_assert!(r < rows, "row {r} of {rows}");
+                if rowval.len() > first && rowval.last() == Some(&r) {
+                    *nzval.last_mut().expect("an entry") += self.values[k];
+                } else {
+                    rowval.push(r);
+                    nzval.push(self.values[k]);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        CscMatrix::new(rows, cols, colptr, rowval, nzval)
+    }
+
     /// y += Mᵀ·x.
     pub fn mul_transpose_add(&self, x: &[f64], y: &mut [f64]) {
         for (r, c, v) in self.entries() {
@@ -81,8 +122,8 @@ pub fn solve(
     n_eq: usize,
 ) -> Result<QpSolution, QpFailure> {
     let m = rhs.len();
-    let p = CscMatrix::new_from_triplets(n, n, hessian.rows.clone(), hessian.cols.clone(), hessian.values.clone());
-    let a = CscMatrix::new_from_triplets(m, n, constraints.rows.clone(), constraints.cols.clone(), constraints.values.clone());
+    let p = hessian.compressed(n, n);
+    let a = constraints.compressed(m, n);
     let cones = [ZeroConeT(n_eq), NonnegativeConeT(m - n_eq)];
     // Without iterative refinement the KKT solves are a third cheaper and
     // accurate enough for these well-scaled QPs; should clarabel stop short
@@ -125,6 +166,18 @@ mod tests {
         assert!((sol.step[0] - 0.3).abs() < 1e-7 && (sol.step[1] - 0.7).abs() < 1e-7, "{:?}", sol.step);
         // Stationarity: 2·0.7 − 1 + λ = 0 → λ = −0.4; 3·0.3 − 1 + λ + μ = 0 → μ = 0.5.
         assert!((sol.multipliers[0] + 0.4).abs() < 1e-6 && (sol.multipliers[1] - 0.5).abs() < 1e-6, "{:?}", sol.multipliers);
+    }
+
+    /// Columns in order, rows sorted, repeats summed: the matrix clarabel
+    /// builds from the same entries.
+    #[test]
+    fn compresses_as_clarabel_does() {
+        let t: Triplets = [(2, 1, 1.0), (0, 1, 2.0), (2, 1, 0.5), (1, 0, 3.0), (0, 3, 4.0), (2, 1, 0.25)].into_iter().collect();
+        let ours = t.compressed(3, 4);
+        let theirs = CscMatrix::new_from_triplets(3, 4, t.rows.clone(), t.cols.clone(), t.values.clone());
+        assert_eq!((ours.colptr.clone(), ours.rowval.clone()), (vec![0, 1, 3, 3, 4], vec![1, 0, 2, 0]));
+        assert_eq!(ours.nzval, vec![3.0, 2.0, 1.75, 4.0]);
+        assert_eq!((ours.colptr, ours.rowval, ours.nzval), (theirs.colptr, theirs.rowval, theirs.nzval));
     }
 
     #[test]
