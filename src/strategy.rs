@@ -323,8 +323,16 @@ pub fn constant_power_w(problem: &Problem) -> Result<f64, PlanError> {
         Ok(e) => Some(e),
         Err(_) => None,
     };
-    let lo = l.min_power_w;
-    let (lo, lo_excess) = match excess(lo) {
+    // A constant CP never draws on W′: with W′ the only limit searched, the
+    // search starts there, far nearer the answer than the floor power (at
+    // which the rider may not even get round).
+    let floor = l.min_power_w;
+    let near_cp = l.w_prime.map(|wp| wp.cp_w).filter(|&cp| l.work_j.is_none() && cp > floor && cp < hi_cap);
+    let (lo, lo_excess) = match near_cp.map(|cp| (cp, excess(cp))) {
+        Some((cp, Ok(e))) if e.worst() <= 0.0 => (cp, Ok(e)),
+        _ => (floor, excess(floor)),
+    };
+    let (lo, lo_excess) = match lo_excess {
         Ok(e) if e.worst() > 0.0 => (lo, Ok(e)),
         lo_excess => search_largest(lo, lo_excess, hi_cap, hi_excess, 1e-6, excess),
     };

@@ -29,12 +29,12 @@ const MAX_FLIPS: u8 = 2;
 /// SQP iterations of the smooth model that probe a branch optimum whose
 /// intervals still press across CP; the polish goes on only if, by then, the
 /// finish time has improved by more than `POLISH_GAIN` of itself (or the
-/// iterate is not yet within `POLISH_FEASIBLE` of feasible). Two tell the
-/// cases apart as well as three and six did: 4·10⁻⁵ s gained on the 40 km
-/// W′ benchmark plan, 1.4 s on the rolling W′ problem of `tests/ipopt.rs`
-/// (one did too, 10⁻⁵ s against 0.66 s; two leave margin for a gain that
-/// shows later).
-const POLISH_PROBE: usize = 2;
+/// iterate is not yet within `POLISH_FEASIBLE` of feasible). One tells the
+/// cases apart as clearly as two, three and six did: 1·10⁻⁵ s gained on the
+/// 40 km W′ benchmark plan (340 times under its threshold of 3.4·10⁻³ s),
+/// 0.66 s on the rolling W′ problem of `tests/ipopt.rs` (650 times over
+/// its 1·10⁻³ s).
+const POLISH_PROBE: usize = 1;
 const POLISH_GAIN: f64 = 1e-6;
 const POLISH_FEASIBLE: f64 = 1e-4;
 /// KKT residual at which a W′ branch run stops to flip the branches that
