@@ -253,6 +253,12 @@ pub fn evaluate(problem: &Problem, profile: &PowerProfile) -> Result<(Ride, f64)
 /// [`evaluate`], with the fixed-point search for the default start speed
 /// begun from the mean power `mean_guess_w`.
 pub fn evaluate_near(problem: &Problem, profile: &PowerProfile, mean_guess_w: f64) -> Result<(Ride, f64), SimError> {
+    evaluate_within(problem, profile, mean_guess_w, START_FIXED_POINT_W)
+}
+
+/// [`evaluate_near`], with the default start speed's fixed point met to
+/// `tolerance_w` in the ride's mean power.
+fn evaluate_within(problem: &Problem, profile: &PowerProfile, mean_guess_w: f64, tolerance_w: f64) -> Result<(Ride, f64), SimError> {
     if let Some(v0) = problem.options.start_speed_mps {
         return Ok((simulate_from(problem, profile, v0)?, v0));
     }
@@ -273,7 +279,7 @@ pub fn evaluate_near(problem: &Problem, profile: &PowerProfile, mean_guess_w: f6
     let (mut g0, mut ride, mut v0) = ride_for(m1)?;
     let mut g1 = g0;
     for round in 0..START_FIXED_POINT_ROUNDS {
-        if g1.abs() < 1e-9 {
+        if g1.abs() < tolerance_w {
             break;
         }
         // A plain fixed-point step first, then secant steps.
@@ -287,6 +293,15 @@ pub fn evaluate_near(problem: &Problem, profile: &PowerProfile, mean_guess_w: f6
 
 /// Most rides spent finding the default start speed.
 const START_FIXED_POINT_ROUNDS: usize = 30;
+/// The default start speed's fixed point is met to this in mean power, W.
+const START_FIXED_POINT_W: f64 = 1e-9;
+/// The steady-speed search's trials meet it to this, W, first: 10⁻⁶ W in
+/// the mean moves the start by ~10⁻⁸ m/s and a limit's relative excess by
+/// ~10⁻¹², so it matters only within `STEADY_TRIAL_REFINE` of a limit,
+/// where the trial is refined to `START_FIXED_POINT_W`. (The fixed point
+/// contracts by ~5·10⁻⁴ a step: this spares the third ride of most trials.)
+const STEADY_TRIAL_W: f64 = 1e-6;
+const STEADY_TRIAL_REFINE: f64 = 1e-6;
 
 /// Search ceiling for a constant power when only work or W′ bound it, W.
 const CONSTANT_SEARCH_CEILING_W: f64 = 2500.0;
@@ -520,19 +535,37 @@ pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
 }
 
 /// [`steady_speed_target_mps`], with the mean power of its ride (which
-/// seeds that ride's start-speed search again, exactly).
+/// seeds that ride's start-speed search again).
 fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanError> {
-    // The rides so far, (target, mean power): the two nearest targets
-    // predict the next ride's mean, which seeds its start-speed search.
-    let rides = std::cell::RefCell::new(Vec::<(f64, f64)>::new());
+    // The rides so far, (target, mean power, that mean less the mean without
+    // inertia): the difference at the two nearest targets, added to the new
+    // target's mean without inertia, predicts its ride's mean, which seeds
+    // its start-speed search (the difference varies far more slowly with
+    // the target than the mean does); the means themselves where there is
+    // no mean without inertia (a piece the rider cannot hold).
+    let rides = std::cell::RefCell::new(Vec::<(f64, f64, f64)>::new());
     let planner = SteadyPlanner::new(problem);
     let excess = |v: f64| -> Result<Excess, SimError> {
         let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &planner.powers_w(v));
-        let guess = predicted_mean_w(&rides.borrow(), v).unwrap_or_else(|| profile.nominal_mean_w(problem.course.distance_m()));
-        let (ride, _) = evaluate_near(problem, &profile, guess)?;
-        let trace = PowerTrace::from_ride(&ride);
-        rides.borrow_mut().push((v, trace.work_j() / trace.duration_s()));
-        Ok(Excess(limit_excesses(problem, &trace).into_iter().map(|(_, e)| e).collect()))
+        let quasi_w = planner.quasi_steady_mean_w(v);
+        let inertia: Vec<(f64, f64)> = rides.borrow().iter().filter(|r| r.2.is_finite()).map(|&(target, _, d)| (target, d)).collect();
+        let means: Vec<(f64, f64)> = rides.borrow().iter().map(|&(target, mean, _)| (target, mean)).collect();
+        let predicted = match predicted_w(&inertia, v) {
+            Some(d) if quasi_w.is_finite() => Some(quasi_w + d),
+            _ => predicted_w(&means, v),
+        };
+        let guess = predicted.unwrap_or_else(|| profile.nominal_mean_w(problem.course.distance_m()));
+        let (ride, _) = evaluate_within(problem, &profile, guess, STEADY_TRIAL_W)?;
+        let mut trace = PowerTrace::from_ride(&ride);
+        let mut excess: Vec<f64> = limit_excesses(problem, &trace).into_iter().map(|(_, e)| e).collect();
+        if excess.iter().any(|e| e.abs() < STEADY_TRIAL_REFINE) {
+            let (ride, _) = evaluate_near(problem, &profile, trace.work_j() / trace.duration_s())?;
+            trace = PowerTrace::from_ride(&ride);
+            excess = limit_excesses(problem, &trace).into_iter().map(|(_, e)| e).collect();
+        }
+        let mean_w = trace.work_j() / trace.duration_s();
+        rides.borrow_mut().push((v, mean_w, mean_w - quasi_w));
+        Ok(Excess(excess))
     };
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
     let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);
@@ -604,9 +637,11 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
     }
 }
 
-/// The mean power at target `v` by linear interpolation (or extrapolation)
-/// between the two rides with the nearest targets; the last ride's alone.
-fn predicted_mean_w(rides: &[(f64, f64)], v: f64) -> Option<f64> {
+/// A ride's figure (W: its mean power, or that mean's excess over the
+/// mean without inertia) at target `v`, from (target, figure) pairs of the
+/// rides so far: by linear interpolation (or extrapolation) between the two
+/// with the nearest targets; the only one's alone.
+fn predicted_w(rides: &[(f64, f64)], v: f64) -> Option<f64> {
     let mut near: Vec<&(f64, f64)> = rides.iter().collect();
     near.sort_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()));
     match near.as_slice() {
@@ -747,12 +782,12 @@ mod tests {
     }
 
     #[test]
-    fn the_mean_of_a_new_ride_is_predicted_from_the_nearest_two() {
-        assert_eq!(predicted_mean_w(&[], 5.0), None);
-        assert_eq!(predicted_mean_w(&[(6.0, 280.0)], 5.0), Some(280.0));
+    fn a_new_ride_is_predicted_from_the_nearest_two() {
+        assert_eq!(predicted_w(&[], 5.0), None);
+        assert_eq!(predicted_w(&[(6.0, 280.0)], 5.0), Some(280.0));
         let rides = [(6.0, 280.0), (9.0, 400.0), (6.5, 290.0)];
         // Nearest to 6.2: 6.0 and 6.5 → 280 + 10·0.2/0.5.
-        assert!((predicted_mean_w(&rides, 6.2).unwrap() - 284.0).abs() < 1e-12);
+        assert!((predicted_w(&rides, 6.2).unwrap() - 284.0).abs() < 1e-12);
     }
 
     /// Newton's steady speed agrees with the bisection's, uphill, downhill
