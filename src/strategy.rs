@@ -2,7 +2,7 @@
 //! or choose the powers by a strategy of SPEC §4.
 
 use crate::optimize::pacing::Row;
-use crate::optimize::{OptimiseError, Resume, Start, optimise};
+use crate::optimize::{OptimiseError, Resume, Start, StartSpeed, optimise};
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::{Baseline, Plan};
 use crate::request::{Limits, Problem, StrategyName, Task};
@@ -119,8 +119,10 @@ impl Baselines {
 
 /// The `optimal` plan (SPEC §4): SQP from the faster baseline plan, its W′
 /// branches seeded by the steady-speed plan. Without a given start speed
-/// the start is the flat steady speed at the plan's own mean power; the
-/// optimiser holds it fixed and the pair is iterated to a fixed point.
+/// the start is the flat steady speed at the plan's own mean power, a fixed
+/// point: the optimiser settles it as far as it can ([`StartSpeed`]), and
+/// optimises again from a corrected start until a round moves it by less
+/// than `START_SPEED_TOLERANCE_MPS`.
 fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanError> {
     power_ceiling_w(&problem.limits)?;
     let distance_m = problem.course.distance_m();
@@ -154,17 +156,22 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
     };
     let mut resume: Option<Resume> = None;
     let (mut iterations, mut qp_iterations) = (0, 0);
+    let at_mean = |mean_w: f64| flat_steady_speed_mps(problem, mean_w);
     for _ in 0..START_SPEED_ROUNDS {
+        let speed = match problem.options.start_speed_mps {
+            Some(_) => StartSpeed::Fixed(start),
+            None => StartSpeed::Settling { initial: start, at_mean: &at_mean },
+        };
         // The first round from the baseline; a later one that must start
         // afresh, from the last round's optimum.
         let fresh = || match resume {
-            None => optimise(&shooter, start, &problem.limits, Start::Seeded { powers_w: &warm, branch_powers_w: &seeds }),
-            Some(_) => optimise(&shooter, start, &problem.limits, Start::Powers(&warm)),
+            None => optimise(&shooter, speed, &problem.limits, Start::Seeded { powers_w: &warm, branch_powers_w: &seeds }),
+            Some(_) => optimise(&shooter, speed, &problem.limits, Start::Powers(&warm)),
         };
         // A resumed solve that fails is not the last word: a fresh one from
         // the same powers is.
         let mut optimum = match &resume {
-            Some(r) => match optimise(&shooter, start, &problem.limits, Start::Resume(r)) {
+            Some(r) => match optimise(&shooter, speed, &problem.limits, Start::Resume(r)) {
                 Err(e) if e != OptimiseError::Cancelled => fresh(),
                 resumed => resumed,
             },
@@ -173,6 +180,8 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         .map_err(|e| optimiser_error(problem, e))?;
         iterations += optimum.report.iterations;
         qp_iterations += optimum.report.qp_iterations;
+        // The optimiser may have moved a settling start.
+        start = optimum.start_speed_mps;
         let profile = PowerProfile::per_interval(problem.options.cue_interval_m, &optimum.powers_w);
         let ride = simulate_from(problem, &profile, start)?;
         let trace = PowerTrace::from_ride(&ride);

@@ -222,6 +222,12 @@ fn a_binding_w_prime_limit_holds_and_the_answer_is_optimal() {
     };
     let tried = no_single_change_is_faster(&best, 400.0, ride_best.time_s(), 1e-6, feasible);
     assert!(tried > 10, "only {tried} feasible changes");
+    // The default start speed, settled inside the optimiser here (CP/W′),
+    // is the powers' own fixed point: riding them as any plan is ridden
+    // gives the plan's start and time.
+    let (_, start) = evaluate(&p, &PowerProfile::per_interval(80.0, &best)).unwrap();
+    assert!((start - plan.start_speed_mps).abs() < 1e-7, "{start} against {}", plan.start_speed_mps);
+    assert!((ride_best.time_s() - plan.predicted_time_s).abs() < 1e-7, "{} against {}", ride_best.time_s(), plan.predicted_time_s);
 }
 
 /// The optimum does not depend on where the SQP starts: from the
@@ -229,7 +235,7 @@ fn a_binding_w_prime_limit_holds_and_the_answer_is_optimal() {
 /// saw-tooth, the finish times agree to a microsecond.
 #[test]
 fn the_answer_does_not_depend_on_the_warm_start() {
-    use velopace::optimize::{Start, optimise};
+    use velopace::optimize::{Start, StartSpeed, optimise};
     use velopace::sim::{Shooter, SimOptions};
     let p = problem(&research(), RESEARCH_LIMITS, r#", "start_speed_mps": 11"#);
     let reference = optimal(&p).predicted_time_s;
@@ -238,7 +244,7 @@ fn the_answer_does_not_depend_on_the_warm_start() {
     let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(11.0));
     let n = p.options.interval_count(distance);
     for warm in [vec![289.0; n], (0..n).map(|k| if k % 3 == 0 { 265.0 } else { 310.0 }).collect()] {
-        let optimum = optimise(&shooter, 11.0, &p.limits, Start::Powers(&warm)).unwrap();
+        let optimum = optimise(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
         assert!(optimum.report.converged);
         let t = ride(&p, &optimum.powers_w).time_s;
         assert!((t - reference).abs() < 1e-6, "{t} vs {reference}");
@@ -268,7 +274,7 @@ fn w_prime_alone_and_tight_w_prime_converge() {
 /// branches and all, to the optimum a fresh solve finds there.
 #[test]
 fn a_resumed_solve_matches_a_fresh_one() {
-    use velopace::optimize::{Start, optimise};
+    use velopace::optimize::{Start, StartSpeed, optimise};
     use velopace::sim::{Shooter, SimOptions};
     let limits = r#"{"mean_power_w": 289, "max_power_w": 400, "cp_w": 280, "w_prime_j": 15000}"#;
     let p = problem(&research(), limits, "");
@@ -276,9 +282,9 @@ fn a_resumed_solve_matches_a_fresh_one() {
     let breaks = p.options.interval_breaks_m(distance);
     let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(0.0));
     let warm = vec![285.0; p.options.interval_count(distance)];
-    let first = optimise(&shooter, 11.0, &p.limits, Start::Powers(&warm)).unwrap();
-    let resumed = optimise(&shooter, 11.01, &p.limits, Start::Resume(&first.resume)).unwrap();
-    let fresh = optimise(&shooter, 11.01, &p.limits, Start::Powers(&warm)).unwrap();
+    let first = optimise(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
+    let resumed = optimise(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Resume(&first.resume)).unwrap();
+    let fresh = optimise(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Powers(&warm)).unwrap();
     assert!(resumed.report.converged && resumed.report.iterations <= 4, "{:?}", resumed.report);
     assert!(resumed.report.iterations < fresh.report.iterations, "{:?} vs {:?}", resumed.report, fresh.report);
     let time = |powers: &[f64]| {

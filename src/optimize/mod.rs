@@ -67,6 +67,8 @@ pub struct SolverReport {
 #[derive(Debug, Clone)]
 pub struct Optimum {
     pub powers_w: Vec<f64>,
+    /// The start speed they are optimal for (see [`StartSpeed`]).
+    pub start_speed_mps: f64,
     pub report: SolverReport,
     /// Where the SQP ended, to resume from for a nearby problem.
     pub resume: Resume,
@@ -91,6 +93,32 @@ struct BranchState {
     /// Whether a smooth probe already found this branch optimum not worth
     /// polishing (a resumed solve then does not probe again).
     declined: bool,
+}
+
+/// The speed the rider starts the first interval at.
+#[derive(Clone, Copy)]
+pub enum StartSpeed<'a> {
+    /// This speed throughout.
+    Fixed(f64),
+    /// From `initial`, following the plan: `at_mean` gives the start speed
+    /// for a mean power (SPEC §2's default start, the flat steady speed at
+    /// the plan's own mean power, is a fixed point). With CP/W′ the start
+    /// moves to it at the end of each early (loose) W′ branch round and,
+    /// from the first on, along every accepted SQP step, so that the caller
+    /// need not solve again at a corrected start. Without CP/W′ it stays at
+    /// `initial`: the caller's guess, the steady speed at the best constant
+    /// power, is usually the fixed point already (a binding mean-power
+    /// limit), and following the iterates' means there, which wander off
+    /// and back, costs the research and 30 s plans an SQP iteration.
+    Settling { initial: f64, at_mean: &'a dyn Fn(f64) -> f64 },
+}
+
+impl StartSpeed<'_> {
+    fn initial(&self) -> f64 {
+        match *self {
+            StartSpeed::Fixed(v) | StartSpeed::Settling { initial: v, .. } => v,
+        }
+    }
 }
 
 /// Where an optimisation starts.
@@ -133,7 +161,8 @@ pub enum OptimiseError {
 /// that still has intervals pressing across CP when their flips run out may
 /// not be an optimum of SPEC's problem, and is polished by the smooth model
 /// ([`Kink::Smooth`]) from there — kept only if that converges.
-pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
+pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
+    let start_speed_mps = start_speed.initial();
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {
             let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
@@ -177,6 +206,12 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
         // it, kink optima aside: flip them, each at most `MAX_FLIPS` times.
         let pressing = nlp.pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER);
         let flippable: Vec<(usize, usize)> = pressing.iter().copied().filter(|&(i, _)| flips[i] < MAX_FLIPS).collect();
+        if let (true, StartSpeed::Settling { at_mean, .. }) = (loose, start_speed) {
+            // A loose round's answer is near enough to move a settling start
+            // to its fixed point; later rounds follow it step by step.
+            nlp.set_start_speed(at_mean(nlp.unpack(&outcome.x).mean_power_w()));
+            nlp.settle_start(at_mean);
+        }
         if flippable.is_empty() {
             if !loose {
                 break (outcome, !pressing.is_empty());
@@ -210,7 +245,7 @@ pub fn optimise(shooter: &Shooter, start_speed_mps: f64, limits: &Limits, from: 
     // model can: a few of its iterations show whether that is worth much.
     let branch_point = nlp.unpack(&outcome.x);
     let branch_time_s = branch_point.times_s[shooter.interval_count()];
-    let mut smooth = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
+    let mut smooth = PacingNlp::new(shooter, nlp.start_speed_mps(), *limits, Kink::Smooth);
     let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
     let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, true) {
         Ok(probe) => probe,
@@ -291,6 +326,7 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
     match outcome.status {
         sqp::Status::Converged => Ok(Optimum {
             powers_w: nlp.unpack(&outcome.x).powers_w,
+            start_speed_mps: nlp.start_speed_mps(),
             report,
             resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branch },
         }),

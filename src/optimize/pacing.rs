@@ -25,6 +25,10 @@ const BALANCE_SCALE_J: f64 = 1000.0;
 const WORK_SCALE_J: f64 = 300.0;
 /// Smallest curvature kept in the positive-definite stand-in Hessian.
 const MIN_CURVATURE: f64 = 1e-4;
+/// Smallest move of a settling start speed (m/s): a plan ridden from a
+/// start this far off its fixed point moves its finish by ~10⁻⁹ s and a
+/// binding W′ floor by ~10⁻⁷ J.
+const SETTLE_STEP_MPS: f64 = 1e-8;
 /// Finite-difference steps for the second derivatives of an interval map.
 const HESSIAN_STEP_MPS: f64 = 1e-5;
 const HESSIAN_STEP_W: f64 = 1e-3;
@@ -157,6 +161,8 @@ pub struct PacingNlp<'a> {
     branches: Vec<Branch>,
     /// Multipliers to start the SQP from (a resumed or re-run solve).
     warm_multipliers: Option<Vec<f64>>,
+    /// The start speed for a mean power, while the start speed follows the plan.
+    settle: Option<&'a dyn Fn(f64) -> f64>,
     /// The stand-in Hessian's interval blocks and floors at the last
     /// [`Nlp::hessian`] (the rows' part is added only when
     /// [`Nlp::stand_in`] is asked for).
@@ -179,6 +185,14 @@ pub struct Point {
     pub np_j: Vec<f64>,
     /// Each interval's recovery power, W (empty without CP/W′).
     pub recovery_w: Vec<f64>,
+}
+
+impl Point {
+    /// Time-weighted mean power of the ride, W: Σ P_k·τ_k / t_K.
+    pub fn mean_power_w(&self) -> f64 {
+        let work_j: f64 = self.powers_w.iter().zip(self.times_s.windows(2)).map(|(p, t)| p * (t[1] - t[0])).sum();
+        work_j / self.times_s[self.times_s.len() - 1]
+    }
 }
 
 #[cfg(test)]
@@ -276,8 +290,28 @@ impl<'a> PacingNlp<'a> {
             smooth,
             branches: Vec::new(),
             warm_multipliers: None,
+            settle: None,
             stand_in: Triplets::default(),
         }
+    }
+
+    /// Rides from `start_speed_mps` from now on (the variables keep their
+    /// layout: the start speed is not one of them).
+    pub fn set_start_speed(&mut self, start_speed_mps: f64) {
+        self.start_speed_mps = start_speed_mps;
+        self.last = None;
+    }
+
+    /// The speed the first interval starts at.
+    pub fn start_speed_mps(&self) -> f64 {
+        self.start_speed_mps
+    }
+
+    /// From now on, moves the start speed to `at_mean(mean power)` of every
+    /// point the SQP accepts ([`Nlp::refresh`]), so that it converges with
+    /// the plan to the fixed point it depends on.
+    pub fn settle_start(&mut self, at_mean: &'a dyn Fn(f64) -> f64) {
+        self.settle = Some(at_mean);
     }
 
     /// How this NLP models the W′ kink.
@@ -844,6 +878,21 @@ impl Nlp for PacingNlp<'_> {
             }
         }
         self.evaluate(x)
+    }
+
+    /// With a settling start ([`PacingNlp::settle_start`]), the start speed
+    /// for the mean power at `x`, if it moved by `SETTLE_STEP_MPS` or more
+    /// (each move costs the point's derivatives again). The states at `x`
+    /// then miss the new start by a little, which the next step's equality
+    /// rows take up.
+    fn refresh(&mut self, x: &[f64]) -> bool {
+        let Some(at_mean) = self.settle else { return false };
+        let start = at_mean(self.unpack(x).mean_power_w());
+        if !start.is_finite() || (start - self.start_speed_mps).abs() < SETTLE_STEP_MPS {
+            return false;
+        }
+        self.set_start_speed(start);
+        true
     }
 
     fn local_row(&self, row: usize) -> bool {

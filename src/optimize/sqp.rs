@@ -42,6 +42,12 @@ pub trait Nlp {
     fn corrected(&mut self, _x: &[f64]) -> Option<Vec<f64>> {
         None
     }
+    /// Updates the problem's parameters that follow the solution, at an
+    /// accepted point `x`; true if they changed (the values and derivatives
+    /// at `x` are then evaluated afresh).
+    fn refresh(&mut self, _x: &[f64]) -> bool {
+        false
+    }
     /// Whether inequality row `row` is local — it bounds a few neighbouring
     /// variables — so that leaving it out of a QP while it has slack cannot
     /// free the whole step (see `screened_qp`). Whole-ride rows are not.
@@ -320,6 +326,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual));
         };
         x = next;
+        nlp.refresh(&x);
         multipliers = qp.multipliers;
         (values, derivs) = nlp.derivatives(&x)?;
     }
