@@ -470,9 +470,57 @@ impl<'a> SteadyPlanner<'a> {
         self.model.steady_speed_mps(power_w, road)
     }
 
+    /// The highest target in [floor, ceiling] whose plan ridden without
+    /// inertia keeps the limits (mean, work, NP, 30 s and W′ alike; to
+    /// 1e-5 m/s), with the slope there of the excess of the limit it meets
+    /// (relative excess per m/s); `None` unless the floor keeps them and the
+    /// ceiling does not. It costs no ride. At the lowest targets a climb's
+    /// power can be just what holds the rider at a standstill, where the
+    /// ride without inertia never gets going: the floor doubles until it can.
+    fn estimated_target(&self, floor: f64, ceiling: f64) -> Option<(f64, f64)> {
+        let mut floor = floor;
+        let lo = loop {
+            match self.quasi_steady_excess(floor) {
+                Some(e) => break Excess(e),
+                None if 2.0 * floor < ceiling => floor *= 2.0,
+                None => return None,
+            }
+        };
+        // Above the floor, a piece that cannot be held breaks the limits.
+        let quasi = |v: f64| Excess(self.quasi_steady_excess(v).unwrap_or_else(|| vec![f64::INFINITY]));
+        let hi = quasi(ceiling);
+        if !(lo.worst() <= 0.0 && hi.worst() > 0.0) {
+            return None;
+        }
+        let v = search_largest(floor, Ok(lo), ceiling, Some(hi), 1e-5, |v| Ok(quasi(v))).0;
+        let h = 1e-4 * v;
+        let (at, above) = (quasi(v), quasi(v + h));
+        let j = above.worst_limit()?;
+        let slope = (above.0[j] - at.0.get(j)?) / h;
+        slope.is_finite().then_some((v, slope))
+    }
+
+    /// The limits' excesses ([`limit_excesses`]) of the plan for
+    /// `target_mps` ridden without inertia, each piece at the steady speed
+    /// of its interval's power; `None` where a piece cannot be held. A cheap
+    /// guide to where the search should start.
+    fn quasi_steady_excess(&self, target_mps: f64) -> Option<Vec<f64>> {
+        let powers = self.powers_w(target_mps);
+        let mut pieces = Vec::with_capacity(self.pieces.len());
+        for (k, length_m, road) in &self.pieces {
+            let v = self.quick_steady_speed_mps(powers[*k], road, target_mps);
+            if v <= 0.0 {
+                return None;
+            }
+            pieces.push((length_m / v, powers[*k]));
+        }
+        let trace = PowerTrace::from_pieces(pieces);
+        Some(limit_excesses(self.problem, &trace).into_iter().map(|(_, e)| e).collect())
+    }
+
     /// The time-weighted mean power of the plan for `target_mps` ridden
     /// without inertia: each piece at the steady speed of its interval's
-    /// power. A cheap guide to where the search should start.
+    /// power. A cheap guide to a ride's mean power.
     fn quasi_steady_mean_w(&self, target_mps: f64) -> f64 {
         let powers = self.powers_w(target_mps);
         let (mut work_j, mut time_s) = (0.0, 0.0);
@@ -579,21 +627,9 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
     let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);
     let flat_guess = if tightest.is_finite() { flat_steady_speed_mps(problem, tightest) } else { 10.0 }.clamp(floor, ceiling);
-    // With a mean-power limit the ride without inertia says closely where
-    // the answer lies: start there and bracket in small, growing steps.
-    let estimate = problem.limits.mean_power_w.and_then(|mean_w| {
-        let gap = |v: f64| -> Result<f64, SimError> { Ok(planner.quasi_steady_mean_w(v) / mean_w - 1.0) };
-        let (lo_gap, hi_gap) = (gap(floor).ok()?, gap(ceiling).ok()?);
-        if !(lo_gap <= 0.0 && hi_gap > 0.0) {
-            return None;
-        }
-        let gap_excess = |v: f64| gap(v).map(|g| Excess(vec![g]));
-        let v = search_largest(floor, Ok(Excess(vec![lo_gap])), ceiling, Some(Excess(vec![hi_gap])), 1e-5, gap_excess).0;
-        // The estimate's slope, relative excess per m/s.
-        let h = 1e-4 * v;
-        let slope = (gap(v + h).ok()? - gap(v).ok()?) / h;
-        Some((v, slope))
-    });
+    // The ride without inertia says closely where the answer lies: start
+    // there and bracket in small, growing steps.
+    let estimate = planner.estimated_target(floor, ceiling);
     let guess = estimate.map_or(flat_guess, |(v, _)| v);
     let fits = |e: &Result<Excess, SimError>| !matches!(e, Ok(x) if x.worst() > 0.0);
     let (mut lo, mut lo_excess) = (guess, excess(guess));
@@ -824,5 +860,21 @@ mod tests {
         let v = flat_steady_speed_mps(&p, 250.0);
         assert!((planner.quasi_steady_mean_w(v) - 250.0).abs() < 1e-6);
         assert!((steady_speed_target_mps(&p).unwrap() - v).abs() < 1e-6);
+    }
+
+    /// With a CP/W′ pair binding on a rolling course the estimate without
+    /// inertia sees the W′ limit, not just the mean (which it would meet at
+    /// a far higher target): it lies within 0.5 % of the target found.
+    #[test]
+    fn the_estimate_without_inertia_sees_a_binding_w_prime_limit() {
+        let course = r#"{"segments": [{"length_m": 1500, "grade": 0.0}, {"length_m": 1000, "grade": 0.04}, {"length_m": 1000, "grade": -0.04}, {"length_m": 1500, "grade": 0.0}]}"#;
+        let p = problem(course, r#"{"mean_power_w": 300, "max_power_w": 450, "cp_w": 250, "w_prime_j": 8000}"#);
+        let planner = SteadyPlanner::new(&p);
+        let (estimate, slope) = planner.estimated_target(1.0, 30.0).expect("an estimate");
+        let target = steady_speed_target_mps(&p).unwrap();
+        assert!(slope > 0.0 && (estimate / target - 1.0).abs() < 5e-3, "estimate {estimate}, target {target}");
+        let found = PowerTrace::from_ride(&evaluate(&p, &steady_speed_profile(&p, target)).unwrap().0);
+        let mean_only = planner.quasi_steady_mean_w(target * 1.02);
+        assert!(found.lowest_w_prime_balance_j(&p.limits.w_prime.unwrap()).abs() < 1.0 && mean_only < 300.0, "the W′ limit binds");
     }
 }
