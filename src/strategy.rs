@@ -584,9 +584,9 @@ const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 
 /// The highest target speed whose `steady_speed` plan keeps the limits, to
 /// 1e-9 m/s or with a binding limit met to 1e-11. The search starts from
-/// where the mean-power limit is met without inertia (else the flat steady
-/// speed at the tightest power ceiling), brackets the answer in growing
-/// steps, then closes in by regula falsi.
+/// where the limits are met without inertia (else the flat steady speed at
+/// the tightest power ceiling), brackets the answer in growing steps, then
+/// closes in by regula falsi.
 pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
     steady_speed_search(problem).map(|(target, _)| target)
 }
