@@ -501,38 +501,35 @@ impl<'a> SteadyPlanner<'a> {
     }
 
     /// The limits' excesses ([`limit_excesses`]) of the plan for
-    /// `target_mps` ridden without inertia, each piece at the steady speed
-    /// of its interval's power; `None` where a piece cannot be held. A cheap
-    /// guide to where the search should start.
+    /// `target_mps` ridden without inertia; `None` where a piece cannot be
+    /// held. A cheap guide to where the search should start.
     fn quasi_steady_excess(&self, target_mps: f64) -> Option<Vec<f64>> {
-        let powers = self.powers_w(target_mps);
-        let mut pieces = Vec::with_capacity(self.pieces.len());
-        for (k, length_m, road) in &self.pieces {
-            let v = self.quick_steady_speed_mps(powers[*k], road, target_mps);
-            if v <= 0.0 {
-                return None;
-            }
-            pieces.push((length_m / v, powers[*k]));
-        }
-        let trace = PowerTrace::from_pieces(pieces);
+        let trace = PowerTrace::from_pieces(self.quasi_steady_pieces(target_mps)?);
         Some(limit_excesses(self.problem, &trace).into_iter().map(|(_, e)| e).collect())
     }
 
     /// The time-weighted mean power of the plan for `target_mps` ridden
-    /// without inertia: each piece at the steady speed of its interval's
-    /// power. A cheap guide to a ride's mean power.
+    /// without inertia (NaN where a piece cannot be held). A cheap guide to
+    /// a ride's mean power.
     fn quasi_steady_mean_w(&self, target_mps: f64) -> f64 {
-        let powers = self.powers_w(target_mps);
-        let (mut work_j, mut time_s) = (0.0, 0.0);
-        for (k, length_m, road) in &self.pieces {
-            let v = self.quick_steady_speed_mps(powers[*k], road, target_mps);
-            if v <= 0.0 {
-                return f64::NAN;
-            }
-            time_s += length_m / v;
-            work_j += powers[*k] * length_m / v;
-        }
+        let Some(pieces) = self.quasi_steady_pieces(target_mps) else { return f64::NAN };
+        let (work_j, time_s) = pieces.iter().fold((0.0, 0.0), |(w, t), (dt, p)| (w + p * dt, t + dt));
         work_j / time_s
+    }
+
+    /// The plan for `target_mps` ridden without inertia, as (duration,
+    /// power) pieces: each piece at the steady speed of its interval's
+    /// power; `None` where that speed is 0 (the power cannot hold the rider
+    /// on the piece's gradient).
+    fn quasi_steady_pieces(&self, target_mps: f64) -> Option<Vec<(f64, f64)>> {
+        let powers = self.powers_w(target_mps);
+        self.pieces
+            .iter()
+            .map(|(k, length_m, road)| {
+                let v = self.quick_steady_speed_mps(powers[*k], road, target_mps);
+                (v > 0.0).then(|| (length_m / v, powers[*k]))
+            })
+            .collect()
     }
 }
 

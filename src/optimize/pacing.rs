@@ -885,14 +885,12 @@ impl Nlp for PacingNlp<'_> {
     /// (each move costs the point's derivatives again). The states at `x`
     /// then miss the new start by a little, which the next step's equality
     /// rows take up.
-    fn refresh(&mut self, x: &[f64]) -> bool {
-        let Some(at_mean) = self.settle else { return false };
+    fn refresh(&mut self, x: &[f64]) {
+        let Some(at_mean) = self.settle else { return };
         let start = at_mean(self.unpack(x).mean_power_w());
-        if !start.is_finite() || (start - self.start_speed_mps).abs() < SETTLE_STEP_MPS {
-            return false;
+        if start.is_finite() && (start - self.start_speed_mps).abs() >= SETTLE_STEP_MPS {
+            self.set_start_speed(start);
         }
-        self.set_start_speed(start);
-        true
     }
 
     fn local_row(&self, row: usize) -> bool {

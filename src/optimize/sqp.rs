@@ -43,11 +43,9 @@ pub trait Nlp {
         None
     }
     /// Updates the problem's parameters that follow the solution, at an
-    /// accepted point `x`; true if they changed (the values and derivatives
-    /// at `x` are then evaluated afresh).
-    fn refresh(&mut self, _x: &[f64]) -> bool {
-        false
-    }
+    /// accepted point `x` (the SQP then asks for the values and derivatives
+    /// at `x`, which must be those of the updated problem).
+    fn refresh(&mut self, _x: &[f64]) {}
     /// Whether inequality row `row` is local — it bounds a few neighbouring
     /// variables — so that leaving it out of a QP while it has slack cannot
     /// free the whole step (see `screened_qp`). Whole-ride rows are not.
