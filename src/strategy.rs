@@ -481,13 +481,13 @@ impl<'a> SteadyPlanner<'a> {
         let mut floor = floor;
         let lo = loop {
             match self.quasi_steady_excess(floor) {
-                Some(e) => break Excess(e),
+                Some(e) => break e,
                 None if 2.0 * floor < ceiling => floor *= 2.0,
                 None => return None,
             }
         };
         // Above the floor, a piece that cannot be held breaks the limits.
-        let quasi = |v: f64| Excess(self.quasi_steady_excess(v).unwrap_or_else(|| vec![f64::INFINITY]));
+        let quasi = |v: f64| self.quasi_steady_excess(v).unwrap_or_else(|| Excess(vec![f64::INFINITY]));
         let hi = quasi(ceiling);
         if !(lo.worst() <= 0.0 && hi.worst() > 0.0) {
             return None;
@@ -503,9 +503,8 @@ impl<'a> SteadyPlanner<'a> {
     /// The limits' excesses ([`limit_excesses`]) of the plan for
     /// `target_mps` ridden without inertia; `None` where a piece cannot be
     /// held. A cheap guide to where the search should start.
-    fn quasi_steady_excess(&self, target_mps: f64) -> Option<Vec<f64>> {
-        let trace = PowerTrace::from_pieces(self.quasi_steady_pieces(target_mps)?);
-        Some(limit_excesses(self.problem, &trace).into_iter().map(|(_, e)| e).collect())
+    fn quasi_steady_excess(&self, target_mps: f64) -> Option<Excess> {
+        Some(Excess::of(self.problem, &PowerTrace::from_pieces(self.quasi_steady_pieces(target_mps)?)))
     }
 
     /// The time-weighted mean power of the plan for `target_mps` ridden
@@ -562,6 +561,11 @@ fn worst_limit(problem: &Problem, trace: &PowerTrace) -> (&'static str, f64) {
 struct Excess(Vec<f64>);
 
 impl Excess {
+    /// A ride's excess over each limit the problem sets ([`limit_excesses`]).
+    fn of(problem: &Problem, trace: &PowerTrace) -> Self {
+        Excess(limit_excesses(problem, trace).into_iter().map(|(_, e)| e).collect())
+    }
+
     /// The largest excess: ≤ 0 when every limit is kept (−∞ with none).
     fn worst(&self) -> f64 {
         self.0.iter().copied().fold(f64::NEG_INFINITY, f64::max)
@@ -611,15 +615,15 @@ fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanErro
         let guess = predicted.unwrap_or_else(|| profile.nominal_mean_w(problem.course.distance_m()));
         let (ride, _) = evaluate_within(problem, &profile, guess, STEADY_TRIAL_W)?;
         let mut trace = PowerTrace::from_ride(&ride);
-        let mut excess: Vec<f64> = limit_excesses(problem, &trace).into_iter().map(|(_, e)| e).collect();
-        if excess.iter().any(|e| e.abs() < STEADY_TRIAL_REFINE) {
+        let mut excess = Excess::of(problem, &trace);
+        if excess.0.iter().any(|e| e.abs() < STEADY_TRIAL_REFINE) {
             let (ride, _) = evaluate_near(problem, &profile, trace.work_j() / trace.duration_s())?;
             trace = PowerTrace::from_ride(&ride);
-            excess = limit_excesses(problem, &trace).into_iter().map(|(_, e)| e).collect();
+            excess = Excess::of(problem, &trace);
         }
         let mean_w = trace.work_j() / trace.duration_s();
         rides.borrow_mut().push((v, mean_w, mean_w - quasi_w));
-        Ok(Excess(excess))
+        Ok(excess)
     };
     let (floor, ceiling) = STEADY_SPEED_RANGE_MPS;
     let tightest = power_ceiling_w(&problem.limits).unwrap_or(f64::INFINITY);

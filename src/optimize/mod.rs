@@ -104,7 +104,8 @@ pub enum StartSpeed<'a> {
     /// for a mean power (SPEC §2's default start, the flat steady speed at
     /// the plan's own mean power, is a fixed point). With CP/W′ the start
     /// moves to it at the end of each early (loose) W′ branch round and,
-    /// from the first on, along every accepted SQP step, so that the caller
+    /// from the first on, along every accepted step of the branch rounds
+    /// (a smooth polish keeps the start it is given), so that the caller
     /// need not solve again at a corrected start. Without CP/W′ it stays at
     /// `initial`: the caller's guess, the steady speed at the best constant
     /// power, is usually the fixed point already (a binding mean-power
