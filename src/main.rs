@@ -48,6 +48,10 @@ enum Command {
         /// Indent the JSON output
         #[arg(long)]
         pretty: bool,
+        /// Log the optimiser's iterations on stderr (objective, KKT residual,
+        /// violation, penalty, step length, QP facts, active-set changes)
+        #[arg(long)]
+        trace: bool,
     },
     /// Run the HTTP API on SQLite (on an empty database: prints a first API key)
     Serve {
@@ -114,7 +118,7 @@ fn main() -> ExitCode {
         Command::Keys { command: KeysCommand::Create { name, database } } => {
             exit_on(runtime().and_then(|rt| rt.block_on(create_key(&name, &database.path()))))
         }
-        Command::Plan { input, pretty } => match run_plan(&input, pretty) {
+        Command::Plan { input, pretty, trace } => match run_plan(&input, pretty, trace) {
             Ok(json) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
                 let mut out = std::io::stdout().lock();
@@ -135,7 +139,12 @@ fn main() -> ExitCode {
     }
 }
 
-fn run_plan(input: &str, pretty: bool) -> Result<String, String> {
+fn run_plan(input: &str, pretty: bool, trace: bool) -> Result<String, String> {
+    if trace {
+        tracing_subscriber::fmt().with_max_level(tracing::Level::DEBUG).with_writer(std::io::stderr).with_ansi(false).init();
+    } else if std::env::var_os("VELOPACE_LOG").is_some() {
+        init_logging();
+    }
     let (text, base) = if input == "-" {
         let mut text = String::new();
         std::io::stdin().read_to_string(&mut text).map_err(|e| format!("cannot read standard input: {e}"))?;
@@ -152,6 +161,9 @@ fn run_plan(input: &str, pretty: bool) -> Result<String, String> {
     let request = velopace::request::parse(&text).map_err(|e| e.to_string())?;
     let problem = request.into_problem(&load).map_err(|e| e.to_string())?;
     let plan = velopace::strategy::plan(&problem).map_err(|e| e.to_string())?;
+    for warning in &plan.warnings {
+        eprintln!("velopace: warning: {warning}");
+    }
     let json = if pretty { serde_json::to_string_pretty(&plan) } else { serde_json::to_string(&plan) };
     json.map_err(|e| format!("cannot write the plan: {e}"))
 }

@@ -41,6 +41,10 @@ pub struct Plan {
     /// How the optimiser got there (optimal plans only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverReport>,
+    /// What the user should know about this plan, in words (e.g. an
+    /// optimiser that stopped short of a certified optimum).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// A baseline strategy's predicted time and what the plan saves on it.
@@ -130,6 +134,7 @@ impl Plan {
             cues,
             profile,
             solver: None,
+            warnings: Vec::new(),
         }
     }
 }

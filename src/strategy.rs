@@ -2,7 +2,7 @@
 //! or choose the powers by a strategy of SPEC §4.
 
 use crate::optimize::pacing::Row;
-use crate::optimize::{OptimiseError, Resume, Start, StartSpeed, optimise};
+use crate::optimize::{OptimiseError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimise};
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::{Baseline, Plan};
 use crate::request::{Limits, Problem, StrategyName, Task};
@@ -100,6 +100,11 @@ impl Baselines {
         }
     }
 
+    /// Whether either baseline keeps the limits (so the limits are feasible).
+    fn any_feasible(&self) -> bool {
+        self.constant.is_ok() || self.steady.is_ok()
+    }
+
     /// Each baseline that meets the limits, with its time and what `time_s` saves on it.
     fn compared_with(&self, time_s: f64) -> Vec<Baseline> {
         [("constant", &self.constant), ("steady_speed", &self.steady)]
@@ -155,6 +160,7 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         (None, Err(_), None) => evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &warm))?.1,
     };
     let mut resume: Option<Resume> = None;
+    let mut last_report: Option<SolverReport> = None;
     let (mut iterations, mut qp_iterations) = (0, 0);
     let at_mean = |mean_w: f64| flat_steady_speed_mps(problem, mean_w);
     for _ in 0..START_SPEED_ROUNDS {
@@ -170,14 +176,29 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         };
         // A resumed solve that fails is not the last word: a fresh one from
         // the same powers is.
-        let mut optimum = match &resume {
+        let solved = match &resume {
             Some(r) => match optimise(&shooter, speed, &problem.limits, Start::Resume(r)) {
                 Err(e) if e != OptimiseError::Cancelled => fresh(),
                 resumed => resumed,
             },
             None => fresh(),
-        }
-        .map_err(|e| optimiser_error(problem, e))?;
+        };
+        let mut optimum = match solved {
+            Ok(optimum) => optimum,
+            Err(OptimiseError::NotConverged(mut unfinished)) => {
+                unfinished.report.iterations += iterations;
+                unfinished.report.qp_iterations += qp_iterations;
+                return best_feasible_plan(problem, baselines, &unfinished);
+            }
+            // Limits a baseline keeps are feasible: an inconsistent
+            // linearisation is then the solver's failure, not the rider's.
+            Err(OptimiseError::Infeasible { mut unfinished, .. }) if baselines.any_feasible() => {
+                unfinished.report.iterations += iterations;
+                unfinished.report.qp_iterations += qp_iterations;
+                return best_feasible_plan(problem, baselines, &unfinished);
+            }
+            Err(e) => return Err(optimiser_error(problem, e)),
+        };
         iterations += optimum.report.iterations;
         qp_iterations += optimum.report.qp_iterations;
         // The optimiser may have moved a settling start.
@@ -198,10 +219,99 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         // little with the start speed.
         start = next_start;
         warm = optimum.powers_w;
+        last_report = Some(optimum.report);
         resume = Some(optimum.resume);
     }
-    Err(PlanError::NotConverged { what: "the default start speed (flat steady speed at the plan's mean power)" })
+    // Each round an optimum for its own start, none at its fixed point: the
+    // last round's powers, ridden from their own fixed point, are a plan.
+    let report = SolverReport {
+        iterations,
+        qp_iterations,
+        converged: false,
+        termination: Termination::StartSpeedUnsettled,
+        ..last_report.expect("at least one start-speed round ran")
+    };
+    best_feasible_plan(problem, baselines, &Unfinished { report, candidates_w: vec![warm] })
 }
+
+/// The answer when the optimiser stops short of a certified optimum: the
+/// fastest plan that keeps every limit among the optimiser's candidates,
+/// each blended towards the faster baseline as far as it must be to keep
+/// them, and the faster baseline itself — so never slower than either
+/// baseline. The plan says so: `solver.converged` false, its termination,
+/// and a warning in words.
+fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unfinished) -> Result<Plan, PlanError> {
+    let count = problem.options.interval_count(problem.course.distance_m());
+    let constant = baselines.constant.as_ref().ok().map(|(p, ride, _)| (vec![*p; count], ride.time_s(), "constant"));
+    let steady = baselines.steady.as_ref().ok().map(|(v, ride, _)| (steady_speed_powers(problem, *v), ride.time_s(), "steady_speed"));
+    let anchor = match (constant, steady) {
+        (Some(c), Some(s)) => Some(if s.1 < c.1 { s } else { c }),
+        (c, s) => c.or(s),
+    };
+    let Some((anchor_w, anchor_time_s, anchor_name)) = anchor else {
+        // No baseline keeps the limits: nothing certain to answer with.
+        return Err(PlanError::NotConverged { what: "the optimiser" });
+    };
+    let (floor_w, ceiling_w) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
+    // The plan of a set of powers, if it keeps every limit.
+    let feasible = |powers_w: &[f64]| -> Option<Plan> {
+        let profile = PowerProfile::per_interval(problem.options.cue_interval_m, powers_w);
+        let (ride, start) = evaluate(problem, &profile).ok()?;
+        let plan = Plan::new(problem, "optimal", &ride, start);
+        plan.limits.iter().all(|l| l.satisfied).then_some(plan)
+    };
+    let mut best: Option<Plan> = None;
+    let mut consider = |plan: Plan| {
+        if best.as_ref().is_none_or(|b| plan.predicted_time_s < b.predicted_time_s) {
+            best = Some(plan);
+        }
+    };
+    for candidate in &unfinished.candidates_w {
+        let clamped: Vec<f64> = candidate.iter().map(|p| p.clamp(floor_w, ceiling_w)).collect();
+        let blend = |share: f64| -> Vec<f64> { anchor_w.iter().zip(&clamped).map(|(a, c)| a + share * (c - a)).collect() };
+        if let Some(plan) = feasible(&clamped) {
+            consider(plan);
+            continue;
+        }
+        // The largest share of the candidate that keeps the limits (the
+        // baseline, share 0, keeps them).
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..FALLBACK_BLEND_ROUNDS {
+            let share = 0.5 * (lo + hi);
+            match feasible(&blend(share)) {
+                Some(plan) => {
+                    consider(plan);
+                    lo = share;
+                }
+                None => hi = share,
+            }
+        }
+    }
+    let found = best.filter(|plan| plan.predicted_time_s < anchor_time_s);
+    let (mut plan, what) = match found {
+        Some(plan) => {
+            let saved_s = anchor_time_s - plan.predicted_time_s;
+            (plan, format!("the fastest plan it found that keeps every limit, {saved_s:.1} s faster than the {anchor_name} baseline"))
+        }
+        None => {
+            let plan = feasible(&anchor_w).ok_or(PlanError::NotConverged { what: "the optimiser" })?;
+            (plan, format!("the {anchor_name} baseline, the fastest plan found that keeps every limit"))
+        }
+    };
+    let report = &unfinished.report;
+    tracing::warn!(termination = ?report.termination, iterations = report.iterations, kkt = report.kkt_residual, "optimiser stopped short of an optimum");
+    plan.warnings.push(format!(
+        "not a certified optimum: the optimiser stopped because {} (after {} iterations, KKT residual {:.1e}); this plan is {what}",
+        report.termination.describe(),
+        report.iterations,
+        report.kkt_residual,
+    ));
+    plan.solver = Some(report.clone());
+    Ok(plan)
+}
+
+/// Bisection rounds for the share of a candidate the fallback can keep.
+const FALLBACK_BLEND_ROUNDS: usize = 8;
 
 /// The default start speed is settled once a round moves it less than this
 /// (a micrometre per second changes the finish time by well under 1 µs).
@@ -215,7 +325,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
         OptimiseError::Start(e) => PlanError::Ride(e),
         OptimiseError::NotConverged { .. } => PlanError::NotConverged { what: "the optimiser" },
         OptimiseError::Cancelled => PlanError::Cancelled,
-        OptimiseError::Infeasible { row, interval } => {
+        OptimiseError::Infeasible { row, interval, .. } => {
             let (start_m, end_m) = problem.options.interval_bounds_m(interval, problem.course.distance_m());
             let limit = match row {
                 Row::MeanPower => "mean_power_w",

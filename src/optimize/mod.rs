@@ -53,6 +53,11 @@ pub struct SolverReport {
     /// start-speed round).
     pub iterations: usize,
     pub converged: bool,
+    /// Why the last SQP run stopped.
+    pub termination: Termination,
+    /// Clarabel's own status, when a QP stopped the run (`qp_failed`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub qp_status: Option<String>,
     /// First-order optimality measure at the answer: the largest of the
     /// Lagrangian gradient, the constraint violation and the
     /// complementarity, in scaled units (s, 100 W, m/s, kJ).
@@ -61,6 +66,66 @@ pub struct SolverReport {
     pub qp_iterations: u32,
     pub variables: usize,
     pub constraints: usize,
+}
+
+/// Why the optimiser stopped, as the plan's solver facts name it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    /// A KKT point: the plan is an optimum.
+    Converged,
+    /// Out of SQP iterations.
+    IterationLimit,
+    /// No step decreased the merit function.
+    LineSearchStalled,
+    /// Clarabel failed on a subproblem (`qp_status` says how).
+    QpFailed,
+    /// The linearised limits admitted no step at an iterate.
+    InconsistentLinearisation,
+    /// An iterate could not be ridden (a stall or a numerical failure).
+    LeftDomain,
+    /// The time limit passed.
+    Cancelled,
+    /// The default start speed (the flat steady speed at the plan's own
+    /// mean power) did not settle within its rounds.
+    StartSpeedUnsettled,
+}
+
+impl Termination {
+    /// The termination and clarabel's status behind an SQP status.
+    fn of(status: sqp::Status) -> (Self, Option<String>) {
+        match status {
+            sqp::Status::Converged => (Self::Converged, None),
+            sqp::Status::IterationLimit => (Self::IterationLimit, None),
+            sqp::Status::LineSearchStalled => (Self::LineSearchStalled, None),
+            sqp::Status::QpFailed(qp) => (Self::QpFailed, Some(format!("{qp:?}"))),
+            sqp::Status::Inconsistent => (Self::InconsistentLinearisation, None),
+            sqp::Status::LeftDomain => (Self::LeftDomain, None),
+            sqp::Status::Cancelled => (Self::Cancelled, None),
+        }
+    }
+
+    /// In words, for a plan's warnings and the logs.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::Converged => "converged",
+            Self::IterationLimit => "ran out of iterations",
+            Self::LineSearchStalled => "its line search stalled",
+            Self::QpFailed => "the QP solver failed on a subproblem",
+            Self::InconsistentLinearisation => "its linearised limits admitted no step",
+            Self::LeftDomain => "an iterate could not be ridden",
+            Self::Cancelled => "it ran past its time limit",
+            Self::StartSpeedUnsettled => "the default start speed did not settle",
+        }
+    }
+}
+
+/// An SQP that stopped short of an optimum: its facts, and the powers worth
+/// trying as a plan (the fastest feasible iterate, if any, then the last).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unfinished {
+    pub report: SolverReport,
+    pub candidates_w: Vec<Vec<f64>>,
 }
 
 /// The optimal powers for one start speed.
@@ -146,10 +211,12 @@ pub enum OptimiseError {
     Start(#[from] SimError),
     /// The limits cannot all be met; `row` is the worst-violated one at the
     /// closest point the optimiser found.
+    /// `unfinished` is where the SQP stood: the limits may yet be feasible
+    /// (a linearisation far from the answer can be inconsistent).
     #[error("the limits cannot all be met ({row:?} violated)")]
-    Infeasible { row: Row, interval: usize },
-    #[error("the optimiser did not converge in {iterations} iterations (KKT residual {kkt_residual:.1e})")]
-    NotConverged { iterations: usize, kkt_residual: f64 },
+    Infeasible { row: Row, interval: usize, unfinished: Box<Unfinished> },
+    #[error("the optimiser stopped short of an optimum ({}, after {} iterations, KKT residual {:.1e})", .0.report.termination.describe(), .0.report.iterations, .0.report.kkt_residual)]
+    NotConverged(Box<Unfinished>),
     /// The caller's deadline ([`cancel`]) passed first.
     #[error("the optimiser ran past its time limit")]
     Cancelled,
@@ -255,7 +322,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
     };
     let mut polish_before = (iterations, qp_iterations);
     let polished = match probe.status {
-        sqp::Status::NotConverged if probe.iterations == POLISH_PROBE => {
+        sqp::Status::IterationLimit if probe.iterations == POLISH_PROBE => {
             let gain_s = branch_time_s - smooth.unpack(&probe.x).times_s[shooter.interval_count()];
             let feasible = sqp::feasibility_violation(sqp::Nlp::equality_count(&smooth), &probe.constraints) < POLISH_FEASIBLE;
             if feasible && gain_s < POLISH_GAIN * branch_time_s {
@@ -303,7 +370,20 @@ fn run_to(
     let settings = sqp::Settings { max_iterations, tolerance, acceptable_tolerance: KKT_ACCEPTABLE.max(tolerance), warm_start: warm };
     // The SQP leaves the model's domain only if an accepted point cannot be
     // ridden again: a numerical failure, reported as such.
-    let outcome = sqp::solve(nlp, x, &settings).ok_or(OptimiseError::NotConverged { iterations: done, kkt_residual: f64::NAN })?;
+    let Some(outcome) = sqp::solve(nlp, x, &settings) else {
+        let report = SolverReport {
+            method: "sqp",
+            iterations: done,
+            converged: false,
+            termination: Termination::LeftDomain,
+            qp_status: None,
+            kkt_residual: f64::NAN,
+            qp_iterations: 0,
+            variables: sqp::Nlp::dimension(nlp),
+            constraints: nlp.rows().len(),
+        };
+        return Err(OptimiseError::NotConverged(Box::new(Unfinished { report, candidates_w: Vec::new() })));
+    };
     if outcome.status == sqp::Status::Cancelled {
         return Err(OptimiseError::Cancelled);
     }
@@ -315,10 +395,13 @@ fn run_to(
 /// (`before`: SQP, QP).
 fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, before: (usize, u32)) -> Result<Optimum, OptimiseError> {
     let iterations = before.0 + outcome.iterations;
+    let (termination, qp_status) = Termination::of(outcome.status);
     let report = SolverReport {
         method: "sqp",
         iterations,
         converged: outcome.status == sqp::Status::Converged,
+        termination,
+        qp_status,
         kkt_residual: outcome.kkt_residual,
         qp_iterations: before.1 + outcome.qp_iterations,
         variables: outcome.x.len(),
@@ -331,14 +414,21 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
             report,
             resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branch },
         }),
-        sqp::Status::Infeasible => {
+        sqp::Status::Inconsistent => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
             let row = nlp.rows()[worst];
-            Err(OptimiseError::Infeasible { row, interval: row_interval(row) })
+            Err(OptimiseError::Infeasible { row, interval: row_interval(row), unfinished: Box::new(unfinished(nlp, &outcome, report)) })
         }
-        sqp::Status::NotConverged => Err(OptimiseError::NotConverged { iterations, kkt_residual: outcome.kkt_residual }),
         sqp::Status::Cancelled => Err(OptimiseError::Cancelled),
+        _ => Err(OptimiseError::NotConverged(Box::new(unfinished(nlp, &outcome, report)))),
     }
+}
+
+/// A run that stopped short: its facts and the powers worth trying as a plan.
+fn unfinished(nlp: &PacingNlp<'_>, outcome: &sqp::Outcome, report: SolverReport) -> Unfinished {
+    let mut candidates_w: Vec<Vec<f64>> = outcome.best_feasible.iter().map(|x| nlp.unpack(x).powers_w).collect();
+    candidates_w.push(nlp.unpack(&outcome.x).powers_w);
+    Unfinished { report, candidates_w }
 }
 
 /// The interval a constraint row is about (0 for whole-ride rows).

@@ -826,12 +826,15 @@ impl PacingNlp<'_> {
     /// Forward differences of the exact first derivatives of interval `i` at (v, P).
     fn map_curvature(&self, i: usize, v: f64, p: f64, base: &IntervalMap) -> Curvature {
         let by_power = self.shooter.ride_interval(i, v, p + HESSIAN_STEP_W).unwrap_or(*base);
-        let by_speed = if i > 0 { self.shooter.ride_interval(i, v + HESSIAN_STEP_MPS, p).unwrap_or(*base) } else { *base };
+        // A start speed at the braking envelope is differenced from below:
+        // above it the start is capped, and the map flat in it.
+        let hv = if v + HESSIAN_STEP_MPS > self.shooter.start_cap_mps(i) { -HESSIAN_STEP_MPS } else { HESSIAN_STEP_MPS };
+        let by_speed = if i > 0 { self.shooter.ride_interval(i, v + hv, p).unwrap_or(*base) } else { *base };
         let second = |f: fn(&IntervalMap) -> [f64; 2]| {
             let (g, gp, gv) = (f(base), f(&by_power), f(&by_speed));
-            let vv = (gv[0] - g[0]) / HESSIAN_STEP_MPS;
+            let vv = (gv[0] - g[0]) / hv;
             let pp = (gp[1] - g[1]) / HESSIAN_STEP_W;
-            let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / HESSIAN_STEP_MPS) } else { 0.0 };
+            let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / hv) } else { 0.0 };
             [vv, vp, pp]
         };
         Curvature { speed_mps: v, power_w: p, tau: second(|m| m.d_duration), end_speed: second(|m| m.d_end_speed) }

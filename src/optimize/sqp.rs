@@ -7,6 +7,7 @@
 
 use super::convexify;
 use super::qp::{self, QpFailure, Triplets};
+use clarabel::solver::SolverStatus;
 
 /// An NLP as the SQP sees it. Constraints come equality rows first, then
 /// inequality rows (≤ 0).
@@ -89,15 +90,24 @@ impl Default for Settings {
     }
 }
 
-/// How the SQP ended.
+/// Why the SQP stopped: one named termination per way out of its loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
-    /// The KKT residual is below the tolerance.
+    /// The KKT residual is below the tolerance (or below the acceptable
+    /// one where no step can improve the merit function any more).
     Converged,
-    /// The linearised constraints admit no step: the limits cannot be met from here.
-    Infeasible,
-    /// Out of iterations, or no step decreased the merit function.
-    NotConverged,
+    /// The linearised constraints admit no step: the limits cannot be met
+    /// from here (the QP solver proved its subproblem infeasible).
+    Inconsistent,
+    /// `max_iterations` ran out first.
+    IterationLimit,
+    /// No step along the QP's direction decreased the merit function.
+    LineSearchStalled,
+    /// Clarabel stopped on a subproblem for a reason of its own.
+    QpFailed(SolverStatus),
+    /// An accepted point could not be ridden again (the model's domain left:
+    /// a stall, or a numerical failure of the interval maps).
+    LeftDomain,
     /// The thread's deadline ([`super::cancel`]) passed.
     Cancelled,
 }
@@ -113,6 +123,9 @@ pub struct Outcome {
     pub iterations: usize,
     pub qp_iterations: u32,
     pub kkt_residual: f64,
+    /// The fastest iterate that met every row to `FEASIBLE_ITERATE` (the
+    /// start included), for a run that stops short of an optimum.
+    pub best_feasible: Option<Vec<f64>>,
 }
 
 /// The first-order optimality measure: the largest of the Lagrangian's
@@ -169,6 +182,9 @@ const SCREEN_MARGIN: f64 = 30.0;
 const ARMIJO: f64 = 1e-4;
 /// Relative size of rounding in the merit function (integrated times).
 const MERIT_NOISE: f64 = 1e-11;
+/// An iterate whose largest row violation (scaled units) is below this
+/// counts as feasible, for the best point a run that stops short returns.
+const FEASIBLE_ITERATE: f64 = 1e-9;
 /// Below this step length the line search counts as stalled.
 const STALLED_STEP: f64 = 1e-8;
 /// Smallest step length tried.
@@ -190,22 +206,31 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     // every row may move far, unless the start is warm).
     let mut last_change = vec![if settings.warm_start { 0.0 } else { f64::INFINITY }; m];
     let local: Vec<bool> = (0..m).map(|r| r >= n_eq && nlp.local_row(r)).collect();
-    let outcome = |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual| Outcome {
-        status,
-        x,
-        multipliers,
-        constraints: values.constraints,
-        iterations,
-        qp_iterations,
-        kkt_residual,
-    };
+    // The fastest feasible iterate so far: objective and point.
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    let outcome =
+        |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual, best: Option<(f64, Vec<f64>)>| {
+            Outcome {
+                status,
+                x,
+                multipliers,
+                constraints: values.constraints,
+                iterations,
+                qp_iterations,
+                kkt_residual,
+                best_feasible: best.map(|b| b.1),
+            }
+        };
     for iteration in 0..settings.max_iterations {
         let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
+        if feasibility_violation(n_eq, &values.constraints) < FEASIBLE_ITERATE && best.as_ref().is_none_or(|b| values.objective < b.0) {
+            best = Some((values.objective, x.clone()));
+        }
         if super::cancel::expired() {
-            return Some(outcome(Status::Cancelled, x, multipliers, values, iteration, qp_iterations, residual));
+            return Some(outcome(Status::Cancelled, x, multipliers, values, iteration, qp_iterations, residual, best));
         }
         if iteration > 0 && residual < settings.tolerance {
-            return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual));
+            return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual, best));
         }
         let exact = nlp.hessian(&x, &multipliers);
         let mut stand_in: Option<Triplets> = None;
@@ -235,10 +260,12 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             let qp = match screened_qp(n, &hessian, &derivs, &rhs, n_eq, &mut kept) {
                 Ok(qp) => qp,
                 Err(QpFailure::Infeasible) => {
-                    return Some(outcome(Status::Infeasible, x, multipliers, values, iteration, qp_iterations, residual));
+                    tracing::debug!(target: "velopace::sqp", iteration, "linearised rows inconsistent");
+                    return Some(outcome(Status::Inconsistent, x, multipliers, values, iteration, qp_iterations, residual, best));
                 }
-                Err(QpFailure::Other(_)) => {
-                    return Some(outcome(Status::NotConverged, x, multipliers, values, iteration, qp_iterations, residual));
+                Err(QpFailure::Other(status)) => {
+                    tracing::debug!(target: "velopace::sqp", iteration, ?status, "qp failed");
+                    return Some(outcome(Status::QpFailed(status), x, multipliers, values, iteration, qp_iterations, residual, best));
                 }
             };
             qp_iterations += qp.iterations;
@@ -314,23 +341,42 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         // A step cut below `STALLED_STEP` makes no progress: stop, converged
         // if the residual is at the numerical floor.
         let stalled = alpha < STALLED_STEP;
+        tracing::debug!(
+            target: "velopace::sqp",
+            iteration,
+            objective = values.objective,
+            kkt = residual,
+            violation = feasibility_violation(n_eq, &values.constraints),
+            penalty,
+            rho,
+            alpha,
+            qp_iterations = qp.iterations,
+            kept = kept.iter().filter(|&&k| k).count(),
+            augmented = augmented.iter().filter(|&&k| k).count(),
+            accepted = accepted.is_some() && !stalled,
+            "sqp iteration"
+        );
         let Some(next) = accepted.filter(|_| !stalled) else {
             // No progress from here: judge the point by the better of the
             // multiplier estimates, the old ones and this QP's (after a
             // restart the old ones are only a guess).
             let at_qp = kkt_residual(n_eq, &values, &derivs, &qp.multipliers);
             let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
-            let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::NotConverged };
-            return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual));
+            let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
+            return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
+        };
+        nlp.refresh(&next);
+        let Some(evaluated) = nlp.derivatives(&next) else {
+            tracing::debug!(target: "velopace::sqp", iteration, "accepted point left the model's domain");
+            return Some(outcome(Status::LeftDomain, x, multipliers, values, iteration, qp_iterations, residual, best));
         };
         x = next;
-        nlp.refresh(&x);
         multipliers = qp.multipliers;
-        (values, derivs) = nlp.derivatives(&x)?;
+        (values, derivs) = evaluated;
     }
     let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
-    let status = if residual < settings.tolerance { Status::Converged } else { Status::NotConverged };
-    Some(outcome(status, x, multipliers, values, settings.max_iterations, qp_iterations, residual))
+    let status = if residual < settings.tolerance { Status::Converged } else { Status::IterationLimit };
+    Some(outcome(status, x, multipliers, values, settings.max_iterations, qp_iterations, residual, best))
 }
 
 /// The augmented inequality rows a QP step leaves (its linearisation more

@@ -19,6 +19,31 @@ const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
 const START_TIME_STEP_S: f64 = 0.02;
 const EPS_M: f64 = 1e-9;
 
+/// Width of the corner blend, as u = v²/2 (m²/s²): a rider who reaches a
+/// corner within this of its limit leaves it at [`corner_exit_u`], a once
+/// differentiable blend between riding through untouched and leaving at
+/// the limit, instead of at min(arrival, limit), whose kink the optimiser
+/// cannot step across. At a 5 m/s corner it is 0.02 m/s of speed.
+pub const CORNER_BLEND_U: f64 = 0.1;
+
+/// The speed (as u = v²/2) at which a rider who arrives at a corner with
+/// `arrival_u` leaves it, for the corner limit `limit_u`, and its slope in
+/// the arrival: the arrival itself up to `CORNER_BLEND_U` below the limit,
+/// the limit from `CORNER_BLEND_U` above it (as far as the braking envelope
+/// lets a rider arrive), a quadratic between with matching slopes, so that
+/// the exit is C¹ in the arrival and never above it.
+pub(crate) fn corner_exit_u(arrival_u: f64, limit_u: f64) -> (f64, f64) {
+    let d = CORNER_BLEND_U;
+    if arrival_u <= limit_u - d {
+        (arrival_u, 1.0)
+    } else if arrival_u >= limit_u + d {
+        (limit_u, 0.0)
+    } else {
+        let x = arrival_u - limit_u + d;
+        (arrival_u - x * x / (4.0 * d), 1.0 - x / (2.0 * d))
+    }
+}
+
 /// Integration controls.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimOptions {
@@ -112,6 +137,8 @@ pub(super) struct Span {
     pub(super) power_w: Option<f64>,
     /// Braking envelope at the span end, as u = v²/2 (∞: no bend ahead).
     end_envelope_u: f64,
+    /// The corner limit of a bend at the span end, as u = v²/2 (∞: none).
+    end_corner_u: f64,
 }
 
 impl Span {
@@ -258,6 +285,7 @@ pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, pow
                 section_start_elevation_m: sec.start_elevation_m,
                 power_w,
                 end_envelope_u: f64::INFINITY,
+                end_corner_u: f64::INFINITY,
             }
         })
         .collect();
@@ -276,7 +304,10 @@ pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, pow
     let mut next_len = 0.0;
     for span in spans.iter_mut().rev() {
         let reachable = next_u + rider.max_brake_mps2 * next_len;
-        span.end_envelope_u = bend_u_at(span.end_m).min(reachable);
+        span.end_corner_u = bend_u_at(span.end_m);
+        // The rider brakes for the corner's limit plus the blend's width;
+        // the corner itself sheds the rest ([`corner_exit_u`]).
+        span.end_envelope_u = (span.end_corner_u + CORNER_BLEND_U).min(reachable);
         next_u = span.end_envelope_u;
         next_len = span.end_m - span.start_m;
     }
@@ -332,8 +363,21 @@ impl<'a> Integrator<'a> {
         }
     }
 
+    /// Rides from `state` to the end of `span`, through its end's corner.
+    pub(super) fn cross(&mut self, span: &Span, state: State) -> Result<State, SimError> {
+        let mut state = self.ride_span(span, state)?;
+        if span.end_corner_u.is_finite() {
+            let (u, slope) = corner_exit_u(state.u, span.end_corner_u);
+            state.u = u;
+            if let Some(tg) = self.tangent.as_mut() {
+                tg.u = [tg.u[0] * slope, tg.u[1] * slope];
+            }
+        }
+        Ok(state)
+    }
+
     /// Rides from `state` to the end of `span`.
-    pub(super) fn cross(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
+    fn ride_span(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
         while span.end_m - state.s > EPS_M {
             let (power_w, next_change_s) = self.power_at(span, state.t);
             let v = (2.0 * state.u).sqrt();

@@ -74,6 +74,14 @@ impl Shooter {
         })
     }
 
+    /// The braking envelope's speed where interval `k` starts: a start speed
+    /// above it is capped to it (and its derivative is zero there).
+    pub fn start_cap_mps(&self, k: usize) -> f64 {
+        let first = &self.spans[self.first_span[k]];
+        let integrator = Integrator::new(&self.model, self.brake_mps2, &self.options, &[]);
+        (2.0 * integrator.envelope_u(first, first.start_m)).sqrt()
+    }
+
     /// End speed and duration of interval `k` only, without derivatives.
     pub fn interval_end(&self, k: usize, start_speed_mps: f64, power_w: f64) -> Result<(f64, f64), SimError> {
         let (map, _) = self.ride(k, start_speed_mps, power_w, false)?;
