@@ -3,7 +3,7 @@
 use velopace::G_MPS2;
 use velopace::course::{Course, SegmentSpec};
 use velopace::physics::{Environment, ForceModel, Rider, RoadConditions, Wind};
-use velopace::sim::{PowerProfile, SimError, SimOptions, simulate};
+use velopace::sim::{CORNER_BLEND_U, PowerProfile, SimError, SimOptions, simulate};
 
 fn seg(length_m: f64, grade: f64, heading_deg: f64) -> SegmentSpec {
     SegmentSpec { length_m, grade, heading_deg: Some(heading_deg), crr: None, corner_radius_m: None }
@@ -136,7 +136,9 @@ fn a_u_turn_costs_time_through_braking_and_reacceleration() {
     assert!((apex.end_speed_mps - limit).abs() < 1e-9, "{} vs {limit}", apex.end_speed_mps);
     let braking: Vec<_> = turned.steps.iter().filter(|s| s.braking).collect();
     let first = braking.first().unwrap();
-    let expected_start = 5000.0 - (first.start_speed_mps.powi(2) - limit * limit) / (2.0 * 4.0);
+    // The rider brakes for the limit plus the corner blend's width, which
+    // the corner itself sheds.
+    let expected_start = 5000.0 - (0.5 * first.start_speed_mps.powi(2) - (0.5 * limit * limit + CORNER_BLEND_U)) / 4.0;
     assert!((first.start_m - expected_start).abs() < 1e-6, "{} vs {expected_start}", first.start_m);
     // Time on the braking envelope: (v_entry − v_apex) / a.
     let t_brake: f64 = braking.iter().map(|s| s.duration_s()).sum();

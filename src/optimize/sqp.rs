@@ -178,6 +178,10 @@ const LEFT_DISTORTION: f64 = 10.0;
 /// change the last step made to it — unless the step would break it.
 const SCREEN_SLACK: f64 = 0.2;
 const SCREEN_MARGIN: f64 = 30.0;
+/// Proximal weights (scaled units) tried in turn on a QP clarabel fails on.
+const PROXIMAL_FIRST: f64 = 1e-2;
+const PROXIMAL_GROWTH: f64 = 100.0;
+const PROXIMAL_LAST: f64 = 1e2;
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
 /// Relative size of rounding in the merit function (integrated times).
@@ -246,124 +250,154 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             .collect();
         // Inequalities far from their bounds are left out of the QP until a
         // step would break one (see `screened_qp`).
-        let mut kept: Vec<bool> =
-            (0..m).map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r])).collect();
-        let mut attempts = 0;
-        let (mut qp, rho) = loop {
-            let (hessian, rho) = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint) {
-                Some(aug) => {
-                    rho_hint = aug.rho;
-                    (aug.upper, aug.rho)
+        // A proximal weight on the step, once clarabel has failed on this
+        // iteration's QP or its step made no progress (0 until then).
+        let mut proximal = 0.0_f64;
+        let (next, qp) = 'attempt: loop {
+            let mut kept: Vec<bool> = (0..m)
+                .map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r]))
+                .collect();
+            let mut attempts = 0;
+            let (mut qp, rho) = loop {
+                let (hessian, rho) = if proximal > 0.0 {
+                    let mut damped = stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone();
+                    for c in 0..n {
+                        damped.push(c, c, proximal);
+                    }
+                    (damped, 0.0)
+                } else {
+                    match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint) {
+                        Some(aug) => {
+                            rho_hint = aug.rho;
+                            (aug.upper, aug.rho)
+                        }
+                        None => (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0),
+                    }
+                };
+                let qp = match screened_qp(n, &hessian, &derivs, &rhs, n_eq, &mut kept) {
+                    Ok(qp) => qp,
+                    Err(QpFailure::Infeasible) => {
+                        tracing::debug!(target: "velopace::sqp", iteration, "linearised rows inconsistent");
+                        return Some(outcome(Status::Inconsistent, x, multipliers, values, iteration, qp_iterations, residual, best));
+                    }
+                    Err(QpFailure::Other(status)) if proximal < PROXIMAL_LAST => {
+                        // An ill-conditioned subproblem: solve it again with the
+                        // definite stand-in and a growing proximal term, which
+                        // shortens the step as a trust region would.
+                        proximal = if proximal == 0.0 { PROXIMAL_FIRST } else { proximal * PROXIMAL_GROWTH };
+                        tracing::debug!(target: "velopace::sqp", iteration, ?status, proximal, "qp failed; solving again damped");
+                        continue;
+                    }
+                    Err(QpFailure::Other(status)) => {
+                        tracing::debug!(target: "velopace::sqp", iteration, ?status, "qp failed");
+                        return Some(outcome(Status::QpFailed(status), x, multipliers, values, iteration, qp_iterations, residual, best));
+                    }
+                };
+                qp_iterations += qp.iterations;
+                attempts += 1;
+                // ρ·J_AᵀJ_A leaves the step alone only if every augmented row stays
+                // active; one the step leaves is pulled back by ρ·|J_r d + c_r|,
+                // which stalls the SQP once that outweighs the residual. Such
+                // rows are dropped and the QP solved again.
+                let left = if rho > 0.0 && attempts < AUGMENT_ATTEMPTS {
+                    rows_left(n_eq, &values, &derivs, &qp.step, &augmented, rho, residual)
+                } else {
+                    Vec::new()
+                };
+                if left.is_empty() {
+                    break (qp, rho);
                 }
-                None => (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0),
+                for r in left {
+                    augmented[r] = false;
+                }
             };
-            let qp = match screened_qp(n, &hessian, &derivs, &rhs, n_eq, &mut kept) {
-                Ok(qp) => qp,
-                Err(QpFailure::Infeasible) => {
-                    tracing::debug!(target: "velopace::sqp", iteration, "linearised rows inconsistent");
-                    return Some(outcome(Status::Inconsistent, x, multipliers, values, iteration, qp_iterations, residual, best));
+            // Each row's change under the step, J·d: what the next QP screens
+            // by, and what the augmentation shifts multipliers by.
+            let mut jd = vec![0.0; m];
+            derivs.jacobian.mul_add(&qp.step, &mut jd);
+            for (last, change) in last_change.iter_mut().zip(&jd) {
+                *last = change.abs();
+            }
+            // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
+            if rho > 0.0 {
+                for r in (0..m).filter(|&r| augmented[r]) {
+                    qp.multipliers[r] += rho * jd[r];
+                    if r >= n_eq {
+                        qp.multipliers[r] = qp.multipliers[r].max(0.0);
+                    }
                 }
-                Err(QpFailure::Other(status)) => {
-                    tracing::debug!(target: "velopace::sqp", iteration, ?status, "qp failed");
-                    return Some(outcome(Status::QpFailed(status), x, multipliers, values, iteration, qp_iterations, residual, best));
+            }
+            let largest = qp.multipliers.iter().fold(0.0_f64, |m, z| m.max(z.abs()));
+            penalty = penalty.max(1.5 * largest + 1e-6);
+            let merit = |v: &Values| v.objective + penalty * violation_l1(n_eq, &v.constraints);
+            let here = merit(&values);
+            let slope = dot(&derivs.gradient, &qp.step) - penalty * violation_l1(n_eq, &values.constraints);
+            // Near the answer the predicted decrease falls below the merit
+            // function's rounding: a full step (or its correction) that does not
+            // add to the violation is taken on the model's word.
+            let in_noise = |v: &Values| {
+                slope.abs() < MERIT_NOISE * (1.0 + here.abs())
+                    && violation_l1(n_eq, &v.constraints) <= 2.0 * violation_l1(n_eq, &values.constraints) + 1e-10
+            };
+            let mut alpha = 1.0;
+            let accepted = loop {
+                let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
+                if let Some(v) = nlp.values(&trial) {
+                    // Near the answer the predicted decrease falls below the merit
+                    // function's rounding: a full step that does not add to the
+                    // violation is taken on the model's word.
+                    if (alpha == 1.0 && in_noise(&v)) || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
+                        break Some(trial);
+                    }
+                }
+                if alpha == 1.0 {
+                    let corrected = nlp
+                        .corrected(&trial)
+                        .filter(|c| nlp.values(c).is_some_and(|v| in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)));
+                    if corrected.is_some() {
+                        break corrected;
+                    }
+                }
+                alpha *= 0.5;
+                if alpha < MIN_STEP {
+                    break None;
                 }
             };
-            qp_iterations += qp.iterations;
-            attempts += 1;
-            // ρ·J_AᵀJ_A leaves the step alone only if every augmented row stays
-            // active; one the step leaves is pulled back by ρ·|J_r d + c_r|,
-            // which stalls the SQP once that outweighs the residual. Such
-            // rows are dropped and the QP solved again.
-            let left = if rho > 0.0 && attempts < AUGMENT_ATTEMPTS {
-                rows_left(n_eq, &values, &derivs, &qp.step, &augmented, rho, residual)
-            } else {
-                Vec::new()
+            // A step cut below `STALLED_STEP` makes no progress: stop, converged
+            // if the residual is at the numerical floor.
+            let stalled = alpha < STALLED_STEP;
+            tracing::debug!(
+                target: "velopace::sqp",
+                iteration,
+                objective = values.objective,
+                kkt = residual,
+                violation = feasibility_violation(n_eq, &values.constraints),
+                penalty,
+                rho,
+                alpha,
+                qp_iterations = qp.iterations,
+                kept = kept.iter().filter(|&&k| k).count(),
+                augmented = augmented.iter().filter(|&&k| k).count(),
+                accepted = accepted.is_some() && !stalled,
+                "sqp iteration"
+            );
+            let Some(next) = accepted.filter(|_| !stalled) else {
+                // No progress from here: judge the point by the better of the
+                // multiplier estimates, the old ones and this QP's (after a
+                // restart the old ones are only a guess).
+                let at_qp = kkt_residual(n_eq, &values, &derivs, &qp.multipliers);
+                if at_qp.min(residual) >= settings.acceptable_tolerance && proximal < PROXIMAL_LAST {
+                    // Far from an answer, the model misled the step: try again
+                    // with a shorter, damped one.
+                    proximal = if proximal == 0.0 { PROXIMAL_FIRST } else { proximal * PROXIMAL_GROWTH };
+                    tracing::debug!(target: "velopace::sqp", iteration, proximal, "no progress; solving again damped");
+                    continue 'attempt;
+                }
+                let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
+                let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
+                return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
             };
-            if left.is_empty() {
-                break (qp, rho);
-            }
-            for r in left {
-                augmented[r] = false;
-            }
-        };
-        // Each row's change under the step, J·d: what the next QP screens
-        // by, and what the augmentation shifts multipliers by.
-        let mut jd = vec![0.0; m];
-        derivs.jacobian.mul_add(&qp.step, &mut jd);
-        for (last, change) in last_change.iter_mut().zip(&jd) {
-            *last = change.abs();
-        }
-        // The augmentation shifts an augmented row's multiplier by ρ·(J d)_r.
-        if rho > 0.0 {
-            for r in (0..m).filter(|&r| augmented[r]) {
-                qp.multipliers[r] += rho * jd[r];
-                if r >= n_eq {
-                    qp.multipliers[r] = qp.multipliers[r].max(0.0);
-                }
-            }
-        }
-        let largest = qp.multipliers.iter().fold(0.0_f64, |m, z| m.max(z.abs()));
-        penalty = penalty.max(1.5 * largest + 1e-6);
-        let merit = |v: &Values| v.objective + penalty * violation_l1(n_eq, &v.constraints);
-        let here = merit(&values);
-        let slope = dot(&derivs.gradient, &qp.step) - penalty * violation_l1(n_eq, &values.constraints);
-        // Near the answer the predicted decrease falls below the merit
-        // function's rounding: a full step (or its correction) that does not
-        // add to the violation is taken on the model's word.
-        let in_noise = |v: &Values| {
-            slope.abs() < MERIT_NOISE * (1.0 + here.abs())
-                && violation_l1(n_eq, &v.constraints) <= 2.0 * violation_l1(n_eq, &values.constraints) + 1e-10
-        };
-        let mut alpha = 1.0;
-        let accepted = loop {
-            let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
-            if let Some(v) = nlp.values(&trial) {
-                // Near the answer the predicted decrease falls below the merit
-                // function's rounding: a full step that does not add to the
-                // violation is taken on the model's word.
-                if (alpha == 1.0 && in_noise(&v)) || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
-                    break Some(trial);
-                }
-            }
-            if alpha == 1.0 {
-                let corrected = nlp
-                    .corrected(&trial)
-                    .filter(|c| nlp.values(c).is_some_and(|v| in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)));
-                if corrected.is_some() {
-                    break corrected;
-                }
-            }
-            alpha *= 0.5;
-            if alpha < MIN_STEP {
-                break None;
-            }
-        };
-        // A step cut below `STALLED_STEP` makes no progress: stop, converged
-        // if the residual is at the numerical floor.
-        let stalled = alpha < STALLED_STEP;
-        tracing::debug!(
-            target: "velopace::sqp",
-            iteration,
-            objective = values.objective,
-            kkt = residual,
-            violation = feasibility_violation(n_eq, &values.constraints),
-            penalty,
-            rho,
-            alpha,
-            qp_iterations = qp.iterations,
-            kept = kept.iter().filter(|&&k| k).count(),
-            augmented = augmented.iter().filter(|&&k| k).count(),
-            accepted = accepted.is_some() && !stalled,
-            "sqp iteration"
-        );
-        let Some(next) = accepted.filter(|_| !stalled) else {
-            // No progress from here: judge the point by the better of the
-            // multiplier estimates, the old ones and this QP's (after a
-            // restart the old ones are only a guess).
-            let at_qp = kkt_residual(n_eq, &values, &derivs, &qp.multipliers);
-            let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
-            let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
-            return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
+            break (next, qp);
         };
         nlp.refresh(&next);
         let Some(evaluated) = nlp.derivatives(&next) else {

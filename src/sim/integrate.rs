@@ -369,6 +369,10 @@ impl<'a> Integrator<'a> {
         if span.end_corner_u.is_finite() {
             let (u, slope) = corner_exit_u(state.u, span.end_corner_u);
             state.u = u;
+            // The step into the corner ends at the speed it leaves it at.
+            if let Some(last) = self.steps.last_mut().filter(|st| st.end_m == span.end_m) {
+                last.end_speed_mps = (2.0 * u).sqrt();
+            }
             if let Some(tg) = self.tangent.as_mut() {
                 tg.u = [tg.u[0] * slope, tg.u[1] * slope];
             }

@@ -6,7 +6,7 @@ pub mod integrate;
 pub mod metrics;
 pub mod shooting;
 
-pub use integrate::{Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
+pub use integrate::{CORNER_BLEND_U, Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
 pub use metrics::{PowerTrace, RideMetrics, WPrime};
 pub use shooting::{IntervalMap, Shooter};
 
