@@ -117,7 +117,7 @@ impl Plan {
         let wp = problem.limits.w_prime.as_ref();
         let summary = RideMetrics::of(ride, &trace, wp);
         let intervals = intervals(problem, ride);
-        let cues = cues(&intervals);
+        let cues = cues(&intervals, &problem.limits);
         let limits = limit_checks(&problem.limits, &summary, ride, &intervals);
         let profile = problem.options.include_profile.then(|| profile(problem, ride));
         Self {
@@ -181,13 +181,19 @@ fn round_to(value: f64, step: f64) -> f64 {
     (value / step).round() * step
 }
 
-fn cues(intervals: &[Interval]) -> Vec<Cue> {
+/// The target a rider is told for a power: the nearest 5 W, kept within
+/// the request's power bounds (a 171 W floor is announced as 171 W, not 170 W).
+fn cue_target_w(power_w: f64, limits: &Limits) -> f64 {
+    round_to(power_w, CUE_ROUNDING_W).clamp(limits.min_power_w, limits.max_power_w.unwrap_or(f64::INFINITY).max(limits.min_power_w))
+}
+
+fn cues(intervals: &[Interval], limits: &Limits) -> Vec<Cue> {
     let mut out: Vec<Cue> = Vec::new();
     let mut group: Vec<&Interval> = Vec::new();
     let flush = |group: &mut Vec<&Interval>, out: &mut Vec<Cue>| {
         let (Some(first), Some(last)) = (group.first(), group.last()) else { return };
         let (start_m, end_m) = (first.start_m, last.end_m);
-        let target_w = round_to(first.power_w, CUE_ROUNDING_W);
+        let target_w = cue_target_w(first.power_w, limits);
         let rise: f64 = group.iter().map(|i| i.grade * (i.end_m - i.start_m)).sum();
         let grade = rise / (end_m - start_m);
         let braking = group.iter().any(|i| i.braking);
@@ -211,7 +217,7 @@ fn cues(intervals: &[Interval]) -> Vec<Cue> {
         group.clear();
     };
     for iv in intervals {
-        if group.first().is_some_and(|g| round_to(g.power_w, CUE_ROUNDING_W) != round_to(iv.power_w, CUE_ROUNDING_W)) {
+        if group.first().is_some_and(|g| cue_target_w(g.power_w, limits) != cue_target_w(iv.power_w, limits)) {
             flush(&mut group, &mut out);
         }
         group.push(iv);
@@ -314,7 +320,8 @@ mod tests {
 
     #[test]
     fn intervals_rounding_to_the_same_5_w_merge_into_one_cue() {
-        let cues = cues(&[iv(0, 301.0, 0.05, false), iv(1, 298.0, 0.05, false), iv(2, 302.4, 0.04, false), iv(3, 250.0, -0.05, true)]);
+        let cues =
+            cues(&[iv(0, 301.0, 0.05, false), iv(1, 298.0, 0.05, false), iv(2, 302.4, 0.04, false), iv(3, 250.0, -0.05, true)], &open());
         assert_eq!(cues.len(), 2);
         assert_eq!((cues[0].start_m, cues[0].end_m, cues[0].target_w), (0.0, 240.0, 300.0));
         assert_eq!(cues[0].text, "300 watts, climbing, for 240 metres");
@@ -322,9 +329,34 @@ mod tests {
         assert_eq!(cues[1].text, "250 watts, descending, turn ahead, for 80 metres");
     }
 
+    /// Limits with no bounds but the default floor of 0 W.
+    fn open() -> Limits {
+        Limits {
+            mean_power_w: Some(250.0),
+            work_j: None,
+            normalized_power_w: None,
+            max_power_w: None,
+            min_power_w: 0.0,
+            peak_30s_w: None,
+            w_prime: None,
+            max_step_w: None,
+        }
+    }
+
+    /// A rounded target never leaves the power bounds: a 171 W floor and a
+    /// 333 W ceiling are announced as themselves.
+    #[test]
+    fn cue_targets_stay_within_the_power_bounds() {
+        let bounded = Limits { min_power_w: 171.0, max_power_w: Some(333.0), ..open() };
+        let cues = cues(&[iv(0, 171.0, 0.0, false), iv(1, 333.0, 0.0, false), iv(2, 251.0, 0.0, false)], &bounded);
+        let targets: Vec<f64> = cues.iter().map(|c| c.target_w).collect();
+        assert_eq!(targets, vec![171.0, 333.0, 250.0]);
+        assert_eq!(cues[0].text, "171 watts, flat, for 80 metres");
+    }
+
     #[test]
     fn the_first_cue_is_announced_at_the_start_line() {
-        let cues = cues(&[iv(0, 200.0, 0.0, false)]);
+        let cues = cues(&[iv(0, 200.0, 0.0, false)], &open());
         assert_eq!(cues[0].announce_at_m, 0.0);
         assert_eq!(cues[0].text, "200 watts, flat, for 80 metres");
     }

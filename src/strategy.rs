@@ -354,7 +354,7 @@ pub fn flat_steady_speed_mps(problem: &Problem, power_w: f64) -> f64 {
 
 /// The integration controls of a request: its step bound, 0.5 s of riding at most.
 fn sim_options(problem: &Problem, start_speed_mps: f64) -> SimOptions {
-    SimOptions { max_step_m: problem.options.max_step_m, max_step_s: 0.5, start_speed_mps }
+    SimOptions { max_step_m: problem.options.max_step_m, ..SimOptions::with_start_speed(start_speed_mps) }
 }
 
 fn simulate_from(problem: &Problem, profile: &PowerProfile, start_speed_mps: f64) -> Result<Ride, SimError> {

@@ -5,7 +5,9 @@
 //! and IPOPT's own plan, ridden in velopace's engine, is no faster than ours.
 //! The two CP/W′ problems are ones where W′ is traded between intervals at
 //! CP: on `rolling-wind-w-prime` the branch model alone stopped 1.1 % slower
-//! than IPOPT, which is what the smooth polish in `optimize` is for.
+//! than IPOPT, which is what the smooth polish in `optimize` is for. Two
+//! problems limit NP and the 30 s peak, and three are a real road: the
+//! first 12 km of the Poreč GPS course, smoothed, as 10 m segments.
 
 use std::path::Path;
 use velopace::request::parse;
@@ -16,7 +18,18 @@ use velopace::strategy::{evaluate, plan};
 fn ipopt_finds_no_faster_plan() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ipopt");
     let mut checked = 0;
-    let names = ["research-mean-bounds", "rolling-wind-mean-max", "undulating-work-only", "research-w-prime", "rolling-wind-w-prime"];
+    let names = [
+        "research-mean-bounds",
+        "rolling-wind-mean-max",
+        "undulating-work-only",
+        "research-w-prime",
+        "rolling-wind-w-prime",
+        "research-np",
+        "research-peak-30s",
+        "porec-12km-segments-mean-max",
+        "porec-12km-segments-peak-30s",
+        "porec-12km-segments-np",
+    ];
     for name in names {
         let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();
         let problem = parse(&text).unwrap().into_problem(&|_| Err("no files".into())).unwrap();

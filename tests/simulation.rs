@@ -86,7 +86,7 @@ fn halving_the_step_changes_the_time_by_less_than_a_hundredth_of_a_percent() {
     ]);
     let power = PowerProfile::ByDistance(vec![(0.0, 320.0), (1300.0, 150.0), (2000.0, 380.0), (3200.0, 260.0)]);
     let run = |h: f64, dt: f64| {
-        let o = SimOptions { max_step_m: h, max_step_s: dt, start_speed_mps: 0.0 };
+        let o = SimOptions { max_step_m: h, max_step_s: dt, ..SimOptions::with_start_speed(0.0) };
         simulate(&hilly, &r, &env, &power, &[], &o).unwrap().time_s()
     };
     let coarse = run(10.0, 0.5);
@@ -140,9 +140,11 @@ fn a_u_turn_costs_time_through_braking_and_reacceleration() {
     // the corner itself sheds.
     let expected_start = 5000.0 - (0.5 * first.start_speed_mps.powi(2) - (0.5 * limit * limit + CORNER_BLEND_U)) / 4.0;
     assert!((first.start_m - expected_start).abs() < 1e-6, "{} vs {expected_start}", first.start_m);
-    // Time on the braking envelope: (v_entry − v_apex) / a.
+    // Time on the braking envelope: (v_entry − v_braked) / a, v_braked the
+    // limit's speed plus the blend.
     let t_brake: f64 = braking.iter().map(|s| s.duration_s()).sum();
-    assert!((t_brake - (first.start_speed_mps - limit) / 4.0).abs() < 1e-6);
+    let braked = (limit * limit + 2.0 * CORNER_BLEND_U).sqrt();
+    assert!((t_brake - (first.start_speed_mps - braked) / 4.0).abs() < 1e-6);
 }
 
 #[test]

@@ -426,24 +426,6 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
 
 /// A run that stopped short: its facts and the powers worth trying as a plan.
 fn unfinished(nlp: &PacingNlp<'_>, outcome: &sqp::Outcome, report: SolverReport) -> Unfinished {
-    if std::env::var_os("VP_DUMP").is_some() {
-        let n_eq = sqp::Nlp::equality_count(nlp);
-        let mut v: Vec<(usize, f64)> =
-            outcome.constraints.iter().enumerate().map(|(r, &c)| (r, if r < n_eq { c.abs() } else { c })).collect();
-        v.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let pt = nlp.unpack(&outcome.x);
-        for &(r, c) in v.iter().take(12) {
-            let i = row_interval(nlp.rows()[r]);
-            eprintln!(
-                "DUMP row {:?} viol {c:.3e} P {:.1} v {:.3} t {:.2} br {:?}",
-                nlp.rows()[r],
-                pt.powers_w[i],
-                pt.speeds_mps[i],
-                pt.times_s[i],
-                nlp.branches().get(i)
-            );
-        }
-    }
     let mut candidates_w: Vec<Vec<f64>> = outcome.best_feasible.iter().map(|x| nlp.unpack(x).powers_w).collect();
     candidates_w.push(nlp.unpack(&outcome.x).powers_w);
     Unfinished { report, candidates_w }

@@ -27,20 +27,19 @@ const EPS_M: f64 = 1e-9;
 pub const CORNER_BLEND_U: f64 = 0.1;
 
 /// The speed (as u = v²/2) at which a rider who arrives at a corner with
-/// `arrival_u` leaves it, for the corner limit `limit_u`, and its slope in
-/// the arrival: the arrival itself up to `CORNER_BLEND_U` below the limit,
-/// the limit from `CORNER_BLEND_U` above it (as far as the braking envelope
-/// lets a rider arrive), a quadratic between with matching slopes, so that
-/// the exit is C¹ in the arrival and never above it.
-pub(crate) fn corner_exit_u(arrival_u: f64, limit_u: f64) -> (f64, f64) {
-    let d = CORNER_BLEND_U;
-    if arrival_u <= limit_u - d {
+/// `arrival_u` leaves it, for the corner limit `limit_u` and blend width
+/// `width_u`, and its slope in the arrival: the arrival itself up to the
+/// width below the limit, the limit from the width above it (as far as the
+/// braking envelope lets a rider arrive), a quadratic between with matching
+/// slopes — C¹ in the arrival and never above it. Width 0 is min(arrival, limit).
+pub(crate) fn corner_exit_u(arrival_u: f64, limit_u: f64, width_u: f64) -> (f64, f64) {
+    if arrival_u <= limit_u - width_u {
         (arrival_u, 1.0)
-    } else if arrival_u >= limit_u + d {
+    } else if arrival_u >= limit_u + width_u {
         (limit_u, 0.0)
     } else {
-        let x = arrival_u - limit_u + d;
-        (arrival_u - x * x / (4.0 * d), 1.0 - x / (2.0 * d))
+        let x = arrival_u - limit_u + width_u;
+        (arrival_u - x * x / (4.0 * width_u), 1.0 - x / (2.0 * width_u))
     }
 }
 
@@ -53,12 +52,15 @@ pub struct SimOptions {
     pub max_step_s: f64,
     /// Ground speed at the start line, m/s (0 = standing start).
     pub start_speed_mps: f64,
+    /// Width of the corner blend ([`corner_exit_u`]), as u = v²/2 (m²/s²);
+    /// 0 is SPEC's hard min(arrival, limit).
+    pub corner_blend_u: f64,
 }
 
 impl SimOptions {
     /// Default step bounds (10 m, 0.5 s) with the given start speed.
     pub fn with_start_speed(start_speed_mps: f64) -> Self {
-        Self { max_step_m: 10.0, max_step_s: 0.5, start_speed_mps }
+        Self { max_step_m: 10.0, max_step_s: 0.5, start_speed_mps, corner_blend_u: CORNER_BLEND_U }
     }
 }
 
@@ -200,7 +202,7 @@ pub fn simulate(
     options: &SimOptions,
 ) -> Result<Ride, SimError> {
     let model = ForceModel::new(rider, env.air_density_kg_m3);
-    let spans = build_spans(course, rider, env, power, breaks_m);
+    let spans = build_spans(course, rider, env, power, breaks_m, options.corner_blend_u);
     let time_breaks: &[(f64, f64)] = match power {
         PowerProfile::ByTime(p) => p,
         PowerProfile::ByDistance(_) => &[],
@@ -258,7 +260,14 @@ pub fn road_pieces(course: &Course, rider: &Rider, env: &Environment, extra_cuts
 }
 
 /// Cuts the course into spans and computes the braking envelope backwards.
-pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
+pub(super) fn build_spans(
+    course: &Course,
+    rider: &Rider,
+    env: &Environment,
+    power: &PowerProfile,
+    breaks_m: &[f64],
+    corner_blend_u: f64,
+) -> Vec<Span> {
     let mut cuts = breaks_m.to_vec();
     if let PowerProfile::ByDistance(p) = power {
         cuts.extend(p.iter().map(|x| x.0));
@@ -307,7 +316,7 @@ pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, pow
         span.end_corner_u = bend_u_at(span.end_m);
         // The rider brakes for the corner's limit plus the blend's width;
         // the corner itself sheds the rest ([`corner_exit_u`]).
-        span.end_envelope_u = (span.end_corner_u + CORNER_BLEND_U).min(reachable);
+        span.end_envelope_u = (span.end_corner_u + corner_blend_u).min(reachable);
         next_u = span.end_envelope_u;
         next_len = span.end_m - span.start_m;
     }
@@ -367,7 +376,7 @@ impl<'a> Integrator<'a> {
     pub(super) fn cross(&mut self, span: &Span, state: State) -> Result<State, SimError> {
         let mut state = self.ride_span(span, state)?;
         if span.end_corner_u.is_finite() {
-            let (u, slope) = corner_exit_u(state.u, span.end_corner_u);
+            let (u, slope) = corner_exit_u(state.u, span.end_corner_u, self.options.corner_blend_u);
             state.u = u;
             // The step into the corner ends at the speed it leaves it at.
             if let Some(last) = self.steps.last_mut().filter(|st| st.end_m == span.end_m) {

@@ -36,7 +36,7 @@ impl Shooter {
     /// `options` is ignored: every interval takes its own.
     pub fn new(course: &Course, rider: &Rider, env: &Environment, interval_breaks_m: &[f64], options: &SimOptions) -> Self {
         let model = ForceModel::new(rider, env.air_density_kg_m3);
-        let spans = build_spans(course, rider, env, &PowerProfile::constant(0.0), interval_breaks_m);
+        let spans = build_spans(course, rider, env, &PowerProfile::constant(0.0), interval_breaks_m, options.corner_blend_u);
         let mut first_span = vec![0];
         for &b in interval_breaks_m {
             if b > 0.0 && b < course.distance_m() {

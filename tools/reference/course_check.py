@@ -44,27 +44,32 @@ def fit_points(path):
     return out
 
 
-def check(path):
-    pts = gpx_points(path) if path.endswith('.gpx') else fit_points(path)
+def track(pts):
+    """Drop repeated points; cumulative great-circle distance of the rest."""
     kept, cum = [pts[0]], [0.0]
     for p in pts[1:]:
         d = hav(kept[-1], p)
         if d > 1e-3:
             kept.append(p)
             cum.append(cum[-1] + d)
+    return kept, cum
+
+
+def smoothed_profile(cum, ele, step_m=10.0, sigma=50.0):
+    """Resample into n = round(D/step_m) equal steps, Gaussian smoothing,
+    gradient clipped to ±30 %. Returns (step, [(j, t)], smoothed elevations,
+    grades): point i lies at fraction t between raw points j and j+1."""
     dist = cum[-1]
-    ele = [p[2] for p in kept]
-    raw = sum(max(0.0, b - a) for a, b in zip(ele, ele[1:]))
-    n = max(1, round(dist / 10.0))
+    n = max(1, round(dist / step_m))
     step = dist / n
-    res, j = [], 0
+    res, where, j = [], [], 0
     for i in range(n + 1):
         s = dist if i == n else i * step
         while j + 2 < len(cum) and cum[j + 1] < s:
             j += 1
         t = min(1.0, max(0.0, (s - cum[j]) / (cum[j + 1] - cum[j])))
         res.append(ele[j] + t * (ele[j + 1] - ele[j]))
-    sigma = 50.0
+        where.append((j, t))
     half = max(1, math.ceil(3 * sigma / step))
     w = [math.exp(-0.5 * (k * step / sigma) ** 2) for k in range(half + 1)]
     sm = []
@@ -74,9 +79,20 @@ def check(path):
         den = sum(w[abs(i - k)] for k in range(lo, hi + 1))
         sm.append(num / den)
     grades = [max(-0.3, min(0.3, (b - a) / step)) for a, b in zip(sm, sm[1:])]
+    return step, where, sm, grades
+
+
+def check(path):
+    pts = gpx_points(path) if path.endswith('.gpx') else fit_points(path)
+    kept, cum = track(pts)
+    dist = cum[-1]
+    ele = [p[2] for p in kept]
+    raw = sum(max(0.0, b - a) for a, b in zip(ele, ele[1:]))
+    step, _, _, grades = smoothed_profile(cum, ele)
     asc = sum(g * step for g in grades if g > 0)
     print(f"{path}: points {len(pts)} kept {len(kept)} distance_m {dist:.3f} raw_ascent_m {raw:.3f} ascent_m {asc:.3f}")
 
 
-for f in sys.argv[1:]:
-    check(f)
+if __name__ == '__main__':
+    for f in sys.argv[1:]:
+        check(f)

@@ -1,0 +1,235 @@
+//! Optimal plans on real GPS roads: the recorded courses in `tests/data`
+//! (a 90 km triathlon course, a 58 km Ardennes ride and a 41 km hilly ride,
+//! each with its bends, noisy gradients and descents) under six limit sets,
+//! with and without wind. Every plan converges, rides again to the time it
+//! claims, keeps every limit, beats both baselines, and no feasible shift of
+//! power between two intervals (the binding limit met again) is faster.
+
+use std::path::Path;
+use velopace::plan::Plan;
+use velopace::request::{Problem, parse};
+use velopace::sim::{PowerProfile, PowerTrace, RideMetrics};
+use velopace::strategy::{evaluate, plan};
+
+const RIDER: &str = r#"{"mass_kg": 78, "cda_m2": 0.27}"#;
+const CALM: &str = r#"{"temperature_c": 20}"#;
+const WINDY: &str = r#"{"temperature_c": 20, "wind_speed_mps": 3, "wind_from_deg": 250}"#;
+
+const MEAN: &str = r#"{"mean_power_w": 230}"#;
+const MEAN_MAX: &str = r#"{"mean_power_w": 230, "max_power_w": 400}"#;
+const PEAK_30S: &str = r#"{"mean_power_w": 230, "max_power_w": 450, "peak_30s_w": 350}"#;
+const W_PRIME: &str = r#"{"mean_power_w": 230, "max_power_w": 450, "peak_30s_w": 350, "cp_w": 240, "w_prime_j": 18000}"#;
+const NP: &str = r#"{"normalized_power_w": 235, "max_power_w": 400}"#;
+const BAND: &str = r#"{"mean_power_w": 230, "min_power_w": 150, "max_power_w": 320}"#;
+
+const POREC: &str = "porec-70.3-bike.gpx";
+const ARDENNES: &str = "ardennes-4078723797.gpx";
+const EDGE: &str = "edge810-vector-2013-08-16.fit";
+
+fn problem(file: &str, limits: &str, environment: &str) -> Problem {
+    let doc = format!(
+        r#"{{"rider": {RIDER}, "course": {{"file": "{file}"}}, "environment": {environment},
+            "limits": {limits}, "options": {{"include_profile": false}}}}"#
+    );
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    parse(&doc).unwrap().into_problem(&|name: &str| std::fs::read(dir.join(name)).map_err(|e| e.to_string())).unwrap()
+}
+
+/// The ride of per-interval powers from their own default start, its
+/// metrics and the plan document (with its limit checks).
+fn ride(problem: &Problem, powers_w: &[f64]) -> (RideMetrics, Plan) {
+    let (ride, start) = evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, powers_w)).unwrap();
+    let metrics = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), problem.limits.w_prime.as_ref());
+    (metrics, Plan::new(problem, "evaluated", &ride, start))
+}
+
+/// What a shift of power re-meets by its second interval: the binding
+/// whole-ride limit, or (where W′ binds instead) the plan's own work.
+#[derive(Clone, Copy)]
+enum Binding {
+    Mean(f64),
+    Normalized(f64),
+    Work,
+}
+
+impl Binding {
+    fn of(metrics: &RideMetrics, binding: Binding, best_work_j: f64) -> f64 {
+        match binding {
+            Binding::Mean(limit) => metrics.mean_power_w - limit,
+            Binding::Normalized(limit) => metrics.normalized_power_w - limit,
+            Binding::Work => (metrics.work_j - best_work_j) / 1000.0,
+        }
+    }
+}
+
+/// Checks one course under one limit set, calm and windy.
+fn holds(file: &str, limits: &str, binding: Binding) {
+    for environment in [CALM, WINDY] {
+        let p = problem(file, limits, environment);
+        let label = format!("{file} {limits} {environment}");
+        let plan = plan(&p).unwrap_or_else(|e| panic!("{label}: {e}"));
+        let solver = plan.solver.as_ref().unwrap();
+        assert!(solver.converged && solver.kkt_residual < 1e-6, "{label}: {solver:?}");
+        assert!(plan.warnings.is_empty(), "{label}: {:?}", plan.warnings);
+        for check in &plan.limits {
+            assert!(check.satisfied, "{label}: {check:?}");
+        }
+        assert_eq!(plan.baselines.len(), 2, "{label}");
+        for baseline in &plan.baselines {
+            assert!(baseline.time_saved_s > 0.0, "{label}: {baseline:?}");
+        }
+        let best: Vec<f64> = plan.intervals.iter().map(|i| i.power_w).collect();
+        let t_best = plan.predicted_time_s;
+        let (again, _) = ride(&p, &best);
+        assert!((again.time_s - t_best).abs() < 1e-6 * t_best, "{label}: rides {} s, claims {t_best} s", again.time_s);
+        shifts_are_slower(&p, &label, &best, (t_best, again.work_j), binding);
+    }
+}
+
+/// No shift of ±1 W into one interval, re-met from another by secant on
+/// its power, that keeps every limit rides faster than `t_best` (the best
+/// plan's time, with its work `work_j`).
+fn shifts_are_slower(p: &Problem, label: &str, best: &[f64], (t_best, work_j): (f64, f64), binding: Binding) {
+    let (lo, hi) = (p.limits.min_power_w, p.limits.max_power_w.unwrap_or(f64::INFINITY));
+    // Inside the bounds, and (with a 30 s limit) away from it and from the
+    // windows that press on it.
+    let peak = p.limits.peak_30s_w.unwrap_or(f64::INFINITY);
+    let calm = |k: usize| best[k.saturating_sub(4)..(k + 5).min(best.len())].iter().all(|&w| w < peak - 30.0);
+    let inside: Vec<usize> = (0..best.len()).filter(|&k| best[k] > lo + 5.0 && best[k] < hi - 5.0 && calm(k)).collect();
+    assert!(inside.len() > 20, "{label}: only {} intervals inside the bounds", inside.len());
+    let mut tried = 0;
+    for n in 0..PAIRS {
+        let (i, j) = (inside[(2 * n + 1) * inside.len() / (2 * PAIRS + 1)], inside[(2 * n + 2) * inside.len() / (2 * PAIRS + 1)]);
+        for delta in [-1.0, 1.0] {
+            let mut trial = best.to_vec();
+            trial[i] += delta;
+            let excess = |pj: f64| {
+                let mut t = trial.clone();
+                t[j] = pj;
+                Binding::of(&ride(p, &t).0, binding, work_j)
+            };
+            let (mut a, mut b) = (best[j], best[j] - delta);
+            let (mut fa, mut fb) = (excess(a), excess(b));
+            for _ in 0..20 {
+                if fb.abs() < 1e-10 || (fb - fa).abs() < 1e-15 {
+                    break;
+                }
+                let c = b - fb * (b - a) / (fb - fa);
+                (a, fa, b) = (b, fb, c);
+                fb = excess(b);
+            }
+            trial[j] = b;
+            let (metrics, shifted) = ride(p, &trial);
+            if fb.abs() > 1e-8 || !(lo..=hi).contains(&b) || !shifted.limits.iter().all(|c| c.satisfied) {
+                continue;
+            }
+            tried += 1;
+            assert!(
+                metrics.time_s >= t_best * (1.0 - SLACK),
+                "{label}: {delta} W into interval {i}, from {j}, rides {} s < {t_best} s",
+                metrics.time_s
+            );
+        }
+    }
+    // Where W′ binds, a shift that keeps the work almost always overdraws
+    // it somewhere: such plans may have no feasible shift among these.
+    if !matches!(binding, Binding::Work) {
+        assert!(tried >= 1, "{label}: no feasible shift");
+    }
+}
+
+/// Interval pairs tried per plan.
+const PAIRS: usize = 6;
+/// Relative time a shift may gain: the KKT residual's worth (10⁻⁸ of the
+/// time, 40 µs on the 41 km ride), far inside SPEC's 0.05 %.
+const SLACK: f64 = 1e-8;
+
+#[test]
+fn porec_mean() {
+    holds(POREC, MEAN, Binding::Mean(230.0));
+}
+
+#[test]
+fn porec_mean_max() {
+    holds(POREC, MEAN_MAX, Binding::Mean(230.0));
+}
+
+#[test]
+fn porec_peak_30s() {
+    holds(POREC, PEAK_30S, Binding::Mean(230.0));
+}
+
+#[test]
+fn porec_w_prime() {
+    holds(POREC, W_PRIME, Binding::Work);
+}
+
+#[test]
+fn porec_normalized() {
+    holds(POREC, NP, Binding::Normalized(235.0));
+}
+
+#[test]
+fn porec_band() {
+    holds(POREC, BAND, Binding::Mean(230.0));
+}
+
+#[test]
+fn ardennes_mean() {
+    holds(ARDENNES, MEAN, Binding::Mean(230.0));
+}
+
+#[test]
+fn ardennes_mean_max() {
+    holds(ARDENNES, MEAN_MAX, Binding::Mean(230.0));
+}
+
+#[test]
+fn ardennes_peak_30s() {
+    holds(ARDENNES, PEAK_30S, Binding::Mean(230.0));
+}
+
+#[test]
+fn ardennes_w_prime() {
+    holds(ARDENNES, W_PRIME, Binding::Work);
+}
+
+#[test]
+fn ardennes_normalized() {
+    holds(ARDENNES, NP, Binding::Normalized(235.0));
+}
+
+#[test]
+fn ardennes_band() {
+    holds(ARDENNES, BAND, Binding::Mean(230.0));
+}
+
+#[test]
+fn edge_mean() {
+    holds(EDGE, MEAN, Binding::Mean(230.0));
+}
+
+#[test]
+fn edge_mean_max() {
+    holds(EDGE, MEAN_MAX, Binding::Mean(230.0));
+}
+
+#[test]
+fn edge_peak_30s() {
+    holds(EDGE, PEAK_30S, Binding::Mean(230.0));
+}
+
+#[test]
+fn edge_w_prime() {
+    holds(EDGE, W_PRIME, Binding::Work);
+}
+
+#[test]
+fn edge_normalized() {
+    holds(EDGE, NP, Binding::Normalized(235.0));
+}
+
+#[test]
+fn edge_band() {
+    holds(EDGE, BAND, Binding::Mean(230.0));
+}
