@@ -253,6 +253,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         // A proximal weight on the step, once clarabel has failed on this
         // iteration's QP or its step made no progress (0 until then).
         let mut proximal = 0.0_f64;
+        // Whether a QP of this iteration took the stand-in Hessian (the trace's).
+        let mut used_stand_in = false;
         let (next, qp) = 'attempt: loop {
             let mut kept: Vec<bool> = (0..m)
                 .map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r]))
@@ -271,7 +273,10 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                             rho_hint = aug.rho;
                             (aug.upper, aug.rho)
                         }
-                        None => (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0),
+                        None => {
+                            used_stand_in = true;
+                            (stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone(), 0.0)
+                        }
                     }
                 };
                 let qp = match screened_qp(n, &hessian, &derivs, &rhs, n_eq, &mut kept) {
@@ -374,6 +379,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 violation = feasibility_violation(n_eq, &values.constraints),
                 penalty,
                 rho,
+                stand_in = used_stand_in,
+                proximal,
                 alpha,
                 qp_iterations = qp.iterations,
                 kept = kept.iter().filter(|&&k| k).count(),

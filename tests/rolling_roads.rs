@@ -1,0 +1,78 @@
+//! Property: on any rolling road — bends, U-turns, grades to ±6 %, wind —
+//! under any feasible set of limits, the optimiser converges to a plan that
+//! keeps every limit and beats both baselines.
+
+use proptest::prelude::*;
+use velopace::request::parse;
+use velopace::strategy::{PlanError, plan};
+
+/// A segment: length, grade, heading change and, for some, a bend radius
+/// at its end (U-turns among them).
+fn segments() -> impl Strategy<Value = Vec<(f64, f64, f64, Option<f64>)>> {
+    prop::collection::vec(
+        (80.0..900.0f64, -0.06..0.06f64, prop_oneof![Just(0.0), -60.0..60.0f64, Just(180.0)], prop::option::weighted(0.4, 3.0..40.0f64)),
+        4..14,
+    )
+}
+
+/// Optional limits around a mean power: (max, 30 s peak, CP and W′).
+fn limits() -> impl Strategy<Value = (f64, Option<f64>, Option<f64>, Option<(f64, f64)>)> {
+    (
+        170.0..300.0f64,
+        prop::option::of(60.0..250.0f64),
+        prop::option::of(30.0..120.0f64),
+        prop::option::of((0.95..1.15f64, 6_000.0..25_000.0f64)),
+    )
+        .prop_map(|(mean, max, peak, wp)| (mean, max.map(|m| mean + m), peak.map(|p| mean + p), wp.map(|(cp, w)| (cp * mean, w))))
+}
+
+fn request(
+    segs: &[(f64, f64, f64, Option<f64>)],
+    (mean, max, peak, wp): (f64, Option<f64>, Option<f64>, Option<(f64, f64)>),
+    wind: f64,
+) -> String {
+    let mut heading = 0.0;
+    let course: Vec<String> = segs
+        .iter()
+        .map(|&(length_m, grade, turn, corner)| {
+            heading = (heading + turn + 360.0) % 360.0;
+            let corner = corner.map_or(String::new(), |r| format!(r#", "corner_radius_m": {r}"#));
+            format!(r#"{{"length_m": {length_m}, "grade": {grade}, "heading_deg": {heading}{corner}}}"#)
+        })
+        .collect();
+    let mut limits = vec![format!(r#""mean_power_w": {mean}"#)];
+    limits.extend(max.map(|m| format!(r#""max_power_w": {m}"#)));
+    limits.extend(peak.map(|p| format!(r#""peak_30s_w": {p}"#)));
+    limits.extend(wp.map(|(cp, w)| format!(r#""cp_w": {cp}, "w_prime_j": {w}"#)));
+    format!(
+        r#"{{"rider": {{"mass_kg": 76, "cda_m2": 0.27}}, "course": {{"segments": [{}]}},
+            "environment": {{"air_density_kg_m3": 1.2, "wind_speed_mps": {wind}, "wind_from_deg": 250}},
+            "limits": {{{}}}, "options": {{"include_profile": false}}}}"#,
+        course.join(", "),
+        limits.join(", ")
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    #[test]
+    fn any_rolling_road_converges(segs in segments(), limits in limits(), wind in 0.0..6.0f64) {
+        let doc = request(&segs, limits, wind);
+        let problem = parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+        let plan = match plan(&problem) {
+            // Limits no plan can keep (a climb too steep for the ceiling, W′
+            // too small for the course) are the rider's, not the solver's.
+            Err(PlanError::Infeasible { .. }) => return Ok(()),
+            other => other.unwrap_or_else(|e| panic!("{doc}: {e}")),
+        };
+        let solver = plan.solver.as_ref().unwrap();
+        prop_assert!(solver.converged, "{doc}: {solver:?}");
+        for check in &plan.limits {
+            prop_assert!(check.satisfied, "{doc}: {check:?}");
+        }
+        for baseline in &plan.baselines {
+            prop_assert!(baseline.time_saved_s >= -1e-9 * plan.predicted_time_s, "{doc}: {baseline:?}");
+        }
+    }
+}
