@@ -15,22 +15,31 @@ fn segments() -> impl Strategy<Value = Vec<(f64, f64, f64, Option<f64>)>> {
     )
 }
 
-/// Optional limits around a mean power: (max, 30 s peak, CP and W′).
-fn limits() -> impl Strategy<Value = (f64, Option<f64>, Option<f64>, Option<(f64, f64)>)> {
+/// A mean-power limit and, optionally, a max, a 30 s peak and CP with W′.
+#[derive(Debug, Clone, Copy)]
+struct LimitSet {
+    mean_w: f64,
+    max_w: Option<f64>,
+    peak_30s_w: Option<f64>,
+    cp_w_prime: Option<(f64, f64)>,
+}
+
+fn limits() -> impl Strategy<Value = LimitSet> {
     (
         170.0..300.0f64,
         prop::option::of(60.0..250.0f64),
         prop::option::of(30.0..120.0f64),
         prop::option::of((0.95..1.15f64, 6_000.0..25_000.0f64)),
     )
-        .prop_map(|(mean, max, peak, wp)| (mean, max.map(|m| mean + m), peak.map(|p| mean + p), wp.map(|(cp, w)| (cp * mean, w))))
+        .prop_map(|(mean_w, max, peak, wp)| LimitSet {
+            mean_w,
+            max_w: max.map(|m| mean_w + m),
+            peak_30s_w: peak.map(|p| mean_w + p),
+            cp_w_prime: wp.map(|(cp, w)| (cp * mean_w, w)),
+        })
 }
 
-fn request(
-    segs: &[(f64, f64, f64, Option<f64>)],
-    (mean, max, peak, wp): (f64, Option<f64>, Option<f64>, Option<(f64, f64)>),
-    wind: f64,
-) -> String {
+fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64) -> String {
     let mut heading = 0.0;
     let course: Vec<String> = segs
         .iter()
@@ -40,10 +49,10 @@ fn request(
             format!(r#"{{"length_m": {length_m}, "grade": {grade}, "heading_deg": {heading}{corner}}}"#)
         })
         .collect();
-    let mut limits = vec![format!(r#""mean_power_w": {mean}"#)];
-    limits.extend(max.map(|m| format!(r#""max_power_w": {m}"#)));
-    limits.extend(peak.map(|p| format!(r#""peak_30s_w": {p}"#)));
-    limits.extend(wp.map(|(cp, w)| format!(r#""cp_w": {cp}, "w_prime_j": {w}"#)));
+    let mut limits = vec![format!(r#""mean_power_w": {}"#, set.mean_w)];
+    limits.extend(set.max_w.map(|m| format!(r#""max_power_w": {m}"#)));
+    limits.extend(set.peak_30s_w.map(|p| format!(r#""peak_30s_w": {p}"#)));
+    limits.extend(set.cp_w_prime.map(|(cp, w)| format!(r#""cp_w": {cp}, "w_prime_j": {w}"#)));
     format!(
         r#"{{"rider": {{"mass_kg": 76, "cda_m2": 0.27}}, "course": {{"segments": [{}]}},
             "environment": {{"air_density_kg_m3": 1.2, "wind_speed_mps": {wind}, "wind_from_deg": 250}},
