@@ -236,9 +236,9 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
 
 /// The answer when the optimiser stops short of a certified optimum: the
 /// fastest plan that keeps every limit among the optimiser's candidates,
-/// each blended towards the faster baseline as far as it must be to keep
-/// them, and the faster baseline itself — so never slower than either
-/// baseline. The plan says so: `solver.converged` false, its termination,
+/// each lowered by a uniform offset, or blended towards the faster
+/// baseline, as far as it must be to keep them, and the faster baseline
+/// itself — so never slower than either baseline. The plan says so: `solver.converged` false, its termination,
 /// and a warning in words.
 fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unfinished) -> Result<Plan, PlanError> {
     let count = problem.options.interval_count(problem.course.distance_m());
@@ -273,10 +273,37 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
             consider(plan);
             continue;
         }
-        // The largest share of the candidate that keeps the limits (the
-        // baseline, share 0, keeps them).
+        // The candidate lowered as little as keeps the limits (a uniform
+        // offset, within the bounds: every limit eases as power falls) ...
+        let lowered = |offset_w: f64| -> Vec<f64> { clamped.iter().map(|p| (p + offset_w).clamp(floor_w, ceiling_w)).collect() };
+        // Bracketed from 1 W down in doubling steps (far down a rider may
+        // stall on a climb), then bisected.
+        let mut bracket = None;
+        let mut step_w = 1.0;
+        for _ in 0..FALLBACK_ROUNDS {
+            if let Some(plan) = feasible(&lowered(-step_w)) {
+                consider(plan);
+                bracket = Some((-step_w, -0.5 * step_w));
+                break;
+            }
+            step_w *= 2.0;
+        }
+        if let Some((mut lo, mut hi)) = bracket.filter(|b| b.1 < -0.5) {
+            for _ in 0..FALLBACK_ROUNDS {
+                let offset_w = 0.5 * (lo + hi);
+                match feasible(&lowered(offset_w)) {
+                    Some(plan) => {
+                        consider(plan);
+                        lo = offset_w;
+                    }
+                    None => hi = offset_w,
+                }
+            }
+        }
+        // ... and the largest share of it, blended with the baseline (share
+        // 0), that keeps them.
         let (mut lo, mut hi) = (0.0, 1.0);
-        for _ in 0..FALLBACK_BLEND_ROUNDS {
+        for _ in 0..FALLBACK_ROUNDS {
             let share = 0.5 * (lo + hi);
             match feasible(&blend(share)) {
                 Some(plan) => {
@@ -310,8 +337,9 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
     Ok(plan)
 }
 
-/// Bisection rounds for the share of a candidate the fallback can keep.
-const FALLBACK_BLEND_ROUNDS: usize = 8;
+/// Bisection rounds for the offset and the share of a candidate that the
+/// fallback can keep.
+const FALLBACK_ROUNDS: usize = 12;
 
 /// The default start speed is settled once a round moves it less than this
 /// (a micrometre per second changes the finish time by well under 1 µs).
@@ -935,6 +963,58 @@ mod tests {
                 "limits": {limits}, "options": {{"strategy": "steady_speed"}}}}"#
         );
         crate::request::parse(&doc).unwrap().into_problem(&|_| Err(String::new())).unwrap()
+    }
+
+    /// An optimiser that stops short still answers a plan: the fastest of
+    /// its candidates that keeps every limit — here one that breaks the mean
+    /// and the ceiling, blended back towards the faster baseline until it
+    /// keeps them — and says why it is not certified.
+    #[test]
+    fn a_run_that_stops_short_answers_its_best_feasible_plan() {
+        let course =
+            r#"{"segments": [{"length_m": 1000, "grade": 0.05}, {"length_m": 1000, "grade": -0.05}, {"length_m": 800, "grade": 0.02}]}"#;
+        let problem = problem(course, r#"{"mean_power_w": 260, "max_power_w": 330}"#);
+        let baselines = Baselines::of(&problem);
+        let faster_s = baselines.compared_with(0.0).iter().map(|b| b.predicted_time_s).fold(f64::INFINITY, f64::min);
+        let count = problem.options.interval_count(problem.course.distance_m());
+        // The optimum with 15 W more everywhere: over the mean and, up the
+        // climb, over the ceiling.
+        let optimum = optimal_plan(&problem, &baselines).unwrap();
+        let candidate: Vec<f64> = optimum.intervals.iter().map(|i| i.power_w + 15.0).collect();
+        let report = SolverReport {
+            method: "sqp",
+            iterations: 7,
+            converged: false,
+            termination: Termination::LineSearchStalled,
+            qp_status: None,
+            kkt_residual: 0.3,
+            qp_iterations: 40,
+            variables: 3 * count,
+            constraints: 3 * count,
+        };
+        let plan = best_feasible_plan(&problem, &baselines, &Unfinished { report, candidates_w: vec![candidate] }).unwrap();
+        assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
+        assert!(plan.predicted_time_s < faster_s, "{} s against the faster baseline's {faster_s} s", plan.predicted_time_s);
+        assert!(
+            plan.predicted_time_s < optimum.predicted_time_s + 1.5,
+            "{} s against the optimum's {} s",
+            plan.predicted_time_s,
+            optimum.predicted_time_s
+        );
+        let solver = plan.solver.as_ref().unwrap();
+        assert!(!solver.converged && solver.termination == Termination::LineSearchStalled);
+        assert_eq!(plan.warnings.len(), 1);
+        assert!(
+            plan.warnings[0].starts_with("not a certified optimum: the optimiser stopped because its line search stalled"),
+            "{}",
+            plan.warnings[0]
+        );
+        // A candidate no share of which helps: the faster baseline itself.
+        let report = SolverReport { termination: Termination::IterationLimit, ..solver.clone() };
+        let worse = vec![vec![0.0; count]];
+        let plan = best_feasible_plan(&problem, &baselines, &Unfinished { report, candidates_w: worse }).unwrap();
+        assert!((plan.predicted_time_s - faster_s).abs() < 1e-9, "{} vs {faster_s}", plan.predicted_time_s);
+        assert!(plan.warnings[0].contains("baseline, the fastest plan found"), "{}", plan.warnings[0]);
     }
 
     #[test]

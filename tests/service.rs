@@ -415,3 +415,25 @@ async fn a_batch_survives_a_restart() {
         }
     }
 }
+
+/// A coach's first real course: the bundled Poreč GPS course under a mean
+/// power limit in a wind, which used to answer 500, plans over HTTP with a
+/// converged solver and every limit kept.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_real_gps_course_plans_over_http() {
+    let (_db, service, key, router) = fresh("real-road", 1, 2, 120).await;
+    let (_, bundled) = service.first_key.clone().unwrap();
+    let (_, porec) = bundled.iter().find(|(name, _)| name.starts_with("porec")).expect("the bundled Poreč course");
+    let request = json!({"rider": {"mass_kg": 78, "cda_m2": 0.27}, "course": {"course_id": porec},
+                         "environment": {"temperature_c": 20, "wind_speed_mps": 3, "wind_from_deg": 250},
+                         "limits": {"mean_power_w": 230}, "options": {"include_profile": false}});
+    let reply = post(&router, "/v1/plans", &key, &request).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    let plan = reply.json();
+    let plan = plan.get("plan").unwrap_or(&plan);
+    assert_eq!(plan["solver"]["converged"], true, "{}", plan["solver"]);
+    assert_eq!(plan["solver"]["termination"], "converged");
+    assert!(plan.get("warnings").is_none(), "{}", plan["warnings"]);
+    assert!(plan["limits"].as_array().unwrap().iter().all(|l| l["satisfied"] == true), "{}", plan["limits"]);
+    service.shutdown().await;
+}

@@ -62,7 +62,11 @@ async fn work(app: &App, item: PendingItem) {
         Ok(plan_json) => app.store.finish_item(&item, &new_id("p"), &item.request_json, &plan_json).await,
         // Shutting down: the item stays pending for the next start.
         Err(ApiError::Unavailable) => return,
-        Err(e) => app.store.fail_item(&item, &e.problem().to_string()).await,
+        Err(e) => {
+            let problem = e.problem().to_string();
+            tracing::warn!(batch = %item.batch_id, position = item.position, %problem, "batch item failed");
+            app.store.fail_item(&item, &problem).await
+        }
     };
     if let Err(e) = stored {
         tracing::error!(error = %e, batch = %item.batch_id, position = item.position, "cannot store a batch item's outcome");

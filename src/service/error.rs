@@ -129,7 +129,8 @@ impl ApiError {
             PlanError::Infeasible { limit, message } => Self::invalid(format!("/limits/{limit}"), message),
             PlanError::Unsupported { limit, message } => Self::invalid(format!("/limits/{limit}"), message),
             PlanError::Ride(e) => Self::NoPlan(e.to_string()),
-            PlanError::NotConverged { .. } => Self::Internal(e.to_string()),
+            // Only when neither baseline keeps the limits: nothing to answer with.
+            PlanError::NotConverged { .. } => Self::NoPlan(e.to_string()),
             PlanError::Cancelled => Self::PlanTimeout { limit_s: time_limit_s },
         }
     }
