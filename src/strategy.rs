@@ -261,58 +261,31 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
         plan.limits.iter().all(|l| l.satisfied).then_some(plan)
     };
     let mut best: Option<Plan> = None;
-    let mut consider = |plan: Plan| {
-        if best.as_ref().is_none_or(|b| plan.predicted_time_s < b.predicted_time_s) {
-            best = Some(plan);
-        }
-    };
     for candidate in &unfinished.candidates_w {
         let clamped: Vec<f64> = candidate.iter().map(|p| p.clamp(floor_w, ceiling_w)).collect();
-        let blend = |share: f64| -> Vec<f64> { anchor_w.iter().zip(&clamped).map(|(a, c)| a + share * (c - a)).collect() };
         if let Some(plan) = feasible(&clamped) {
-            consider(plan);
+            keep_faster(&mut best, plan);
             continue;
         }
         // The candidate lowered as little as keeps the limits (a uniform
-        // offset, within the bounds: every limit eases as power falls) ...
+        // offset, within the bounds: every limit eases as power falls),
+        // bracketed from 1 W down in doubling steps (far down a rider may
+        // stall on a climb), then bisected ...
         let lowered = |offset_w: f64| -> Vec<f64> { clamped.iter().map(|p| (p + offset_w).clamp(floor_w, ceiling_w)).collect() };
-        // Bracketed from 1 W down in doubling steps (far down a rider may
-        // stall on a climb), then bisected.
-        let mut bracket = None;
         let mut step_w = 1.0;
         for _ in 0..FALLBACK_ROUNDS {
             if let Some(plan) = feasible(&lowered(-step_w)) {
-                consider(plan);
-                bracket = Some((-step_w, -0.5 * step_w));
+                keep_faster(&mut best, plan);
+                if step_w > 1.0 {
+                    bisect(&mut best, &feasible, -step_w, -0.5 * step_w, lowered);
+                }
                 break;
             }
             step_w *= 2.0;
         }
-        if let Some((mut lo, mut hi)) = bracket.filter(|b| b.1 < -0.5) {
-            for _ in 0..FALLBACK_ROUNDS {
-                let offset_w = 0.5 * (lo + hi);
-                match feasible(&lowered(offset_w)) {
-                    Some(plan) => {
-                        consider(plan);
-                        lo = offset_w;
-                    }
-                    None => hi = offset_w,
-                }
-            }
-        }
         // ... and the largest share of it, blended with the baseline (share
         // 0), that keeps them.
-        let (mut lo, mut hi) = (0.0, 1.0);
-        for _ in 0..FALLBACK_ROUNDS {
-            let share = 0.5 * (lo + hi);
-            match feasible(&blend(share)) {
-                Some(plan) => {
-                    consider(plan);
-                    lo = share;
-                }
-                None => hi = share,
-            }
-        }
+        bisect(&mut best, &feasible, 0.0, 1.0, |share| anchor_w.iter().zip(&clamped).map(|(a, c)| a + share * (c - a)).collect());
     }
     let found = best.filter(|plan| plan.predicted_time_s < anchor_time_s);
     let (mut plan, what) = match found {
@@ -335,6 +308,35 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
     ));
     plan.solver = Some(report.clone());
     Ok(plan)
+}
+
+/// Keeps the faster of `best` and `plan` in `best`.
+fn keep_faster(best: &mut Option<Plan>, plan: Plan) {
+    if best.as_ref().is_none_or(|b| plan.predicted_time_s < b.predicted_time_s) {
+        *best = Some(plan);
+    }
+}
+
+/// Bisects between a parameter whose powers (`powers_at`) keep every limit
+/// (`good`) and one whose do not (`bad`), keeping the fastest feasible plan
+/// met in `best`.
+fn bisect(
+    best: &mut Option<Plan>,
+    feasible: &impl Fn(&[f64]) -> Option<Plan>,
+    mut good: f64,
+    mut bad: f64,
+    powers_at: impl Fn(f64) -> Vec<f64>,
+) {
+    for _ in 0..FALLBACK_ROUNDS {
+        let mid = 0.5 * (good + bad);
+        match feasible(&powers_at(mid)) {
+            Some(plan) => {
+                keep_faster(best, plan);
+                good = mid;
+            }
+            None => bad = mid,
+        }
+    }
 }
 
 /// Bisection rounds for the offset and the share of a candidate that the
