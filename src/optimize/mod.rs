@@ -105,11 +105,12 @@ impl Termination {
         }
     }
 
-    /// In words, for a plan's warnings and the logs.
+    /// In words, as a clause ("the optimiser stopped because …"), for a
+    /// plan's warnings and the logs.
     pub fn describe(self) -> &'static str {
         match self {
-            Self::Converged => "converged",
-            Self::IterationLimit => "ran out of iterations",
+            Self::Converged => "it converged",
+            Self::IterationLimit => "it ran out of iterations",
             Self::LineSearchStalled => "its line search stalled",
             Self::QpFailed => "the QP solver failed on a subproblem",
             Self::InconsistentLinearisation => "its linearised limits admitted no step",

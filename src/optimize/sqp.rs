@@ -178,10 +178,10 @@ const LEFT_DISTORTION: f64 = 10.0;
 /// change the last step made to it — unless the step would break it.
 const SCREEN_SLACK: f64 = 0.2;
 const SCREEN_MARGIN: f64 = 30.0;
-/// Proximal weights (scaled units) tried in turn on a QP clarabel fails on.
-const PROXIMAL_FIRST: f64 = 1e-2;
-const PROXIMAL_GROWTH: f64 = 100.0;
-const PROXIMAL_LAST: f64 = 1e2;
+/// The proximal weights (scaled units) added in turn to the definite
+/// stand-in Hessian for a QP clarabel fails on, or whose step makes no
+/// progress: first the stand-in alone, then ever shorter steps.
+const RESCUE: [f64; 4] = [0.0, 1e-2, 1.0, 1e2];
 /// Armijo constant of the line search.
 const ARMIJO: f64 = 1e-4;
 /// Relative size of rounding in the merit function (integrated times).
@@ -250,9 +250,9 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             .collect();
         // Inequalities far from their bounds are left out of the QP until a
         // step would break one (see `screened_qp`).
-        // A proximal weight on the step, once clarabel has failed on this
-        // iteration's QP or its step made no progress (0 until then).
-        let mut proximal = 0.0_f64;
+        // How far down `RESCUE` this iteration's QP is (0: not rescued), once
+        // clarabel has failed on it or its step made no progress.
+        let mut rescue = 0;
         // Whether a QP of this iteration took the stand-in Hessian (the trace's).
         let mut used_stand_in = false;
         let (next, qp) = 'attempt: loop {
@@ -261,10 +261,10 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 .collect();
             let mut attempts = 0;
             let (mut qp, rho) = loop {
-                let (hessian, rho) = if proximal > 0.0 {
+                let (hessian, rho) = if rescue > 0 {
                     let mut damped = stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone();
                     for c in 0..n {
-                        damped.push(c, c, proximal);
+                        damped.push(c, c, RESCUE[rescue - 1]);
                     }
                     (damped, 0.0)
                 } else {
@@ -285,12 +285,12 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                         tracing::debug!(target: "velopace::sqp", iteration, "linearised rows inconsistent");
                         return Some(outcome(Status::Inconsistent, x, multipliers, values, iteration, qp_iterations, residual, best));
                     }
-                    Err(QpFailure::Other(status)) if proximal < PROXIMAL_LAST => {
+                    Err(QpFailure::Other(status)) if rescue < RESCUE.len() => {
                         // An ill-conditioned subproblem: solve it again with the
-                        // definite stand-in and a growing proximal term, which
-                        // shortens the step as a trust region would.
-                        proximal = if proximal == 0.0 { PROXIMAL_FIRST } else { proximal * PROXIMAL_GROWTH };
-                        tracing::debug!(target: "velopace::sqp", iteration, ?status, proximal, "qp failed; solving again damped");
+                        // definite stand-in, then with a growing proximal term,
+                        // which shortens the step as a trust region would.
+                        rescue += 1;
+                        tracing::debug!(target: "velopace::sqp", iteration, ?status, proximal = RESCUE[rescue - 1], "qp failed; solving again with the stand-in");
                         continue;
                     }
                     Err(QpFailure::Other(status)) => {
@@ -380,7 +380,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 penalty,
                 rho,
                 stand_in = used_stand_in,
-                proximal,
+                proximal = if rescue > 0 { RESCUE[rescue - 1] } else { f64::NAN },
                 alpha,
                 qp_iterations = qp.iterations,
                 kept = kept.iter().filter(|&&k| k).count(),
@@ -393,11 +393,11 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 // multiplier estimates, the old ones and this QP's (after a
                 // restart the old ones are only a guess).
                 let at_qp = kkt_residual(n_eq, &values, &derivs, &qp.multipliers);
-                if at_qp.min(residual) >= settings.acceptable_tolerance && proximal < PROXIMAL_LAST {
+                if at_qp.min(residual) >= settings.acceptable_tolerance && rescue < RESCUE.len() {
                     // Far from an answer, the model misled the step: try again
                     // with a shorter, damped one.
-                    proximal = if proximal == 0.0 { PROXIMAL_FIRST } else { proximal * PROXIMAL_GROWTH };
-                    tracing::debug!(target: "velopace::sqp", iteration, proximal, "no progress; solving again damped");
+                    rescue += 1;
+                    tracing::debug!(target: "velopace::sqp", iteration, proximal = RESCUE[rescue - 1], "no progress; solving again with the stand-in");
                     continue 'attempt;
                 }
                 let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
