@@ -209,6 +209,13 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         let next_start = flat_steady_speed_mps(problem, trace.work_j() / trace.duration_s());
         if problem.options.start_speed_mps.is_some() || (next_start - start).abs() < START_SPEED_TOLERANCE_MPS {
             let mut plan = Plan::new(problem, "optimal", &ride, start);
+            if !plan.limits.iter().all(|l| l.satisfied) {
+                // An optimum of the NLP that the ride itself finds over a
+                // limit is no plan to hand out: the fallback repairs it.
+                let report =
+                    SolverReport { iterations, qp_iterations, converged: false, termination: Termination::LimitBroken, ..optimum.report };
+                return best_feasible_plan(problem, baselines, &Unfinished { report, candidates_w: vec![optimum.powers_w] });
+            }
             // The work of every start-speed round counts.
             optimum.report.iterations = iterations;
             optimum.report.qp_iterations = qp_iterations;

@@ -41,6 +41,10 @@ const POLISH_FEASIBLE: f64 = 1e-4;
 /// press across CP: the rounds before the last need not converge fully
 /// (the last one, with no branch left to flip, does).
 const FLIP_TOLERANCE: f64 = 1e-2;
+/// How often one optimisation re-reads its 30 s windows where they lie
+/// ([`PacingNlp::relayout`]); past that it reads them where they lie at
+/// every point ([`PacingNlp::free_windows`]) for a last run from there.
+const MAX_RELAYOUTS: usize = 10;
 /// Most SQP iterations before giving up.
 pub const MAX_ITERATIONS: usize = 300;
 
@@ -89,6 +93,8 @@ pub enum Termination {
     /// The default start speed (the flat steady speed at the plan's own
     /// mean power) did not settle within its rounds.
     StartSpeedUnsettled,
+    /// The answer, ridden, breaks a limit the NLP held (a model mismatch).
+    LimitBroken,
 }
 
 impl Termination {
@@ -117,6 +123,7 @@ impl Termination {
             Self::LeftDomain => "an iterate could not be ridden",
             Self::Cancelled => "it ran past its time limit",
             Self::StartSpeedUnsettled => "the default start speed did not settle",
+            Self::LimitBroken => "its answer, ridden, broke a limit",
         }
     }
 }
@@ -236,6 +243,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
         if resume.kink == Kink::Smooth {
             let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
             nlp.warm_multipliers(resume.multipliers.clone());
+            nlp.relayout(&resume.x);
             let outcome = run(&mut nlp, resume.x.clone(), MAX_ITERATIONS, 0, true)?;
             return finish(&nlp, outcome, BranchState::default(), (0, 0));
         }
@@ -257,6 +265,8 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
             resume.x.clone()
         }
     };
+    nlp.relayout(&x);
+    let mut relayouts = 0;
     let (mut iterations, mut qp_iterations) = (0, 0);
     // Flipped branches and resumed solves start next to the answer.
     let mut warm = matches!(from, Start::Resume(_));
@@ -281,7 +291,14 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
             nlp.set_start_speed(at_mean(nlp.unpack(&outcome.x).mean_power_w()));
             nlp.settle_start(at_mean);
         }
-        if flippable.is_empty() {
+        // 30 s windows whose ends have moved into other intervals: run again
+        // with them read where they lie now.
+        let relaid = nlp.relayout(&outcome.x);
+        relayouts += usize::from(relaid);
+        if relayouts > MAX_RELAYOUTS {
+            nlp.free_windows();
+        }
+        if flippable.is_empty() && !relaid {
             if !loose {
                 break (outcome, !pressing.is_empty());
             }
@@ -316,6 +333,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
     let branch_time_s = branch_point.times_s[shooter.interval_count()];
     let mut smooth = PacingNlp::new(shooter, nlp.start_speed_mps(), *limits, Kink::Smooth);
     let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
+    smooth.relayout(&start);
     let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, true) {
         Ok(probe) => probe,
         Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
@@ -354,8 +372,24 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
 
 /// One SQP run of at most `max_iterations`, `warm` if `x` lies near the
 /// answer; `done` iterations went before (for the error).
+/// A converged run whose 30 s windows have moved into other intervals runs
+/// again, warm, with them read where they lie ([`PacingNlp::relayout`]).
 fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize, warm: bool) -> Result<sqp::Outcome, OptimiseError> {
-    run_to(nlp, x, max_iterations, done, warm, KKT_TOLERANCE)
+    let mut outcome = run_to(nlp, x, max_iterations, done, warm, KKT_TOLERANCE)?;
+    let mut relayouts = 0;
+    while outcome.status == sqp::Status::Converged && nlp.relayout(&outcome.x) {
+        relayouts += 1;
+        if relayouts > MAX_RELAYOUTS {
+            nlp.free_windows();
+        }
+        nlp.warm_multipliers(outcome.multipliers.clone());
+        let (iterations, qp_iterations) = (outcome.iterations, outcome.qp_iterations);
+        let mut next = run_to(nlp, outcome.x, max_iterations, done + iterations, true, KKT_TOLERANCE)?;
+        next.iterations += iterations;
+        next.qp_iterations += qp_iterations;
+        outcome = next;
+    }
+    Ok(outcome)
 }
 
 /// [`run`], stopping at a KKT residual of `tolerance` (a stall then counts

@@ -167,6 +167,11 @@ pub struct PacingNlp<'a> {
     /// [`Nlp::hessian`] (the rows' part is added only when
     /// [`Nlp::stand_in`] is asked for).
     stand_in: Triplets,
+    /// Per boundary, the intervals its 30 s windows are read in (see
+    /// [`PacingNlp::relayout`]; empty: where they lie at each point).
+    layout: Vec<(usize, usize)>,
+    /// Whether the windows are read where they lie at each point, for good.
+    windows_free: bool,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -292,6 +297,8 @@ impl<'a> PacingNlp<'a> {
             warm_multipliers: None,
             settle: None,
             stand_in: Triplets::default(),
+            layout: Vec::new(),
+            windows_free: false,
         }
     }
 
@@ -387,6 +394,41 @@ impl<'a> PacingNlp<'a> {
             Branch::Depletion => Branch::Recovery,
             Branch::Recovery => Branch::Depletion,
         };
+        self.last = None;
+    }
+
+    /// Where the 30 s windows at boundary n end and start: the interval the
+    /// window from n ends in, and the one the window to n starts in (0 at n = 0).
+    fn window_layout(pt: &Point, n: usize) -> (usize, usize) {
+        (window_end_interval(pt, n), if n == 0 { 0 } else { window_start_interval(pt, n) })
+    }
+
+    /// Fixes, for the SQP runs to come, the interval each 30 s window's far
+    /// end is read in, to where it lies at `x`; whether that changed it. A
+    /// window's mean is continuous as its end crosses a cue boundary but its
+    /// slope in the times jumps there (from one interval's power to the
+    /// next's), and an optimum puts window ends on boundaries: with the
+    /// layout fixed every row is smooth, and the driver runs again from an
+    /// answer whose windows have moved into other intervals. At an answer
+    /// whose layout holds, the rows are the windows' exact means.
+    pub fn relayout(&mut self, x: &[f64]) -> bool {
+        if self.limits.peak_30s_w.is_none() || self.windows_free {
+            return false;
+        }
+        let pt = self.unpack(x);
+        let layout: Vec<(usize, usize)> = (0..=self.intervals).map(|n| Self::window_layout(&pt, n)).collect();
+        let changed = layout != self.layout;
+        self.layout = layout;
+        self.last = None;
+        changed
+    }
+
+    /// From now on reads every 30 s window where it lies at each point: the
+    /// exact rows, kinks and all, for a driver whose layouts keep moving
+    /// (windows that end on cue boundaries at the answer).
+    pub fn free_windows(&mut self) {
+        self.windows_free = true;
+        self.layout.clear();
         self.last = None;
     }
 
@@ -639,7 +681,8 @@ impl<'a> PacingNlp<'a> {
             }
             Row::PeakFrom(n) | Row::PeakTo(n) => {
                 let limit = l.peak_30s_w.unwrap_or(0.0);
-                let window = if matches!(row, Row::PeakFrom(_)) { window_from(pt, n) } else { window_to(pt, n) };
+                let (end, start) = self.layout.get(n).copied().unwrap_or_else(|| Self::window_layout(pt, n));
+                let window = if matches!(row, Row::PeakFrom(_)) { window_from_in(pt, n, end) } else { window_to_in(pt, n, start) };
                 match window {
                     Some(mut terms) => {
                         terms.value -= limit;
@@ -760,16 +803,34 @@ impl BalanceStep {
     }
 }
 
-/// Mean power over [t_n, t_n + 30 s]: (e_j + P_j·(t_n + 30 − t_j) − e_n)/30
-/// with j the interval the window ends in. `None` past the finish.
+/// The interval the 30 s window from boundary n ends in.
+fn window_end_interval(pt: &Point, n: usize) -> usize {
+    let k = pt.powers_w.len();
+    (pt.times_s.partition_point(|&t| t <= pt.times_s[n] + WINDOW_S) - 1).max(n).min(k - 1)
+}
+
+/// The interval the 30 s window to boundary n (≥ 1) starts in.
+fn window_start_interval(pt: &Point, n: usize) -> usize {
+    (pt.times_s.partition_point(|&t| t <= pt.times_s[n] - WINDOW_S).max(1) - 1).min(n - 1)
+}
+
+/// Mean power over [t_n, t_n + 30 s] as [`window_from_in`] reads it in the
+/// interval the window ends in now.
+#[cfg(test)]
 fn window_from(pt: &Point, n: usize) -> Option<RowTerms> {
+    window_from_in(pt, n, window_end_interval(pt, n))
+}
+
+/// Mean power over [t_n, t_n + 30 s]: (e_j + P_j·(t_n + 30 − t_j) − e_n)/30,
+/// read in interval j (exact when the window ends there, and smooth in the
+/// states for a fixed j: see [`PacingNlp::relayout`]). `None` past the finish.
+fn window_from_in(pt: &Point, n: usize, j: usize) -> Option<RowTerms> {
     use Var::{Power, Time, Work};
     let k = pt.powers_w.len();
     let end = pt.times_s[n] + WINDOW_S;
     if end > pt.times_s[k] {
         return None;
     }
-    let j = (pt.times_s.partition_point(|&t| t <= end) - 1).clamp(n, k - 1);
     let (pj, into) = (pt.powers_w[j], end - pt.times_s[j]);
     let value = (pt.work_j[j] + pj * into - pt.work_j[n]) / WINDOW_S;
     Some(
@@ -784,15 +845,24 @@ fn window_from(pt: &Point, n: usize) -> Option<RowTerms> {
     )
 }
 
-/// Mean power over [t_n − 30 s, t_n]: (e_n − e_i − P_i·(t_n − 30 − t_i))/30
-/// with i the interval the window starts in. `None` before 30 s of riding.
+/// Mean power over [t_n − 30 s, t_n] as [`window_to_in`] reads it in the
+/// interval the window starts in now.
+#[cfg(test)]
 fn window_to(pt: &Point, n: usize) -> Option<RowTerms> {
+    if n == 0 {
+        return None;
+    }
+    window_to_in(pt, n, window_start_interval(pt, n))
+}
+
+/// Mean power over [t_n − 30 s, t_n]: (e_n − e_i − P_i·(t_n − 30 − t_i))/30,
+/// read in interval i (as [`window_from_in`]). `None` before 30 s of riding.
+fn window_to_in(pt: &Point, n: usize, i: usize) -> Option<RowTerms> {
     use Var::{Power, Time, Work};
     let start = pt.times_s[n] - WINDOW_S;
     if start < 0.0 || n == 0 {
         return None;
     }
-    let i = (pt.times_s.partition_point(|&t| t <= start) - 1).min(n - 1);
     let (pi, into) = (pt.powers_w[i], start - pt.times_s[i]);
     let value = (pt.work_j[n] - pt.work_j[i] - pi * into) / WINDOW_S;
     Some(
