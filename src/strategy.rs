@@ -209,16 +209,22 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         let next_start = flat_steady_speed_mps(problem, trace.work_j() / trace.duration_s());
         if problem.options.start_speed_mps.is_some() || (next_start - start).abs() < START_SPEED_TOLERANCE_MPS {
             let mut plan = Plan::new(problem, "optimal", &ride, start);
-            if !plan.limits.iter().all(|l| l.satisfied) {
-                // An optimum of the NLP that the ride itself finds over a
-                // limit is no plan to hand out: the fallback repairs it.
-                let report =
-                    SolverReport { iterations, qp_iterations, converged: false, termination: Termination::LimitBroken, ..optimum.report };
-                return best_feasible_plan(problem, baselines, &Unfinished { report, candidates_w: vec![optimum.powers_w] });
-            }
             // The work of every start-speed round counts.
             optimum.report.iterations = iterations;
             optimum.report.qp_iterations = qp_iterations;
+            if !plan.limits.iter().all(|l| l.satisfied) {
+                // The SQP meets its rows to its tolerance (a 30 s window to
+                // ~10⁻⁵ W), the plan's checks to 10⁻⁹: an optimum over a
+                // limit by that much is lowered until it keeps them. One
+                // further over is no plan to hand out: the fallback repairs it.
+                match lowered_plan(problem, &optimum.powers_w) {
+                    Some((lowered, offset_w)) if offset_w <= SOLVER_SLACK_W => plan = lowered,
+                    _ => {
+                        let report = SolverReport { converged: false, termination: Termination::LimitBroken, ..optimum.report };
+                        return best_feasible_plan(problem, baselines, &Unfinished { report, candidates_w: vec![optimum.powers_w] });
+                    }
+                }
+            }
             plan.solver = Some(optimum.report);
             return Ok(plan);
         }
@@ -259,14 +265,8 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
         // No baseline keeps the limits: nothing certain to answer with.
         return Err(PlanError::NotConverged { what: "the optimiser" });
     };
-    let (floor_w, ceiling_w) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
-    // The plan of a set of powers, if it keeps every limit.
-    let feasible = |powers_w: &[f64]| -> Option<Plan> {
-        let profile = PowerProfile::per_interval(problem.options.cue_interval_m, powers_w);
-        let (ride, start) = evaluate(problem, &profile).ok()?;
-        let plan = Plan::new(problem, "optimal", &ride, start);
-        plan.limits.iter().all(|l| l.satisfied).then_some(plan)
-    };
+    let (floor_w, ceiling_w) = power_bounds_w(&problem.limits);
+    let feasible = |powers_w: &[f64]| feasible_plan(problem, powers_w);
     let mut best: Option<Plan> = None;
     for candidate in &unfinished.candidates_w {
         let clamped: Vec<f64> = candidate.iter().map(|p| p.clamp(floor_w, ceiling_w)).collect();
@@ -274,24 +274,11 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
             keep_faster(&mut best, plan);
             continue;
         }
-        // The candidate lowered as little as keeps the limits (a uniform
-        // offset, within the bounds: every limit eases as power falls),
-        // bracketed from 1 W down in doubling steps (far down a rider may
-        // stall on a climb), then bisected ...
-        let lowered = |offset_w: f64| -> Vec<f64> { clamped.iter().map(|p| (p + offset_w).clamp(floor_w, ceiling_w)).collect() };
-        let mut step_w = 1.0;
-        for _ in 0..FALLBACK_ROUNDS {
-            if let Some(plan) = feasible(&lowered(-step_w)) {
-                keep_faster(&mut best, plan);
-                if step_w > 1.0 {
-                    bisect(&mut best, &feasible, -step_w, -0.5 * step_w, lowered);
-                }
-                break;
-            }
-            step_w *= 2.0;
+        // The candidate lowered as little as keeps the limits, and the
+        // largest share of it, blended with the baseline (share 0), that does.
+        if let Some((plan, _)) = lowered_plan(problem, &clamped) {
+            keep_faster(&mut best, plan);
         }
-        // ... and the largest share of it, blended with the baseline (share
-        // 0), that keeps them.
         bisect(&mut best, &feasible, 0.0, 1.0, |share| anchor_w.iter().zip(&clamped).map(|(a, c)| a + share * (c - a)).collect());
     }
     let found = best.filter(|plan| plan.predicted_time_s < anchor_time_s);
@@ -316,6 +303,54 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
     plan.solver = Some(report.clone());
     Ok(plan)
 }
+
+/// The floor and the ceiling on every interval's power.
+fn power_bounds_w(limits: &Limits) -> (f64, f64) {
+    (limits.min_power_w, limits.max_power_w.unwrap_or(f64::INFINITY))
+}
+
+/// The plan of per-interval powers, if its ride keeps every limit.
+fn feasible_plan(problem: &Problem, powers_w: &[f64]) -> Option<Plan> {
+    let profile = PowerProfile::per_interval(problem.options.cue_interval_m, powers_w);
+    let (ride, start) = evaluate(problem, &profile).ok()?;
+    let plan = Plan::new(problem, "optimal", &ride, start);
+    plan.limits.iter().all(|l| l.satisfied).then_some(plan)
+}
+
+/// `powers_w` lowered by the least uniform offset (within the power bounds:
+/// every limit eases as power falls) that keeps every limit, and that
+/// offset in watts: bracketed from `FIRST_OFFSET_W` down in doubling steps
+/// (far down a rider may stall on a climb), then bisected. `None` when no
+/// offset tried keeps them.
+fn lowered_plan(problem: &Problem, powers_w: &[f64]) -> Option<(Plan, f64)> {
+    let (floor_w, ceiling_w) = power_bounds_w(&problem.limits);
+    let lowered = |offset_w: f64| -> Vec<f64> { powers_w.iter().map(|p| (p + offset_w).clamp(floor_w, ceiling_w)).collect() };
+    let feasible = |p: &[f64]| feasible_plan(problem, p);
+    let mut step_w = FIRST_OFFSET_W;
+    for _ in 0..OFFSET_DOUBLINGS {
+        if let Some(plan) = feasible(&lowered(-step_w)) {
+            let mut best = Some(plan);
+            if step_w > FIRST_OFFSET_W {
+                bisect(&mut best, &feasible, -step_w, -0.5 * step_w, lowered);
+            }
+            return best.map(|plan| {
+                let offset_w = powers_w.iter().zip(&plan.intervals).map(|(p, iv)| p - iv.power_w).fold(0.0, f64::max);
+                (plan, offset_w)
+            });
+        }
+        step_w *= 2.0;
+    }
+    None
+}
+
+/// The first offset the lowering tries, W, and how often it doubles
+/// (10⁻⁶ W · 2³² ≈ 4 kW: every plan's range).
+const FIRST_OFFSET_W: f64 = 1e-6;
+const OFFSET_DOUBLINGS: usize = 32;
+/// An optimum over a limit by what a lowering of at most this repairs is
+/// over it by the SQP's tolerance alone (its rows are met to ~10⁻⁷ in units
+/// of 100 W): the lowered plan is the optimum.
+const SOLVER_SLACK_W: f64 = 1e-3;
 
 /// Keeps the faster of `best` and `plan` in `best`.
 fn keep_faster(best: &mut Option<Plan>, plan: Plan) {
@@ -347,7 +382,7 @@ fn bisect(
 }
 
 /// Bisection rounds for the offset and the share of a candidate that the
-/// fallback can keep.
+/// fallback can keep (and for the offset of a lowered plan).
 const FALLBACK_ROUNDS: usize = 12;
 
 /// The default start speed is settled once a round moves it less than this

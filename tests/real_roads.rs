@@ -164,6 +164,22 @@ fn the_corner_blend_keeps_the_engine_within_spec() {
     }
 }
 
+/// A 23.6 km road ride whose optimum under a 30 s limit, as the SQP meets
+/// its rows (to ~10⁻⁵ W), lies 3·10⁻⁶ W over the limit: lowered by that
+/// much it keeps every limit, and it is still the converged optimum.
+#[test]
+fn an_optimum_over_a_limit_by_the_solver_tolerance_is_lowered_onto_it() {
+    let p = problem("gc-road-2012-01-11.fit", PEAK_30S, WINDY);
+    let plan = plan(&p).unwrap();
+    let solver = plan.solver.as_ref().unwrap();
+    assert!(solver.converged && plan.warnings.is_empty(), "{solver:?} {:?}", plan.warnings);
+    for check in &plan.limits {
+        assert!(check.satisfied, "{check:?}");
+    }
+    let peak = plan.limits.iter().find(|c| c.limit == "peak_30s_w").unwrap();
+    assert!(peak.actual > 350.0 - 1e-3, "the 30 s limit binds: {peak:?}");
+}
+
 #[test]
 fn porec_mean() {
     holds(POREC, MEAN, Binding::Mean(230.0));
