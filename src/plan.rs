@@ -184,7 +184,8 @@ fn round_to(value: f64, step: f64) -> f64 {
 /// The target a rider is told for a power: the nearest 5 W, kept within
 /// the request's power bounds (a 171 W floor is announced as 171 W, not 170 W).
 fn cue_target_w(power_w: f64, limits: &Limits) -> f64 {
-    round_to(power_w, CUE_ROUNDING_W).clamp(limits.min_power_w, limits.max_power_w.unwrap_or(f64::INFINITY).max(limits.min_power_w))
+    let (floor_w, ceiling_w) = limits.power_bounds_w();
+    round_to(power_w, CUE_ROUNDING_W).clamp(floor_w, ceiling_w)
 }
 
 fn cues(intervals: &[Interval], limits: &Limits) -> Vec<Cue> {

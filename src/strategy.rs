@@ -185,14 +185,13 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
         };
         let mut optimum = match solved {
             Ok(optimum) => optimum,
-            Err(OptimiseError::NotConverged(mut unfinished)) => {
-                unfinished.report.iterations += iterations;
-                unfinished.report.qp_iterations += qp_iterations;
-                return best_feasible_plan(problem, baselines, &unfinished);
-            }
             // Limits a baseline keeps are feasible: an inconsistent
             // linearisation is then the solver's failure, not the rider's.
-            Err(OptimiseError::Infeasible { mut unfinished, .. }) if baselines.any_feasible() => {
+            // (With neither baseline, a run that stops short has nothing
+            // to answer with either.)
+            Err(OptimiseError::NotConverged(mut unfinished) | OptimiseError::Infeasible { mut unfinished, .. })
+                if baselines.any_feasible() =>
+            {
                 unfinished.report.iterations += iterations;
                 unfinished.report.qp_iterations += qp_iterations;
                 return best_feasible_plan(problem, baselines, &unfinished);
@@ -255,17 +254,17 @@ fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<Plan, PlanEr
 /// and a warning in words.
 fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unfinished) -> Result<Plan, PlanError> {
     let count = problem.options.interval_count(problem.course.distance_m());
-    let constant = baselines.constant.as_ref().ok().map(|(p, ride, _)| (vec![*p; count], ride.time_s(), "constant"));
-    let steady = baselines.steady.as_ref().ok().map(|(v, ride, _)| (steady_speed_powers(problem, *v), ride.time_s(), "steady_speed"));
+    let constant = baselines.constant.as_ref().ok().map(|(p, ride, start)| (vec![*p; count], ride, *start, "constant"));
+    let steady = baselines.steady.as_ref().ok().map(|(v, ride, start)| (steady_speed_powers(problem, *v), ride, *start, "steady_speed"));
     let anchor = match (constant, steady) {
-        (Some(c), Some(s)) => Some(if s.1 < c.1 { s } else { c }),
+        (Some(c), Some(s)) => Some(if s.1.time_s() < c.1.time_s() { s } else { c }),
         (c, s) => c.or(s),
     };
-    let Some((anchor_w, anchor_time_s, anchor_name)) = anchor else {
+    let Some((anchor_w, anchor_ride, anchor_start, anchor_name)) = anchor else {
         // No baseline keeps the limits: nothing certain to answer with.
         return Err(PlanError::NotConverged { what: "the optimiser" });
     };
-    let (floor_w, ceiling_w) = power_bounds_w(&problem.limits);
+    let (floor_w, ceiling_w) = problem.limits.power_bounds_w();
     let feasible = |powers_w: &[f64]| feasible_plan(problem, powers_w);
     let mut best: Option<Plan> = None;
     for candidate in &unfinished.candidates_w {
@@ -281,6 +280,7 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
         }
         bisect(&mut best, &feasible, 0.0, 1.0, |share| anchor_w.iter().zip(&clamped).map(|(a, c)| a + share * (c - a)).collect());
     }
+    let anchor_time_s = anchor_ride.time_s();
     let found = best.filter(|plan| plan.predicted_time_s < anchor_time_s);
     let (mut plan, what) = match found {
         Some(plan) => {
@@ -288,7 +288,7 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
             (plan, format!("the fastest plan it found that keeps every limit, {saved_s:.1} s faster than the {anchor_name} baseline"))
         }
         None => {
-            let plan = feasible(&anchor_w).ok_or(PlanError::NotConverged { what: "the optimiser" })?;
+            let plan = Plan::new(problem, "optimal", anchor_ride, anchor_start);
             (plan, format!("the {anchor_name} baseline, the fastest plan found that keeps every limit"))
         }
     };
@@ -302,11 +302,6 @@ fn best_feasible_plan(problem: &Problem, baselines: &Baselines, unfinished: &Unf
     ));
     plan.solver = Some(report.clone());
     Ok(plan)
-}
-
-/// The floor and the ceiling on every interval's power.
-fn power_bounds_w(limits: &Limits) -> (f64, f64) {
-    (limits.min_power_w, limits.max_power_w.unwrap_or(f64::INFINITY))
 }
 
 /// The plan of per-interval powers, if its ride keeps every limit.
@@ -323,7 +318,7 @@ fn feasible_plan(problem: &Problem, powers_w: &[f64]) -> Option<Plan> {
 /// (far down a rider may stall on a climb), then bisected. `None` when no
 /// offset tried keeps them.
 fn lowered_plan(problem: &Problem, powers_w: &[f64]) -> Option<(Plan, f64)> {
-    let (floor_w, ceiling_w) = power_bounds_w(&problem.limits);
+    let (floor_w, ceiling_w) = problem.limits.power_bounds_w();
     let lowered = |offset_w: f64| -> Vec<f64> { powers_w.iter().map(|p| (p + offset_w).clamp(floor_w, ceiling_w)).collect() };
     let feasible = |p: &[f64]| feasible_plan(problem, p);
     let mut step_w = FIRST_OFFSET_W;
@@ -617,7 +612,7 @@ impl<'a> SteadyPlanner<'a> {
     /// Each interval's distance-weighted mean of the clipped powers that hold `target_mps`.
     fn powers_w(&self, target_mps: f64) -> Vec<f64> {
         let (p, distance_m) = (self.problem, self.problem.course.distance_m());
-        let (lo, hi) = (p.limits.min_power_w, p.limits.max_power_w.unwrap_or(f64::INFINITY));
+        let (lo, hi) = p.limits.power_bounds_w();
         let mut energy = vec![0.0; p.options.interval_count(distance_m)];
         for (k, length_m, road) in &self.pieces {
             energy[*k] += self.model.crank_power_w(target_mps, road, 0.0).clamp(lo, hi) * length_m;

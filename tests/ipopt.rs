@@ -44,7 +44,7 @@ fn ipopt_finds_no_faster_plan() {
 
         // IPOPT's powers (interior-point answers sit a hair outside their
         // bounds: clamp them) ridden by velopace's engine.
-        let (lo, hi) = (problem.limits.min_power_w, problem.limits.max_power_w.unwrap_or(f64::INFINITY));
+        let (lo, hi) = problem.limits.power_bounds_w();
         let powers: Vec<f64> = oracle["per_interval_w"].as_array().unwrap().iter().map(|p| p.as_f64().unwrap().clamp(lo, hi)).collect();
         let (ride, _) = evaluate(&problem, &PowerProfile::per_interval(problem.options.cue_interval_m, &powers)).unwrap();
         assert!(

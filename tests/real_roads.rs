@@ -90,7 +90,7 @@ fn holds(file: &str, limits: &str, binding: Binding) {
 /// its power, that keeps every limit rides faster than `t_best` (the best
 /// plan's time, with its work `work_j`).
 fn shifts_are_slower(p: &Problem, label: &str, best: &[f64], (t_best, work_j): (f64, f64), binding: Binding) {
-    let (lo, hi) = (p.limits.min_power_w, p.limits.max_power_w.unwrap_or(f64::INFINITY));
+    let (lo, hi) = p.limits.power_bounds_w();
     // Inside the bounds, and (with a 30 s limit) away from it and from the
     // windows that press on it.
     let peak = p.limits.peak_30s_w.unwrap_or(f64::INFINITY);

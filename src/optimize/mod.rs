@@ -293,11 +293,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
         }
         // 30 s windows whose ends have moved into other intervals: run again
         // with them read where they lie now.
-        let relaid = nlp.relayout(&outcome.x);
-        relayouts += usize::from(relaid);
-        if relayouts > MAX_RELAYOUTS {
-            nlp.free_windows();
-        }
+        let relaid = windows_moved(&mut nlp, &outcome.x, &mut relayouts);
         if flippable.is_empty() && !relaid {
             if !loose {
                 break (outcome, !pressing.is_empty());
@@ -377,11 +373,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
 fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize, warm: bool) -> Result<sqp::Outcome, OptimiseError> {
     let mut outcome = run_to(nlp, x, max_iterations, done, warm, KKT_TOLERANCE)?;
     let mut relayouts = 0;
-    while outcome.status == sqp::Status::Converged && nlp.relayout(&outcome.x) {
-        relayouts += 1;
-        if relayouts > MAX_RELAYOUTS {
-            nlp.free_windows();
-        }
+    while outcome.status == sqp::Status::Converged && windows_moved(nlp, &outcome.x, &mut relayouts) {
         nlp.warm_multipliers(outcome.multipliers.clone());
         let (iterations, qp_iterations) = (outcome.iterations, outcome.qp_iterations);
         let mut next = run_to(nlp, outcome.x, max_iterations, done + iterations, true, KKT_TOLERANCE)?;
@@ -390,6 +382,18 @@ fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize,
         outcome = next;
     }
     Ok(outcome)
+}
+
+/// Whether the 30 s windows at `x` have moved since the layout was fixed
+/// (fixing it anew, [`PacingNlp::relayout`]), counted in `relayouts`; past
+/// `MAX_RELAYOUTS` the windows are read where they lie from then on.
+fn windows_moved(nlp: &mut PacingNlp<'_>, x: &[f64], relayouts: &mut usize) -> bool {
+    let moved = nlp.relayout(x);
+    *relayouts += usize::from(moved);
+    if *relayouts > MAX_RELAYOUTS {
+        nlp.free_windows();
+    }
+    moved
 }
 
 /// [`run`], stopping at a KKT residual of `tolerance` (a stall then counts
@@ -406,17 +410,7 @@ fn run_to(
     // The SQP leaves the model's domain only if an accepted point cannot be
     // ridden again: a numerical failure, reported as such.
     let Some(outcome) = sqp::solve(nlp, x, &settings) else {
-        let report = SolverReport {
-            method: "sqp",
-            iterations: done,
-            converged: false,
-            termination: Termination::LeftDomain,
-            qp_status: None,
-            kkt_residual: f64::NAN,
-            qp_iterations: 0,
-            variables: sqp::Nlp::dimension(nlp),
-            constraints: nlp.rows().len(),
-        };
+        let report = report(nlp, sqp::Status::LeftDomain, (done, 0), f64::NAN);
         return Err(OptimiseError::NotConverged(Box::new(Unfinished { report, candidates_w: Vec::new() })));
     };
     if outcome.status == sqp::Status::Cancelled {
@@ -429,19 +423,7 @@ fn run_to(
 /// its branch rounds ended and the iterations of the runs before it
 /// (`before`: SQP, QP).
 fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, before: (usize, u32)) -> Result<Optimum, OptimiseError> {
-    let iterations = before.0 + outcome.iterations;
-    let (termination, qp_status) = Termination::of(outcome.status);
-    let report = SolverReport {
-        method: "sqp",
-        iterations,
-        converged: outcome.status == sqp::Status::Converged,
-        termination,
-        qp_status,
-        kkt_residual: outcome.kkt_residual,
-        qp_iterations: before.1 + outcome.qp_iterations,
-        variables: outcome.x.len(),
-        constraints: nlp.rows().len(),
-    };
+    let report = report(nlp, outcome.status, (before.0 + outcome.iterations, before.1 + outcome.qp_iterations), outcome.kkt_residual);
     match outcome.status {
         sqp::Status::Converged => Ok(Optimum {
             powers_w: nlp.unpack(&outcome.x).powers_w,
@@ -456,6 +438,23 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
         }
         sqp::Status::Cancelled => Err(OptimiseError::Cancelled),
         _ => Err(OptimiseError::NotConverged(Box::new(unfinished(nlp, &outcome, report)))),
+    }
+}
+
+/// The solver facts of a run of `nlp` that ended with `status` after
+/// `(SQP, QP)` iterations in all.
+fn report(nlp: &PacingNlp<'_>, status: sqp::Status, (iterations, qp_iterations): (usize, u32), kkt_residual: f64) -> SolverReport {
+    let (termination, qp_status) = Termination::of(status);
+    SolverReport {
+        method: "sqp",
+        iterations,
+        converged: status == sqp::Status::Converged,
+        termination,
+        qp_status,
+        kkt_residual,
+        qp_iterations,
+        variables: sqp::Nlp::dimension(nlp),
+        constraints: nlp.rows().len(),
     }
 }
 

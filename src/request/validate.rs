@@ -50,6 +50,13 @@ pub struct Limits {
     pub max_step_w: Option<f64>,
 }
 
+impl Limits {
+    /// The floor and the ceiling on every cue's power, W (∞ without a max).
+    pub fn power_bounds_w(&self) -> (f64, f64) {
+        (self.min_power_w, self.max_power_w.unwrap_or(f64::INFINITY))
+    }
+}
+
 /// Plan and integration options.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanOptions {
