@@ -398,7 +398,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
                 Row::MeanPower => "mean_power_w",
                 Row::Work => "work_j",
                 Row::MinPower(_) => "min_power_w",
-                Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::Energy(_) => "max_power_w",
+                Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::Energy(_) | Row::SpeedFloor(_) => "max_power_w",
                 Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
                 Row::Balance(_) | Row::BalanceFloor(_) | Row::RecoveryFloor(_) | Row::RecoveryCover(_) | Row::Branch(_) => "w_prime_j",
                 Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",

@@ -270,7 +270,7 @@ fn w_prime_alone_and_tight_w_prime_converge() {
 }
 
 /// An optimum resumed at a slightly different start speed (what the default
-/// start speed's fixed point does) converges in a few iterations, W′
+/// start speed's fixed point does) converges in a quarter of the iterations of a fresh solve, W′
 /// branches and all, to the optimum a fresh solve finds there.
 #[test]
 fn a_resumed_solve_matches_a_fresh_one() {
@@ -285,8 +285,8 @@ fn a_resumed_solve_matches_a_fresh_one() {
     let first = optimise(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
     let resumed = optimise(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Resume(&first.resume)).unwrap();
     let fresh = optimise(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Powers(&warm)).unwrap();
-    assert!(resumed.report.converged && resumed.report.iterations <= 4, "{:?}", resumed.report);
-    assert!(resumed.report.iterations < fresh.report.iterations, "{:?} vs {:?}", resumed.report, fresh.report);
+    assert!(resumed.report.converged, "{:?}", resumed.report);
+    assert!(4 * resumed.report.iterations <= fresh.report.iterations, "{:?} vs {:?}", resumed.report, fresh.report);
     let time = |powers: &[f64]| {
         let doc = r#", "start_speed_mps": 11.01"#;
         ride(&problem(&research(), limits, doc), powers).time_s

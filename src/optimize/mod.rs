@@ -155,6 +155,8 @@ pub struct Resume {
     x: Vec<f64>,
     multipliers: Vec<f64>,
     branch: BranchState,
+    /// The speed floors the solve kept ([`PacingNlp::fit_speed_floors`]).
+    speed_floors_mps: Vec<f64>,
 }
 
 /// Where the W′ branch rounds of a solve ended (empty for a smooth answer).
@@ -242,6 +244,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {
             let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
+            nlp.set_speed_floors(&resume.speed_floors_mps);
             nlp.warm_multipliers(resume.multipliers.clone());
             nlp.relayout(&resume.x);
             let outcome = run(&mut nlp, resume.x.clone(), MAX_ITERATIONS, 0, true)?;
@@ -253,11 +256,13 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
     let mut declined = false;
     let mut x = match from {
         Start::Powers(powers_w) | Start::Seeded { powers_w, .. } => {
-            let start = nlp.consistent_point(powers_w)?;
+            let start = nlp.pack(&nlp.consistent_point(powers_w)?);
             nlp.set_branches(if let Start::Seeded { branch_powers_w, .. } = from { branch_powers_w } else { powers_w });
-            nlp.pack(&start)
+            nlp.fit_speed_floors(&start)?;
+            start
         }
         Start::Resume(resume) => {
+            nlp.set_speed_floors(&resume.speed_floors_mps);
             nlp.restore_branches(&resume.branch.branches);
             nlp.warm_multipliers(resume.multipliers.clone());
             flips.clone_from(&resume.branch.flips);
@@ -328,6 +333,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
     let branch_point = nlp.unpack(&outcome.x);
     let branch_time_s = branch_point.times_s[shooter.interval_count()];
     let mut smooth = PacingNlp::new(shooter, nlp.start_speed_mps(), *limits, Kink::Smooth);
+    smooth.set_speed_floors(nlp.speed_floors_mps());
     let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
     smooth.relayout(&start);
     let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, true) {
@@ -426,10 +432,17 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
     let report = report(nlp, outcome.status, (before.0 + outcome.iterations, before.1 + outcome.qp_iterations), outcome.kkt_residual);
     match outcome.status {
         sqp::Status::Converged => Ok(Optimum {
-            powers_w: nlp.unpack(&outcome.x).powers_w,
+            // A coasting interval the QP left a rounding below 0 W coasts.
+            powers_w: nlp.unpack(&outcome.x).powers_w.into_iter().map(|p| p.max(0.0)).collect(),
             start_speed_mps: nlp.start_speed_mps(),
             report,
-            resume: Resume { kink: nlp.kink(), x: outcome.x, multipliers: outcome.multipliers, branch },
+            resume: Resume {
+                kink: nlp.kink(),
+                x: outcome.x,
+                multipliers: outcome.multipliers,
+                branch,
+                speed_floors_mps: nlp.speed_floors_mps().to_vec(),
+            },
         }),
         sqp::Status::Inconsistent => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
@@ -474,6 +487,7 @@ fn row_interval(row: Row) -> usize {
         | Row::Balance(i)
         | Row::MinPower(i)
         | Row::MaxPower(i)
+        | Row::SpeedFloor(i)
         | Row::StepUp(i)
         | Row::StepDown(i)
         | Row::PeakFrom(i)

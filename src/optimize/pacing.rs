@@ -19,6 +19,20 @@ use crate::sim::{IntervalMap, Shooter, SimError, WPrime};
 
 /// Power variables are in units of this many watts.
 pub const POWER_SCALE_W: f64 = 100.0;
+/// No plan has the rider slower than this at a change of gradient or a
+/// cue (or than its starting plan, where that is slower). SPEC's
+/// time-weighted mean power pays for every second of crawling with power
+/// to spend elsewhere, so over a steep crest or up a finishing ramp its
+/// optimum creeps towards the stall at 0.5 m/s, where the model ends and no
+/// optimum is attained; below 1 m/s the propulsive force is capped, a kink.
+/// The floor keeps the answer a true optimum of a well-posed problem, a
+/// few hundredths of a second from that infimum.
+pub const SPEED_FLOOR_MPS: f64 = 1.0;
+/// How far below its starting plan's lowest speed an interval's floor lies,
+/// where that plan is slower than [`SPEED_FLOOR_MPS`].
+const FLOOR_MARGIN_MPS: f64 = 0.01;
+/// How far below 0 W a trial power may lie and still be ridden.
+const POWER_FLOOR_SLACK_W: f64 = 1e-3;
 /// W′ balance variables are in kJ.
 const BALANCE_SCALE_J: f64 = 1000.0;
 /// Work variables are in units of this many joules (seconds at 300 W).
@@ -48,6 +62,9 @@ pub enum Row {
     Work,
     MinPower(usize),
     MaxPower(usize),
+    /// Interval k's lowest speed (at a change of gradient or its end) is at
+    /// least its floor ([`SPEED_FLOOR_MPS`]).
+    SpeedFloor(usize),
     StepUp(usize),
     StepDown(usize),
     /// W′ balance at boundary k ≥ 0.
@@ -172,6 +189,8 @@ pub struct PacingNlp<'a> {
     layout: Vec<(usize, usize)>,
     /// Whether the windows are read where they lie at each point, for good.
     windows_free: bool,
+    /// Each interval's [`Row::SpeedFloor`], m/s.
+    speed_floors_mps: Vec<f64>,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -261,6 +280,7 @@ impl<'a> PacingNlp<'a> {
         if limits.max_power_w.is_some() {
             rows.extend((0..k).map(Row::MaxPower));
         }
+        rows.extend((0..k).map(Row::SpeedFloor));
         if limits.max_step_w.is_some() {
             rows.extend((1..k).flat_map(|i| [Row::StepUp(i), Row::StepDown(i)]));
         }
@@ -292,6 +312,7 @@ impl<'a> PacingNlp<'a> {
             second: Vec::new(),
             last: None,
             curvature: vec![None; k],
+            speed_floors_mps: vec![SPEED_FLOOR_MPS; k],
             smooth,
             branches: Vec::new(),
             warm_multipliers: None,
@@ -432,6 +453,30 @@ impl<'a> PacingNlp<'a> {
         self.last = None;
     }
 
+    /// Lowers each interval's speed floor to just under its lowest speed at
+    /// `x` (the starting plan) where that is below [`SPEED_FLOOR_MPS`], so
+    /// that a climb the limits only let the rider crawl up stays feasible.
+    pub fn fit_speed_floors(&mut self, x: &[f64]) -> Result<(), SimError> {
+        let pt = self.unpack(x);
+        for (i, floor) in self.speed_floors_mps.iter_mut().enumerate() {
+            let lowest = self.shooter.ride_interval(i, pt.speeds_mps[i], pt.powers_w[i].max(0.0))?.lowest_speed_mps;
+            *floor = SPEED_FLOOR_MPS.min(lowest - FLOOR_MARGIN_MPS);
+        }
+        self.last = None;
+        Ok(())
+    }
+
+    /// Each interval's speed floor, m/s.
+    pub fn speed_floors_mps(&self) -> &[f64] {
+        &self.speed_floors_mps
+    }
+
+    /// Takes the speed floors of another model of the same course.
+    pub fn set_speed_floors(&mut self, floors_mps: &[f64]) {
+        self.speed_floors_mps = floors_mps.to_vec();
+        self.last = None;
+    }
+
     /// Column of a variable; `None` for the fixed start states (boundary 0).
     fn col(&self, var: Var) -> Option<usize> {
         let k = self.intervals;
@@ -568,7 +613,7 @@ impl<'a> PacingNlp<'a> {
     fn row_scale(&self, row: Row) -> f64 {
         match row {
             Row::NpStep(_) | Row::NormalizedPower => self.np_scale(),
-            Row::Speed(_) | Row::Clock(_) => 1.0,
+            Row::Speed(_) | Row::Clock(_) | Row::SpeedFloor(_) => 1.0,
             Row::Energy(_) | Row::Work => WORK_SCALE_J,
             Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
             Row::MeanPower => 1.0,
@@ -590,6 +635,12 @@ impl<'a> PacingNlp<'a> {
         let k = self.intervals;
         let l = &self.limits;
         match row {
+            Row::SpeedFloor(i) => {
+                let m = &maps[i];
+                RowTerms::new(self.speed_floors_mps[i] - m.lowest_speed_mps)
+                    .d(Power(i), -m.d_lowest_speed[1])
+                    .d(Speed(i), -m.d_lowest_speed[0])
+            }
             Row::Speed(i) => {
                 let m = &maps[i];
                 RowTerms::new(m.end_speed_mps - pt.speeds_mps[i + 1])
@@ -701,7 +752,10 @@ impl<'a> PacingNlp<'a> {
         let mut maps = Vec::with_capacity(self.intervals);
         for i in 0..self.intervals {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
-            if !(v.is_finite() && p.is_finite()) || p < 0.0 {
+            // The QP keeps a power floor of 0 W only to its own tolerance: a
+            // coasting interval may be stepped to −10⁻⁹ W, which the model
+            // rides as it would 0 W (the floor's row does the rest).
+            if !(v.is_finite() && p.is_finite()) || p < -POWER_FLOOR_SLACK_W {
                 return None;
             }
             maps.push(self.shooter.ride_interval(i, v, p).ok()?);
@@ -885,6 +939,7 @@ struct Curvature {
     power_w: f64,
     tau: [f64; 3],
     end_speed: [f64; 3],
+    lowest_speed: [f64; 3],
 }
 
 /// An interval's curvature is taken again once its start speed or power has
@@ -907,7 +962,13 @@ impl PacingNlp<'_> {
             let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / hv) } else { 0.0 };
             [vv, vp, pp]
         };
-        Curvature { speed_mps: v, power_w: p, tau: second(|m| m.d_duration), end_speed: second(|m| m.d_end_speed) }
+        Curvature {
+            speed_mps: v,
+            power_w: p,
+            tau: second(|m| m.d_duration),
+            end_speed: second(|m| m.d_end_speed),
+            lowest_speed: second(|m| m.d_lowest_speed),
+        }
     }
 }
 
@@ -970,6 +1031,10 @@ impl Nlp for PacingNlp<'_> {
         !matches!(self.rows[row], Row::MeanPower | Row::Work | Row::NormalizedPower)
     }
 
+    fn row_label(&self, row: usize) -> String {
+        format!("{:?}", self.rows[row])
+    }
+
     /// The states ridden from the powers (and recovery powers) of `x`;
     /// with branches, the balance by SPEC's step.
     fn corrected(&mut self, x: &[f64]) -> Option<Vec<f64>> {
@@ -1030,10 +1095,11 @@ impl Nlp for PacingNlp<'_> {
     fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
         let k = self.intervals;
         let pt = self.unpack(x);
-        let (mut z_speed, mut z_clock, mut z_energy) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        let (mut z_speed, mut z_clock, mut z_energy, mut z_floor) = (vec![0.0; k], vec![0.0; k], vec![0.0; k], vec![0.0; k]);
         for (r, row) in self.rows.iter().enumerate() {
             match *row {
                 Row::Speed(i) => z_speed[i] = multipliers[r],
+                Row::SpeedFloor(i) => z_floor[i] = multipliers[r],
                 Row::Clock(i) => z_clock[i] = multipliers[r],
                 Row::Energy(i) => z_energy[i] = multipliers[r] / WORK_SCALE_J,
                 _ => {}
@@ -1047,21 +1113,19 @@ impl Nlp for PacingNlp<'_> {
         for i in 0..k {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
             let base = self.maps[i];
-            let (tau2, speed2) = match self.curvature[i] {
-                Some(c) if (c.speed_mps - v).abs() < CURVATURE_REUSE_MPS && (c.power_w - p).abs() < CURVATURE_REUSE_W => {
-                    (c.tau, c.end_speed)
-                }
+            let c = match self.curvature[i] {
+                Some(c) if (c.speed_mps - v).abs() < CURVATURE_REUSE_MPS && (c.power_w - p).abs() < CURVATURE_REUSE_W => c,
                 _ => {
                     let c = self.map_curvature(i, v, p, &base);
                     self.curvature[i] = Some(c);
-                    (c.tau, c.end_speed)
+                    c
                 }
             };
             // Weight on ∇²τ: Clock plus Energy (P·τ); Energy adds P–τ cross terms.
             let w_tau = z_clock[i] + z_energy[i] * p;
             let mut block = [0.0; 3];
             for (n, b) in block.iter_mut().enumerate() {
-                *b = w_tau * tau2[n] + z_speed[i] * speed2[n];
+                *b = w_tau * c.tau[n] + z_speed[i] * c.end_speed[n] - z_floor[i] * c.lowest_speed[n];
             }
             block[1] += z_energy[i] * base.d_duration[0];
             block[2] += 2.0 * z_energy[i] * base.d_duration[1];

@@ -53,6 +53,10 @@ pub trait Nlp {
     fn local_row(&self, _row: usize) -> bool {
         false
     }
+    /// A name for constraint row `row` in the iteration trace.
+    fn row_label(&self, row: usize) -> String {
+        row.to_string()
+    }
 }
 
 /// Objective and constraint values.
@@ -255,7 +259,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         let mut rescue = 0;
         // Whether a QP of this iteration took the stand-in Hessian (the trace's).
         let mut used_stand_in = false;
-        let (next, qp) = 'attempt: loop {
+        let (next, qp, taken) = 'attempt: loop {
             let mut kept: Vec<bool> = (0..m)
                 .map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r]))
                 .collect();
@@ -344,6 +348,16 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 slope.abs() < MERIT_NOISE * (1.0 + here.abs())
                     && violation_l1(n_eq, &v.constraints) <= 2.0 * violation_l1(n_eq, &values.constraints) + 1e-10
             };
+            // A step whose predicted gain is lost in rounding improves nothing
+            // any more: a residual below the acceptable one is converged
+            // (taking more such steps only creeps).
+            if slope.abs() < MERIT_NOISE * (1.0 + here.abs()) {
+                let at_qp = kkt_residual(n_eq, &values, &derivs, &qp.multipliers);
+                if at_qp.min(residual) < settings.acceptable_tolerance {
+                    let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
+                    return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual, best));
+                }
+            }
             let mut alpha = 1.0;
             let accepted = loop {
                 let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
@@ -377,6 +391,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 objective = values.objective,
                 kkt = residual,
                 violation = feasibility_violation(n_eq, &values.constraints),
+                worst = %nlp.row_label(worst_violation(n_eq, &values.constraints).0),
                 penalty,
                 rho,
                 stand_in = used_stand_in,
@@ -388,6 +403,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 accepted = accepted.is_some() && !stalled,
                 "sqp iteration"
             );
+            // How far the multipliers move towards this QP's: as far as the step went.
+            let taken = alpha;
             let Some(next) = accepted.filter(|_| !stalled) else {
                 // No progress from here: judge the point by the better of the
                 // multiplier estimates, the old ones and this QP's (after a
@@ -404,7 +421,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
                 return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
             };
-            break (next, qp);
+            break (next, qp, taken);
         };
         nlp.refresh(&next);
         let Some(evaluated) = nlp.derivatives(&next) else {
@@ -412,7 +429,9 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             return Some(outcome(Status::LeftDomain, x, multipliers, values, iteration, qp_iterations, residual, best));
         };
         x = next;
-        multipliers = qp.multipliers;
+        for (z, z_qp) in multipliers.iter_mut().zip(&qp.multipliers) {
+            *z += taken * (z_qp - *z);
+        }
         (values, derivs) = evaluated;
     }
     let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);

@@ -170,12 +170,24 @@ struct Trial {
     tangent: Option<Tangent>,
 }
 
-/// Derivatives of u = v²/2 and of elapsed time with respect to the two
-/// seeds of an interval: its start speed and its power.
+/// Derivatives of u = v²/2, of elapsed time and of the position reached
+/// with respect to the two seeds of an interval: its start speed and its
+/// power. Steps bounded in time end where the speed puts them, so the
+/// position moves with the seeds inside a span; at a span's end it is fixed.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub(super) struct Tangent {
     pub(super) u: [f64; 2],
     pub(super) t: [f64; 2],
+    pub(super) s: [f64; 2],
+}
+
+impl Tangent {
+    /// On the braking envelope, where the state is a function of position
+    /// alone: the tangent at the nominal position (the true one less the
+    /// shift `s`), reached `s / v` sooner.
+    fn on_envelope(self, v: f64) -> Self {
+        Self { u: [0.0; 2], t: [self.t[0] - self.s[0] / v, self.t[1] - self.s[1] / v], s: [0.0; 2] }
+    }
 }
 
 /// One RK4 stage: the slope of u, the speed, and their tangents.
@@ -401,10 +413,10 @@ impl<'a> Integrator<'a> {
             } else {
                 self.distance_step(span, state, power_w, next_change_s)?
             };
-            if trial.tangent.is_some() {
-                self.tangent = trial.tangent;
-            }
             let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
+            if let Some(tangent) = trial.tangent {
+                self.tangent = Some(if end_m == span.end_m { Tangent { s: [0.0; 2], ..tangent } } else { tangent });
+            }
             let next = State { s: end_m, u: trial.u, t: state.t + trial.dt };
             if !self.record {
                 state = next;
@@ -432,14 +444,26 @@ impl<'a> Integrator<'a> {
     /// on the next change of a time-based power.
     fn distance_step(&self, span: &Span, state: State, power_w: f64, next_change_s: f64) -> Result<Trial, SimError> {
         let v = (2.0 * state.u).sqrt();
-        let h_max = (span.end_m - state.s).min(self.options.max_step_m).min(self.options.max_step_s * v);
-        let mut trial = self.limited_step(span, state, power_w, h_max)?;
+        let (remaining, by_time) = (span.end_m - state.s, self.options.max_step_s * v);
+        let h_max = remaining.min(self.options.max_step_m).min(by_time);
+        // How the step length moves with the seeds: a step to the span's end
+        // ends at a fixed place, one bounded in time moves with the speed.
+        let dh = self.tangent.map_or([0.0; 2], |tg| {
+            if h_max == remaining {
+                [-tg.s[0], -tg.s[1]]
+            } else if h_max == by_time {
+                [self.options.max_step_s * tg.u[0] / v, self.options.max_step_s * tg.u[1] / v]
+            } else {
+                [0.0; 2]
+            }
+        });
+        let mut trial = self.limited_step(span, state, power_w, h_max, dh)?;
         if state.t + trial.dt > next_change_s + 1e-9 {
             // Elapsed time grows almost linearly with distance: secant on h.
             let target = next_change_s - state.t;
             for _ in 0..30 {
                 let h = trial.h * target / trial.dt;
-                trial = self.limited_step(span, state, power_w, h)?;
+                trial = self.limited_step(span, state, power_w, h, [0.0; 2])?;
                 if (trial.dt - target).abs() < 1e-10 {
                     break;
                 }
@@ -448,9 +472,10 @@ impl<'a> Integrator<'a> {
         Ok(trial)
     }
 
-    /// A step of at most `h`, respecting the braking envelope.
-    fn limited_step(&self, span: &Span, state: State, power_w: f64, h: f64) -> Result<Trial, SimError> {
-        let free = self.rk4(span, state, power_w, h)?;
+    /// A step of at most `h` (moving with the seeds by `dh`), respecting
+    /// the braking envelope.
+    fn limited_step(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2]) -> Result<Trial, SimError> {
+        let free = self.rk4(span, state, power_w, h, dh)?;
         let env_end = self.envelope_u(span, state.s + h);
         if free.u <= env_end {
             return Ok(free);
@@ -464,7 +489,11 @@ impl<'a> Integrator<'a> {
         let mut best = None;
         for _ in 0..60 {
             let mid = 0.5 * (lo + hi);
-            let t = self.rk4(span, state, power_w, mid)?;
+            // Where the free ride meets the envelope, the time to a fixed
+            // place does not depend on the meeting point's shift (both sides
+            // ride it at the same speed): the step ends at a fixed place.
+            let to_fixed = self.tangent.map_or([0.0; 2], |tg| [-tg.s[0], -tg.s[1]]);
+            let t = self.rk4(span, state, power_w, mid, to_fixed)?;
             if t.u <= self.envelope_u(span, state.s + mid) {
                 lo = mid;
                 best = Some(t);
@@ -476,10 +505,9 @@ impl<'a> Integrator<'a> {
             }
         }
         match best {
-            // Clamped onto the envelope, u no longer depends on the seeds;
-            // the meeting point's own shift cancels in t (both sides have the same 1/v).
+            // Clamped onto the envelope at a fixed place, u no longer depends on the seeds.
             Some(t) if t.h > 0.0 => {
-                let tangent = t.tangent.map(|tg| Tangent { u: [0.0; 2], ..tg });
+                let tangent = t.tangent.map(|tg| Tangent { u: [0.0; 2], s: [0.0; 2], ..tg });
                 Ok(Trial { u: self.envelope_u(span, state.s + t.h).min(t.u), tangent, ..t })
             }
             _ => Ok(self.on_envelope(span, state.s, h)),
@@ -492,14 +520,14 @@ impl<'a> Integrator<'a> {
         let v0 = (2.0 * self.envelope_u(span, s)).sqrt();
         let u1 = self.envelope_u(span, s + h);
         let v1 = (2.0 * u1).sqrt();
-        let tangent = self.tangent.map(|tg| Tangent { u: [0.0; 2], ..tg });
+        let tangent = self.tangent.map(|tg| tg.on_envelope(v0));
         Trial { h, u: u1, dt: (v0 - v1) / a, dq: (v0.powi(3) - v1.powi(3)) / (3.0 * a), braking: true, tangent }
     }
 
     /// Classical RK4 on (u, t, q) over distance h; with a tangent, also the
     /// RK4 scheme's own derivatives (the discrete map differentiated exactly,
-    /// the step length held fixed).
-    fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64) -> Result<Trial, SimError> {
+    /// the step length moving with the seeds by `dh`).
+    fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2]) -> Result<Trial, SimError> {
         let stall_u = 0.5 * STALL_SPEED_MPS * STALL_SPEED_MPS;
         let stage = |u: f64, du: [f64; 2]| -> Result<Stage, SimError> {
             if u < stall_u {
@@ -514,10 +542,12 @@ impl<'a> Integrator<'a> {
             Ok(Stage { k, v, dk: [dk_du * du[0], dk_du * du[1] + dk_dp], dg: [dg_du * du[0], dg_du * du[1]] })
         };
         let du0 = self.tangent.map_or([0.0; 2], |tg| tg.u);
+        // A stage's input u + c·h·k moves by c·(h·dk + dh·k).
+        let input = |c: f64, prior: &Stage| axpy(axpy(du0, c * h, prior.dk), c * prior.k, dh);
         let s1 = stage(state.u, du0)?;
-        let s2 = stage(state.u + 0.5 * h * s1.k, axpy(du0, 0.5 * h, s1.dk))?;
-        let s3 = stage(state.u + 0.5 * h * s2.k, axpy(du0, 0.5 * h, s2.dk))?;
-        let s4 = stage(state.u + h * s3.k, axpy(du0, h, s3.dk))?;
+        let s2 = stage(state.u + 0.5 * h * s1.k, input(0.5, &s1))?;
+        let s3 = stage(state.u + 0.5 * h * s2.k, input(0.5, &s2))?;
+        let s4 = stage(state.u + h * s3.k, input(1.0, &s3))?;
         let u = state.u + h / 6.0 * (s1.k + 2.0 * s2.k + 2.0 * s3.k + s4.k);
         if u < stall_u {
             return Err(SimError::Stall { distance_m: state.s + h, power_w, grade_pct: span.grade * 100.0 });
@@ -530,7 +560,13 @@ impl<'a> Integrator<'a> {
                 [h / 6.0 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]), h / 6.0 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1])]
             };
             let (du, dtt) = (weighted(|s| s.dk), weighted(|s| s.dg));
-            Tangent { u: [tg.u[0] + du[0], tg.u[1] + du[1]], t: [tg.t[0] + dtt[0], tg.t[1] + dtt[1]] }
+            // The increments' own growth with the step length: (u' − u)/h and Δt/h.
+            let (rate_u, rate_t) = ((u - state.u) / h, dt / h);
+            Tangent {
+                u: [tg.u[0] + du[0] + rate_u * dh[0], tg.u[1] + du[1] + rate_u * dh[1]],
+                t: [tg.t[0] + dtt[0] + rate_t * dh[0], tg.t[1] + dtt[1] + rate_t * dh[1]],
+                s: [tg.s[0] + dh[0], tg.s[1] + dh[1]],
+            }
         });
         Ok(Trial { h, u, dt, dq, braking: false, tangent })
     }

@@ -17,6 +17,11 @@ pub struct IntervalMap {
     pub d_end_speed: [f64; 2],
     /// ∂(duration)/∂(start speed) (s per m/s) and ∂(duration)/∂P (s per W).
     pub d_duration: [f64; 2],
+    /// The lowest speed at any change of gradient, wind or bend within the
+    /// interval or at its end — where a climbing rider is slowest — and its
+    /// derivatives as for the end speed.
+    pub lowest_speed_mps: f64,
+    pub d_lowest_speed: [f64; 2],
 }
 
 /// The course cut into cue intervals for riding one interval at a time.
@@ -70,6 +75,7 @@ impl Shooter {
         Ok(IntervalMap {
             d_end_speed: [0.0, (up.end_speed_mps - down.end_speed_mps) / width],
             d_duration: [0.0, (up.duration_s - down.duration_s) / width],
+            d_lowest_speed: [0.0, (up.lowest_speed_mps - down.lowest_speed_mps) / width],
             ..map
         })
     }
@@ -98,19 +104,27 @@ impl Shooter {
         let cap_u = integrator.envelope_u(&first, first.start_m);
         let capped = free_u > cap_u;
         if track {
-            integrator.tangent = Some(Tangent { u: [if capped { 0.0 } else { start_speed_mps }, 0.0], t: [0.0; 2] });
+            integrator.tangent = Some(Tangent { u: [if capped { 0.0 } else { start_speed_mps }, 0.0], t: [0.0; 2], s: [0.0; 2] });
         }
         let mut state = State { s: first.start_m, u: free_u.min(cap_u), t: 0.0 };
+        // The lowest u at a span end, with its tangent.
+        let mut lowest = (f64::INFINITY, [0.0; 2]);
         for span in &spans {
             state = integrator.cross(span, state)?;
+            if state.u < lowest.0 {
+                lowest = (state.u, integrator.tangent.map_or([0.0; 2], |tg| tg.u));
+            }
         }
         let end_speed_mps = (2.0 * state.u).sqrt();
+        let lowest_speed_mps = (2.0 * lowest.0).sqrt();
         let tg = integrator.tangent.unwrap_or_default();
         let map = IntervalMap {
             end_speed_mps,
             duration_s: state.t,
             d_end_speed: [tg.u[0] / end_speed_mps, tg.u[1] / end_speed_mps],
             d_duration: tg.t,
+            lowest_speed_mps,
+            d_lowest_speed: [lowest.1[0] / lowest_speed_mps, lowest.1[1] / lowest_speed_mps],
         };
         Ok((map, track && !integrator.used_time_domain))
     }
@@ -182,11 +196,39 @@ mod tests {
                     (pu.end_speed_mps - pd.end_speed_mps) / (2.0 * hp),
                     (vu.duration_s - vd.duration_s) / (2.0 * hv),
                     (pu.duration_s - pd.duration_s) / (2.0 * hp),
+                    (vu.lowest_speed_mps - vd.lowest_speed_mps) / (2.0 * hv),
+                    (pu.lowest_speed_mps - pd.lowest_speed_mps) / (2.0 * hp),
                 ];
-                let got = [map.d_end_speed[0], map.d_end_speed[1], map.d_duration[0], map.d_duration[1]];
+                let got = [
+                    map.d_end_speed[0],
+                    map.d_end_speed[1],
+                    map.d_duration[0],
+                    map.d_duration[1],
+                    map.d_lowest_speed[0],
+                    map.d_lowest_speed[1],
+                ];
                 for (g, f) in got.iter().zip(fd) {
                     assert!((g - f).abs() < 1e-5 * (1.0 + f.abs()), "interval {k} at {v} m/s, {p} W: {got:?} vs {fd:?}");
                 }
+            }
+        }
+    }
+
+    /// Where the speed is low, steps are bounded in time and end where the
+    /// speed puts them: the derivatives follow the step grid as it moves, so
+    /// they agree with differences of the map to rounding, up to the stall.
+    #[test]
+    fn slow_climbs_have_exact_derivatives() {
+        let segs = [SegmentSpec { length_m: 14.5, grade: 0.071, heading_deg: Some(0.0), crr: None, corner_radius_m: None }];
+        let course = Course::from_segments(&segs).expect("course");
+        let (rider, env) = (Rider::with_defaults(76.0, 0.27), Environment { air_density_kg_m3: 1.2, wind: Wind::constant(0.0, 0.0) });
+        let shooter = Shooter::new(&course, &rider, &env, &[], &SimOptions::with_start_speed(4.6));
+        for p in [8.0, 15.0, 40.0, 150.0] {
+            let map = shooter.ride_interval(0, 4.6, p).expect("map");
+            let at = |v: f64, p: f64| shooter.interval_end(0, v, p).expect("map").1;
+            let fd = [(at(4.6 + 1e-5, p) - at(4.6 - 1e-5, p)) / 2e-5, (at(4.6, p + 1e-4) - at(4.6, p - 1e-4)) / 2e-4];
+            for (g, f) in map.d_duration.iter().zip(fd) {
+                assert!((g - f).abs() < 1e-7 * f.abs(), "{p} W: {:?} vs {fd:?}", map.d_duration);
             }
         }
     }
