@@ -376,3 +376,22 @@ fn the_np_and_w_prime_plan_on_40_km_holds_and_no_single_change_beats_it() {
     let tried = no_single_change_is_faster(&best, 400.0, t_best, t_best * 1e-6, judge);
     assert!(tried > 50, "only {tried} feasible changes");
 }
+
+/// A cue interval that holds a crest and the descent after it: its power is
+/// spent mostly going down, and under a time-weighted mean every second
+/// crawled over the top adds to the budget spent elsewhere, so easing off
+/// pays all the way down to the stall. The optimum rides over the crest on
+/// the speed floor of 1 m/s — converged, and never slower than the floor.
+#[test]
+fn a_crest_is_crawled_over_on_the_speed_floor() {
+    let doc = r#"{"rider": {"mass_kg": 76, "cda_m2": 0.27},
+        "course": {"segments": [{"length_m": 500, "grade": 0.0}, {"length_m": 470, "grade": 0.12}, {"length_m": 600, "grade": -0.08}]},
+        "environment": {"air_density_kg_m3": 1.2}, "limits": {"mean_power_w": 230, "max_power_w": 450}, "options": {"include_profile": false}}"#;
+    let p = parse(doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = optimal(&p);
+    let (ride, _) = evaluate(&p, &PowerProfile::per_interval(p.options.cue_interval_m, &powers(&plan))).unwrap();
+    let slowest = ride.steps.iter().min_by(|a, b| a.end_speed_mps.total_cmp(&b.end_speed_mps)).unwrap();
+    assert!((slowest.end_speed_mps - 1.0).abs() < 1e-6, "slowest {} m/s at {} m", slowest.end_speed_mps, slowest.end_m);
+    assert!((slowest.end_m - 970.0).abs() < 1e-6, "slowest at {} m, not the crest", slowest.end_m);
+    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+}

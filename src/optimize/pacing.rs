@@ -1031,6 +1031,12 @@ impl Nlp for PacingNlp<'_> {
         !matches!(self.rows[row], Row::MeanPower | Row::Work | Row::NormalizedPower)
     }
 
+    /// Speed floors bind rarely, and an interval's lowest speed moves a lot
+    /// from step to step.
+    fn screened_by_slack(&self, row: usize) -> bool {
+        matches!(self.rows[row], Row::SpeedFloor(_))
+    }
+
     fn row_label(&self, row: usize) -> String {
         format!("{:?}", self.rows[row])
     }

@@ -53,6 +53,13 @@ pub trait Nlp {
     fn local_row(&self, _row: usize) -> bool {
         false
     }
+    /// Whether local row `row` is left out of a QP by its slack alone, not
+    /// also kept for how far the last step moved it: for rows that bind
+    /// rarely and move a lot (the screened QP takes a row in again the
+    /// moment a step would break it, so this costs at most a re-solve).
+    fn screened_by_slack(&self, _row: usize) -> bool {
+        false
+    }
     /// A name for constraint row `row` in the iteration trace.
     fn row_label(&self, row: usize) -> String {
         row.to_string()
@@ -214,6 +221,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     // every row may move far, unless the start is warm).
     let mut last_change = vec![if settings.warm_start { 0.0 } else { f64::INFINITY }; m];
     let local: Vec<bool> = (0..m).map(|r| r >= n_eq && nlp.local_row(r)).collect();
+    let by_slack: Vec<bool> = (0..m).map(|r| local[r] && nlp.screened_by_slack(r)).collect();
     // The fastest feasible iterate so far: objective and point.
     let mut best: Option<(f64, Vec<f64>)> = None;
     let outcome =
@@ -261,7 +269,10 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         let mut used_stand_in = false;
         let (next, qp, taken) = 'attempt: loop {
             let mut kept: Vec<bool> = (0..m)
-                .map(|r| r < n_eq || !local[r] || values.constraints[r] > -SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r]))
+                .map(|r| {
+                    let margin = if by_slack[r] { SCREEN_SLACK } else { SCREEN_SLACK.max(SCREEN_MARGIN * last_change[r]) };
+                    r < n_eq || !local[r] || values.constraints[r] > -margin
+                })
                 .collect();
             let mut attempts = 0;
             let (mut qp, rho) = loop {
@@ -403,7 +414,6 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 accepted = accepted.is_some() && !stalled,
                 "sqp iteration"
             );
-            // How far the multipliers move towards this QP's: as far as the step went.
             let taken = alpha;
             let Some(next) = accepted.filter(|_| !stalled) else {
                 // No progress from here: judge the point by the better of the
@@ -429,9 +439,18 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             return Some(outcome(Status::LeftDomain, x, multipliers, values, iteration, qp_iterations, residual, best));
         };
         x = next;
-        for (z, z_qp) in multipliers.iter_mut().zip(&qp.multipliers) {
-            *z += taken * (z_qp - *z);
-        }
+        // The QP's multipliers belong to its whole step: after a step cut to
+        // α they can be worse than the old ones moved by α towards them
+        // (a run can then alternate between a good and a bad estimate).
+        // The new point keeps whichever of the two fits it better.
+        let moved: Vec<f64> = multipliers.iter().zip(&qp.multipliers).map(|(z, z_qp)| z + taken * (z_qp - z)).collect();
+        multipliers = if taken < 1.0
+            && kkt_residual(n_eq, &evaluated.0, &evaluated.1, &moved) < kkt_residual(n_eq, &evaluated.0, &evaluated.1, &qp.multipliers)
+        {
+            moved
+        } else {
+            qp.multipliers
+        };
         (values, derivs) = evaluated;
     }
     let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
