@@ -258,7 +258,7 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
         Start::Powers(powers_w) | Start::Seeded { powers_w, .. } => {
             let start = nlp.pack(&nlp.consistent_point(powers_w)?);
             nlp.set_branches(if let Start::Seeded { branch_powers_w, .. } = from { branch_powers_w } else { powers_w });
-            nlp.fit_speed_floors(&start)?;
+            nlp.fit_speed_floors();
             start
         }
         Start::Resume(resume) => {

@@ -191,6 +191,8 @@ pub struct PacingNlp<'a> {
     windows_free: bool,
     /// Each interval's [`Row::SpeedFloor`], m/s.
     speed_floors_mps: Vec<f64>,
+    /// Whether the next point evaluated sets the floors ([`PacingNlp::fit_speed_floors`]).
+    fit_floors: bool,
 }
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
@@ -313,6 +315,7 @@ impl<'a> PacingNlp<'a> {
             last: None,
             curvature: vec![None; k],
             speed_floors_mps: vec![SPEED_FLOOR_MPS; k],
+            fit_floors: false,
             smooth,
             branches: Vec::new(),
             warm_multipliers: None,
@@ -453,17 +456,14 @@ impl<'a> PacingNlp<'a> {
         self.last = None;
     }
 
-    /// Lowers each interval's speed floor to just under its lowest speed at
-    /// `x` (the starting plan) where that is below [`SPEED_FLOOR_MPS`], so
-    /// that a climb the limits only let the rider crawl up stays feasible.
-    pub fn fit_speed_floors(&mut self, x: &[f64]) -> Result<(), SimError> {
-        let pt = self.unpack(x);
-        for (i, floor) in self.speed_floors_mps.iter_mut().enumerate() {
-            let lowest = self.shooter.ride_interval(i, pt.speeds_mps[i], pt.powers_w[i].max(0.0))?.lowest_speed_mps;
-            *floor = SPEED_FLOOR_MPS.min(lowest - FLOOR_MARGIN_MPS);
-        }
+    /// Has the next point evaluated (the starting plan of the next run) set
+    /// each interval's speed floor: [`SPEED_FLOOR_MPS`], or just under the
+    /// interval's lowest speed there where that is slower, so that a climb
+    /// the limits only let the rider crawl up stays feasible. (Taken from
+    /// that point's own rides, which the run needs anyway.)
+    pub fn fit_speed_floors(&mut self) {
+        self.fit_floors = true;
         self.last = None;
-        Ok(())
     }
 
     /// Each interval's speed floor, m/s.
@@ -474,6 +474,7 @@ impl<'a> PacingNlp<'a> {
     /// Takes the speed floors of another model of the same course.
     pub fn set_speed_floors(&mut self, floors_mps: &[f64]) {
         self.speed_floors_mps = floors_mps.to_vec();
+        self.fit_floors = false;
         self.last = None;
     }
 
@@ -759,6 +760,11 @@ impl<'a> PacingNlp<'a> {
                 return None;
             }
             maps.push(self.shooter.ride_interval(i, v, p).ok()?);
+        }
+        if std::mem::take(&mut self.fit_floors) {
+            for (floor, map) in self.speed_floors_mps.iter_mut().zip(&maps) {
+                *floor = SPEED_FLOOR_MPS.min(map.lowest_speed_mps - FLOOR_MARGIN_MPS);
+            }
         }
         let mut constraints = Vec::with_capacity(self.rows.len());
         let mut jacobian = Triplets::default();
