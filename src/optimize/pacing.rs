@@ -25,8 +25,8 @@ pub const POWER_SCALE_W: f64 = 100.0;
 /// to spend elsewhere, so over a steep crest or up a finishing ramp its
 /// optimum creeps towards the stall at 0.5 m/s, where the model ends and no
 /// optimum is attained; below 1 m/s the propulsive force is capped, a kink.
-/// The floor keeps the answer a true optimum of a well-posed problem, a
-/// few hundredths of a second from that infimum.
+/// The floor keeps the answer a true optimum of a well-posed problem
+/// (docs/real-roads.md measures what it costs against that infimum).
 pub const SPEED_FLOOR_MPS: f64 = 1.0;
 /// How far below its starting plan's lowest speed an interval's floor lies,
 /// where that plan is slower than [`SPEED_FLOOR_MPS`].

@@ -487,12 +487,12 @@ impl<'a> Integrator<'a> {
         // Below the envelope now, above it at the end: find where they meet.
         let (mut lo, mut hi) = (0.0, h);
         let mut best = None;
+        // Where the free ride meets the envelope, the time to a fixed place
+        // does not depend on the meeting point's shift (both sides ride it at
+        // the same speed): the step ends at a fixed place.
+        let to_fixed = self.tangent.map_or([0.0; 2], |tg| [-tg.s[0], -tg.s[1]]);
         for _ in 0..60 {
             let mid = 0.5 * (lo + hi);
-            // Where the free ride meets the envelope, the time to a fixed
-            // place does not depend on the meeting point's shift (both sides
-            // ride it at the same speed): the step ends at a fixed place.
-            let to_fixed = self.tangent.map_or([0.0; 2], |tg| [-tg.s[0], -tg.s[1]]);
             let t = self.rk4(span, state, power_w, mid, to_fixed)?;
             if t.u <= self.envelope_u(span, state.s + mid) {
                 lo = mid;
