@@ -1,4 +1,4 @@
-//! Property: on any rolling road — bends, U-turns, grades to ±10 %, wind —
+//! Property: on any rolling road — bends, U-turns, grades to ±15 %, wind —
 //! under any feasible set of limits, the optimiser converges to a plan that
 //! keeps every limit and beats both baselines.
 
@@ -11,7 +11,7 @@ use velopace::strategy::{PlanError, plan};
 /// at its end (U-turns among them).
 fn segments() -> impl Strategy<Value = Vec<(f64, f64, f64, Option<f64>)>> {
     prop::collection::vec(
-        (80.0..900.0f64, -0.10..0.10f64, prop_oneof![Just(0.0), -60.0..60.0f64, Just(180.0)], prop::option::weighted(0.4, 3.0..40.0f64)),
+        (80.0..900.0f64, -0.15..0.15f64, prop_oneof![Just(0.0), -60.0..60.0f64, Just(180.0)], prop::option::weighted(0.4, 3.0..40.0f64)),
         4..14,
     )
 }

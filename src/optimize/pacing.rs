@@ -1418,3 +1418,80 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod lagrangian_tests {
+    use super::*;
+    use crate::course::{Course, SegmentSpec};
+    use crate::physics::{Rider, Wind};
+    use crate::sim::SimOptions;
+
+    /// The Hessian the SQP is given is the Lagrangian's: central differences
+    /// of ∇f + Jᵀz, at a point off the dynamics, for every kind of row.
+    #[test]
+    fn the_hessian_is_the_lagrangians() {
+        let seg = |length_m: f64, grade: f64| SegmentSpec { length_m, grade, heading_deg: Some(30.0), crr: None, corner_radius_m: None };
+        let course = Course::from_segments(&[seg(300.0, 0.02), seg(250.0, -0.03), seg(330.0, 0.05)]).expect("course");
+        let rider = Rider::with_defaults(75.0, 0.26);
+        let env = crate::physics::Environment { air_density_kg_m3: 1.2, wind: Wind::constant(3.0, 250.0) };
+        let cues: Vec<f64> = (1..11).map(|i| 80.0 * i as f64).collect();
+        let shooter = Shooter::new(&course, &rider, &env, &cues, &SimOptions::with_start_speed(9.0));
+        let limits = Limits {
+            mean_power_w: None,
+            work_j: None,
+            normalized_power_w: Some(240.0),
+            max_power_w: Some(500.0),
+            min_power_w: 0.0,
+            peak_30s_w: Some(330.0),
+            w_prime: Some(WPrime { cp_w: 250.0, w_prime_j: 15_000.0 }),
+            max_step_w: None,
+        };
+        let mut nlp = PacingNlp::new(&shooter, 9.0, limits, Kink::Smooth);
+        let powers: Vec<f64> = (0..nlp.intervals).map(|i| 200.0 + 40.0 * ((i as f64) * 1.3).sin()).collect();
+        let point = nlp.consistent_point(&powers).expect("ride");
+        let mut x = nlp.pack(&point);
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi += 1e-3 * ((i as f64) * 0.7).cos();
+        }
+        let m = nlp.rows().len();
+        let z: Vec<f64> = (0..m).map(|r| 0.3 + 0.5 * ((r as f64) * 1.1).sin()).collect();
+        let n = nlp.dimension();
+        let lagrangian_gradient = |nlp: &mut PacingNlp, x: &[f64]| {
+            let (_, d) = nlp.evaluate(x).expect("domain");
+            let mut g = d.gradient.clone();
+            d.jacobian.mul_transpose_add(&z, &mut g);
+            g
+        };
+        nlp.evaluate(&x).expect("domain");
+        let upper = nlp.hessian(&x, &z);
+        let mut exact = vec![0.0; n * n];
+        for (r, c, v) in upper.entries() {
+            exact[r * n + c] += v;
+            if r != c {
+                exact[c * n + r] += v;
+            }
+        }
+        // The proximal floor on the recovery powers is the model's own (see `hessian`).
+        for i in 0..nlp.intervals {
+            if let Some(c) = nlp.col(Var::Recovery(i)) {
+                exact[c * n + c] -= MIN_CURVATURE;
+            }
+        }
+        let h = 1e-6;
+        let mut worst = (0.0_f64, 0, 0, 0.0, 0.0);
+        for j in 0..n {
+            let (mut up, mut down) = (x.clone(), x.clone());
+            up[j] += h;
+            down[j] -= h;
+            let (gu, gd) = (lagrangian_gradient(&mut nlp, &up), lagrangian_gradient(&mut nlp, &down));
+            for i in 0..n {
+                let fd = (gu[i] - gd[i]) / (2.0 * h);
+                let err = (fd - exact[i * n + j]).abs() / (1.0 + fd.abs());
+                if err > worst.0 {
+                    worst = (err, i, j, exact[i * n + j], fd);
+                }
+            }
+        }
+        assert!(worst.0 < 1e-4, "H[{}][{}] = {} vs {} by differences", worst.1, worst.2, worst.3, worst.4);
+    }
+}

@@ -1,9 +1,10 @@
 //! Sequential quadratic programming for a smooth NLP
 //! min f(x) s.t. c_E(x) = 0, c_I(x) ≤ 0: each iteration linearises the
 //! constraints, takes the step of a convex QP (solved by clarabel) and
-//! globalises it with a backtracking line search on the ℓ1 merit function
-//! f + ρ(Σ|c_E| + Σ max(0, c_I)), trying a rejected full step once more
-//! after the NLP's second-order correction.
+//! globalises it with a backtracking line search on the weighted ℓ1 merit
+//! function f + Σ ρ_r·|c_r| (equalities) + Σ ρ_r·max(0, c_r) (inequalities),
+//! each weight ρ_r above its own row's multiplier, trying a rejected full
+//! step once more after the NLP's second-order correction.
 
 use super::convexify;
 use super::qp::{self, QpFailure, Triplets};
@@ -166,6 +167,11 @@ pub fn worst_violation(n_eq: usize, constraints: &[f64]) -> (usize, f64) {
         .fold((0, f64::NEG_INFINITY), |worst, row| if row.1 > worst.1 { row } else { worst })
 }
 
+/// Sum of the rows' violations, each times its weight.
+fn weighted_violation(n_eq: usize, weights: &[f64], constraints: &[f64]) -> f64 {
+    constraints.iter().zip(weights).enumerate().map(|(r, (c, w))| w * if r < n_eq { c.abs() } else { c.max(0.0) }).sum()
+}
+
 /// ℓ1 sum of violations.
 fn violation_l1(n_eq: usize, constraints: &[f64]) -> f64 {
     constraints[..n_eq].iter().map(|c| c.abs()).sum::<f64>() + constraints[n_eq..].iter().map(|c| c.max(0.0)).sum::<f64>()
@@ -211,7 +217,11 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     let m = n_eq + nlp.inequality_count();
     let mut x = x0;
     let mut multipliers = nlp.initial_multipliers();
-    let mut penalty = 1.0_f64;
+    // The merit function's weight on each row's violation: above the size
+    // of the row's multiplier, row by row (one weight for all would charge
+    // rows with small multipliers, like the many links of an integral,
+    // for their second-order error as if each were the dearest row).
+    let mut weights = vec![0.0_f64; m];
     // Where the search for the augmentation's ρ starts (its last value).
     let mut rho_hint = 0.0;
     let mut qp_iterations = 0;
@@ -347,11 +357,13 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                     }
                 }
             }
-            let largest = qp.multipliers.iter().fold(0.0_f64, |m, z| m.max(z.abs()));
-            penalty = penalty.max(1.5 * largest + 1e-6);
-            let merit = |v: &Values| v.objective + penalty * violation_l1(n_eq, &v.constraints);
+            for (w, z) in weights.iter_mut().zip(&qp.multipliers) {
+                *w = w.max(1.5 * z.abs() + 1e-6);
+            }
+            let penalty = weights.iter().fold(0.0_f64, |a, &b| a.max(b));
+            let merit = |v: &Values| v.objective + weighted_violation(n_eq, &weights, &v.constraints);
             let here = merit(&values);
-            let slope = dot(&derivs.gradient, &qp.step) - penalty * violation_l1(n_eq, &values.constraints);
+            let slope = dot(&derivs.gradient, &qp.step) - weighted_violation(n_eq, &weights, &values.constraints);
             // Near the answer the predicted decrease falls below the merit
             // function's rounding: a full step (or its correction) that does not
             // add to the violation is taken on the model's word.
@@ -373,6 +385,17 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             let accepted = loop {
                 let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
                 if let Some(v) = nlp.values(&trial) {
+                    let (worst, by) = worst_violation(n_eq, &v.constraints);
+                    tracing::trace!(
+                        target: "velopace::sqp",
+                        alpha,
+                        gain = v.objective - values.objective,
+                        violation = violation_l1(n_eq, &v.constraints),
+                        worst = %nlp.row_label(worst),
+                        by,
+                        merit = merit(&v) - here,
+                        "trial step"
+                    );
                     // Near the answer the predicted decrease falls below the merit
                     // function's rounding: a full step that does not add to the
                     // violation is taken on the model's word.
@@ -406,6 +429,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 penalty,
                 rho,
                 stand_in = used_stand_in,
+                step = qp.step.iter().fold(0.0_f64, |m, d| m.max(d.abs())),
                 proximal = if rescue > 0 { RESCUE[rescue - 1] } else { f64::NAN },
                 alpha,
                 qp_iterations = qp.iterations,
