@@ -184,6 +184,8 @@ pub struct PacingNlp<'a> {
     /// [`Nlp::hessian`] (the rows' part is added only when
     /// [`Nlp::stand_in`] is asked for).
     stand_in: Triplets,
+    /// The last Hessian's interval blocks, exact (for [`Nlp::partly_convex`]).
+    blocks: Triplets,
     /// Per boundary, the intervals its 30 s windows are read in (see
     /// [`PacingNlp::relayout`]; empty: where they lie at each point).
     layout: Vec<(usize, usize)>,
@@ -321,6 +323,7 @@ impl<'a> PacingNlp<'a> {
             warm_multipliers: None,
             settle: None,
             stand_in: Triplets::default(),
+            blocks: Triplets::default(),
             layout: Vec::new(),
             windows_free: false,
         }
@@ -1117,11 +1120,7 @@ impl Nlp for PacingNlp<'_> {
                 _ => {}
             }
         }
-        let (mut exact, mut convex) = (Triplets::default(), Triplets::default());
-        for &(r, a, b, v) in &self.second {
-            // Each partial is one entry of the symmetric Hessian, kept in the upper triangle.
-            exact.push(a.min(b), a.max(b), multipliers[r] * v);
-        }
+        let (mut blocks, mut convex) = (Triplets::default(), Triplets::default());
         for i in 0..k {
             let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
             let base = self.maps[i];
@@ -1144,12 +1143,12 @@ impl Nlp for PacingNlp<'_> {
             let (vv, vp, pp) = (block[0], block[1] * POWER_SCALE_W, block[2] * POWER_SCALE_W * POWER_SCALE_W);
             let pc = i;
             let Some(vc) = self.col(Var::Speed(i)) else {
-                exact.push(pc, pc, pp);
+                blocks.push(pc, pc, pp);
                 convex.push(pc, pc, pp.max(MIN_CURVATURE));
                 continue;
             };
             let [a, b, c] = lift_eigenvalues(vv, vp, pp, MIN_CURVATURE);
-            for (h, [a, b, c]) in [(&mut exact, [vv, vp, pp]), (&mut convex, [a, b, c])] {
+            for (h, [a, b, c]) in [(&mut blocks, [vv, vp, pp]), (&mut convex, [a, b, c])] {
                 h.push(pc.min(vc), pc.max(vc), b);
                 h.push(pc, pc, c);
                 h.push(vc, vc, a);
@@ -1166,12 +1165,33 @@ impl Nlp for PacingNlp<'_> {
         if self.smooth {
             for i in 0..k {
                 if let Some(c) = self.col(Var::Recovery(i)) {
-                    exact.push(c, c, MIN_CURVATURE);
+                    blocks.push(c, c, MIN_CURVATURE);
                 }
             }
         }
+        let mut exact = Triplets::default();
+        for &(r, a, b, v) in &self.second {
+            // Each partial is one entry of the symmetric Hessian, kept in the upper triangle.
+            exact.push(a.min(b), a.max(b), multipliers[r] * v);
+        }
+        for (r, c, v) in blocks.entries() {
+            exact.push(r, c, v);
+        }
         self.stand_in = convex;
+        self.blocks = blocks;
         exact
+    }
+
+    /// The last Hessian's interval blocks as they are, with each row's own
+    /// curvature through its positive semidefinite part.
+    fn partly_convex(&mut self, multipliers: &[f64]) -> Option<Triplets> {
+        let mut mixed = self.blocks.clone();
+        for group in self.second.chunk_by(|x, y| x.0 == y.0) {
+            for (a, b, v) in psd_block(group, multipliers) {
+                mixed.push(a, b, v);
+            }
+        }
+        Some(mixed)
     }
 
     /// The last Hessian's interval blocks with their eigenvalues lifted to a

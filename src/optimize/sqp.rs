@@ -34,6 +34,14 @@ pub trait Nlp {
     /// augmentation makes that one convex (built only then: it is the
     /// dearer of the two).
     fn stand_in(&mut self, multipliers: &[f64]) -> Triplets;
+    /// The Hessian last returned by [`Nlp::hessian`] with only the
+    /// constraint rows' own curvature made convex (through its positive
+    /// semidefinite part), for when no augmentation makes the exact one
+    /// convex: the augmentation is tried on it before the stand-in.
+    /// `None`: no such middle ground.
+    fn partly_convex(&mut self, _multipliers: &[f64]) -> Option<Triplets> {
+        None
+    }
     /// Each variable's place in an ordering that makes the Hessian and the
     /// equality rows banded.
     fn band_position(&self) -> Vec<usize>;
@@ -277,6 +285,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
         let mut rescue = 0;
         // Whether a QP of this iteration took the stand-in Hessian (the trace's).
         let mut used_stand_in = false;
+        // Whether it took the partly convex Hessian (the trace's).
+        let mut partly = false;
         let (next, qp, taken) = 'attempt: loop {
             let mut kept: Vec<bool> = (0..m)
                 .map(|r| {
@@ -293,7 +303,17 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                     }
                     (damped, 0.0)
                 } else {
-                    match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint) {
+                    let found = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint) {
+                        Some(aug) => Some(aug),
+                        None => {
+                            let aug = nlp
+                                .partly_convex(&multipliers)
+                                .and_then(|mixed| convexify::augment(n, &mixed, &derivs.jacobian, &augmented, &position, rho_hint));
+                            partly = aug.is_some();
+                            aug
+                        }
+                    };
+                    match found {
                         Some(aug) => {
                             rho_hint = aug.rho;
                             (aug.upper, aug.rho)
@@ -429,6 +449,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 penalty,
                 rho,
                 stand_in = used_stand_in,
+                partly,
                 step = qp.step.iter().fold(0.0_f64, |m, d| m.max(d.abs())),
                 proximal = if rescue > 0 { RESCUE[rescue - 1] } else { f64::NAN },
                 alpha,
