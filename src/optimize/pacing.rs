@@ -186,6 +186,10 @@ pub struct PacingNlp<'a> {
     stand_in: Triplets,
     /// The last Hessian's interval blocks, exact (for [`Nlp::partly_convex`]).
     blocks: Triplets,
+    /// The positive semidefinite parts of the rows' own curvature under the
+    /// last Hessian's multipliers, once the partly convex Hessian or the
+    /// stand-in has asked for them (both add the same ones).
+    rows_psd: Option<Triplets>,
     /// Per boundary, the intervals its 30 s windows are read in (see
     /// [`PacingNlp::relayout`]; empty: where they lie at each point).
     layout: Vec<(usize, usize)>,
@@ -324,6 +328,7 @@ impl<'a> PacingNlp<'a> {
             settle: None,
             stand_in: Triplets::default(),
             blocks: Triplets::default(),
+            rows_psd: None,
             layout: Vec::new(),
             windows_free: false,
         }
@@ -1179,19 +1184,15 @@ impl Nlp for PacingNlp<'_> {
         }
         self.stand_in = convex;
         self.blocks = blocks;
+        self.rows_psd = None;
         exact
     }
 
     /// The last Hessian's interval blocks as they are, with each row's own
     /// curvature through its positive semidefinite part.
     fn partly_convex(&mut self, multipliers: &[f64]) -> Option<Triplets> {
-        let mut mixed = self.blocks.clone();
-        for group in self.second.chunk_by(|x, y| x.0 == y.0) {
-            for (a, b, v) in psd_block(group, multipliers) {
-                mixed.push(a, b, v);
-            }
-        }
-        Some(mixed)
+        let blocks = self.blocks.clone();
+        Some(self.with_rows_psd(blocks, multipliers))
     }
 
     /// The last Hessian's interval blocks with their eigenvalues lifted to a
@@ -1199,13 +1200,24 @@ impl Nlp for PacingNlp<'_> {
     /// its positive semidefinite part (a balance step's is indefinite in b,
     /// P and τ, a window's in P and t).
     fn stand_in(&mut self, multipliers: &[f64]) -> Triplets {
-        let mut convex = self.stand_in.clone();
-        for group in self.second.chunk_by(|x, y| x.0 == y.0) {
-            for (a, b, v) in psd_block(group, multipliers) {
-                convex.push(a, b, v);
-            }
+        let convex = self.stand_in.clone();
+        self.with_rows_psd(convex, multipliers)
+    }
+}
+
+impl PacingNlp<'_> {
+    /// `base` plus the positive semidefinite part of each row's own
+    /// curvature under `multipliers` (those of the last Hessian), taken
+    /// once per Hessian.
+    fn with_rows_psd(&mut self, mut base: Triplets, multipliers: &[f64]) -> Triplets {
+        let second = &self.second;
+        let psd = self
+            .rows_psd
+            .get_or_insert_with(|| second.chunk_by(|x, y| x.0 == y.0).flat_map(|group| psd_block(group, multipliers)).collect());
+        for (a, b, v) in psd.entries() {
+            base.push(a, b, v);
         }
-        convex
+        base
     }
 }
 
