@@ -4,6 +4,7 @@
 //! with and without wind. Every plan converges, rides again to the time it
 //! claims, keeps every limit, beats both baselines, and no feasible shift of
 //! power between two intervals (the binding limit met again) is faster.
+//! The same holds for a 34 km hill climb under CP/W′ alone.
 
 use std::path::Path;
 use velopace::plan::Plan;
@@ -67,23 +68,29 @@ fn holds(file: &str, limits: &str, binding: Binding) {
     for environment in [CALM, WINDY] {
         let p = problem(file, limits, environment);
         let label = format!("{file} {limits} {environment}");
-        let plan = plan(&p).unwrap_or_else(|e| panic!("{label}: {e}"));
-        let solver = plan.solver.as_ref().unwrap();
-        assert!(solver.converged && solver.kkt_residual < 1e-6, "{label}: {solver:?}");
-        assert!(plan.warnings.is_empty(), "{label}: {:?}", plan.warnings);
-        for check in &plan.limits {
-            assert!(check.satisfied, "{label}: {check:?}");
-        }
-        assert_eq!(plan.baselines.len(), 2, "{label}");
-        for baseline in &plan.baselines {
-            assert!(baseline.time_saved_s > 0.0, "{label}: {baseline:?}");
-        }
-        let best: Vec<f64> = plan.intervals.iter().map(|i| i.power_w).collect();
-        let t_best = plan.predicted_time_s;
-        let (again, _) = ride(&p, &best);
-        assert!((again.time_s - t_best).abs() < 1e-6 * t_best, "{label}: rides {} s, claims {t_best} s", again.time_s);
-        shifts_are_slower(&p, &label, &best, (t_best, again.work_j), binding);
+        holds_for(&p, &label, binding);
     }
+}
+
+/// Checks one problem's optimal plan: converged, ridden again to its time,
+/// every limit kept, both baselines beaten, no faster feasible shift.
+fn holds_for(p: &Problem, label: &str, binding: Binding) {
+    let plan = plan(p).unwrap_or_else(|e| panic!("{label}: {e}"));
+    let solver = plan.solver.as_ref().unwrap();
+    assert!(solver.converged && solver.kkt_residual < 1e-6, "{label}: {solver:?}");
+    assert!(plan.warnings.is_empty(), "{label}: {:?}", plan.warnings);
+    for check in &plan.limits {
+        assert!(check.satisfied, "{label}: {check:?}");
+    }
+    assert_eq!(plan.baselines.len(), 2, "{label}");
+    for baseline in &plan.baselines {
+        assert!(baseline.time_saved_s > 0.0, "{label}: {baseline:?}");
+    }
+    let best: Vec<f64> = plan.intervals.iter().map(|i| i.power_w).collect();
+    let t_best = plan.predicted_time_s;
+    let (again, _) = ride(p, &best);
+    assert!((again.time_s - t_best).abs() < 1e-6 * t_best, "{label}: rides {} s, claims {t_best} s", again.time_s);
+    shifts_are_slower(p, label, &best, (t_best, again.work_j), binding);
 }
 
 /// No shift of ±1 W into one interval, re-met from another by secant on
@@ -268,4 +275,20 @@ fn edge_normalized() {
 #[test]
 fn edge_band() {
     holds(EDGE, BAND, Binding::Mean(230.0));
+}
+
+/// A long steady climb under CP/W′ alone, where W′ can be spent almost
+/// anywhere for the same time: the SQP's convexified model is far stiffer
+/// than the problem along that valley, and without longer steps the plan
+/// crept to the iteration limit 0.07 % short of the optimum.
+#[test]
+fn a_long_climb_under_cp_w_prime() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let course = std::fs::read_to_string(root.join("benches/data/hill-climb-34km.json")).unwrap();
+    let doc = format!(
+        r#"{{"rider": {{"mass_kg": 72, "cda_m2": 0.3}}, "course": {course}, "environment": {{"temperature_c": 15}},
+            "limits": {{"cp_w": 260, "w_prime_j": 20000, "max_power_w": 450}}, "options": {{"include_profile": false}}}}"#
+    );
+    let p = parse(&doc).unwrap().into_problem(&|name: &str| Err(format!("no file {name}"))).unwrap();
+    holds_for(&p, "hill climb 34 km, CP/W′", Binding::Work);
 }

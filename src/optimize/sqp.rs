@@ -218,6 +218,12 @@ const FEASIBLE_ITERATE: f64 = 1e-9;
 const STALLED_STEP: f64 = 1e-8;
 /// Smallest step length tried.
 const MIN_STEP: f64 = 1e-10;
+/// A full step that gains this fraction of its predicted first-order
+/// decrease (a true quadratic model's would gain half) shows a model that
+/// overstates the curvature: [`expanded`] tries it longer.
+const EXPAND: f64 = 0.5;
+/// The longest multiple of a full step [`expanded`] tries.
+const MAX_EXPANSION: f64 = 64.0;
 
 /// Runs the SQP from `x0`, which must lie in the model's domain.
 pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
@@ -402,6 +408,8 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 }
             }
             let mut alpha = 1.0;
+            // How many full steps an accepted full step was stretched to.
+            let mut stretch = 1.0;
             let accepted = loop {
                 let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
                 if let Some(v) = nlp.values(&trial) {
@@ -419,6 +427,13 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                     // Near the answer the predicted decrease falls below the merit
                     // function's rounding: a full step that does not add to the
                     // violation is taken on the model's word.
+                    if alpha == 1.0 && (partly || used_stand_in) && !in_noise(&v) && merit(&v) <= here + EXPAND * slope.min(0.0) {
+                        // The rows' last change (what the next QP screens by)
+                        // stays the unit step's: the next step is its own QP's.
+                        let (point, longer) = expanded(nlp, &x, &qp.step, trial, merit(&v), &merit);
+                        stretch = longer;
+                        break Some(point);
+                    }
                     if (alpha == 1.0 && in_noise(&v)) || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
                         break Some(trial);
                     }
@@ -453,6 +468,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 step = qp.step.iter().fold(0.0_f64, |m, d| m.max(d.abs())),
                 proximal = if rescue > 0 { RESCUE[rescue - 1] } else { f64::NAN },
                 alpha,
+                stretch,
                 qp_iterations = qp.iterations,
                 kept = kept.iter().filter(|&&k| k).count(),
                 augmented = augmented.iter().filter(|&&k| k).count(),
@@ -501,6 +517,41 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
     let residual = kkt_residual(n_eq, &values, &derivs, &multipliers);
     let status = if residual < settings.tolerance { Status::Converged } else { Status::IterationLimit };
     Some(outcome(status, x, multipliers, values, settings.max_iterations, qp_iterations, residual, best))
+}
+
+/// A full step `trial` (merit `at_one`) doubled while the merit keeps
+/// falling: where a convexified Hessian overstates the curvature (a nearly
+/// flat valley, as W′ spent on a steady climb), each full step covers a
+/// small part of the way, and a longer one is cheaper than another QP.
+/// Each longer step is also tried corrected ([`Nlp::corrected`]): the rows'
+/// second-order error grows with the square of its length. Answers the
+/// point and the multiple of the step it took.
+fn expanded(nlp: &mut impl Nlp, x: &[f64], step: &[f64], trial: Vec<f64>, at_one: f64, merit: &impl Fn(&Values) -> f64) -> (Vec<f64>, f64) {
+    let (mut best, mut best_merit, mut stretch) = (trial, at_one, 1.0);
+    let mut alpha = 1.0;
+    while alpha < MAX_EXPANSION {
+        alpha *= 2.0;
+        let longer: Vec<f64> = x.iter().zip(step).map(|(xi, di)| xi + alpha * di).collect();
+        let Some((longer, m)) = [nlp.corrected(&longer), Some(longer)]
+            .into_iter()
+            .flatten()
+            .filter_map(|p| {
+                nlp.values(&p).map(|v| {
+                    let m = merit(&v);
+                    (p, m)
+                })
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            break;
+        };
+        tracing::trace!(target: "velopace::sqp", alpha, merit = m - at_one, "expanded step");
+        if m >= best_merit {
+            break;
+        }
+        (best, best_merit, stretch) = (longer, m, alpha);
+    }
+    (best, stretch)
 }
 
 /// The augmented inequality rows a QP step leaves (its linearisation more
@@ -646,6 +697,52 @@ mod tests {
             assert!((a - b).abs() < 1e-6, "{screened:?} vs {full:?}");
         }
         assert!((screened.step[0] - 1.0).abs() < 1e-6 && (screened.multipliers[0] - 2.0).abs() < 1e-6);
+    }
+
+    /// f(x) = −x + x²/40 for x ≤ `edge`, outside the model's domain beyond.
+    struct Valley {
+        edge: f64,
+    }
+
+    impl Nlp for Valley {
+        fn dimension(&self) -> usize {
+            1
+        }
+        fn equality_count(&self) -> usize {
+            0
+        }
+        fn inequality_count(&self) -> usize {
+            0
+        }
+        fn values(&mut self, x: &[f64]) -> Option<Values> {
+            (x[0] <= self.edge).then(|| Values { objective: -x[0] + x[0] * x[0] / 40.0, constraints: Vec::new() })
+        }
+        fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
+            let gradient = vec![-1.0 + x[0] / 20.0];
+            Some((self.values(x)?, Derivatives { gradient, jacobian: Triplets::default() }))
+        }
+        fn band_position(&self) -> Vec<usize> {
+            vec![0]
+        }
+        fn stand_in(&mut self, _multipliers: &[f64]) -> Triplets {
+            [(0, 0, 1.0)].into_iter().collect()
+        }
+        fn hessian(&mut self, _x: &[f64], _z: &[f64]) -> Triplets {
+            [(0, 0, 0.05)].into_iter().collect()
+        }
+    }
+
+    /// A full step of a model 20× too stiff is doubled while the merit
+    /// falls, and never past the model's domain.
+    #[test]
+    fn a_step_too_short_is_stretched() {
+        let merit = |v: &Values| v.objective;
+        let mut valley = Valley { edge: f64::INFINITY };
+        let at_one = valley.values(&[1.0]).expect("inside").objective;
+        // f(16) = −9.6 beats f(8) = −6.4 and f(32) = −6.4: the minimum is at 20.
+        assert_eq!(expanded(&mut valley, &[0.0], &[1.0], vec![1.0], at_one, &merit), (vec![16.0], 16.0));
+        let mut walled = Valley { edge: 10.0 };
+        assert_eq!(expanded(&mut walled, &[0.0], &[1.0], vec![1.0], at_one, &merit), (vec![8.0], 8.0));
     }
 
     #[test]
