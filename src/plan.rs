@@ -134,8 +134,18 @@ impl Plan {
             cues,
             profile,
             solver: None,
-            warnings: Vec::new(),
+            warnings: course_warnings(problem),
         }
+    }
+}
+
+/// What the user should know about the course the plan rides.
+fn course_warnings(problem: &Problem) -> Vec<String> {
+    let filled = problem.course.summary().filled_elevation_points;
+    match filled {
+        0 => Vec::new(),
+        1 => vec!["1 course point had no elevation; it was filled in from its neighbours".to_owned()],
+        n => vec![format!("{n} course points had no elevation; they were filled in from their neighbours")],
     }
 }
 

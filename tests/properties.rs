@@ -2,7 +2,7 @@
 //! invariants hold for any reasonable rider and road.
 
 use proptest::prelude::*;
-use velopace::course::formats::FileFormat;
+use velopace::course::formats::{FileFormat, Recorded, fill_elevations};
 use velopace::course::{Course, SegmentSpec, TrackOptions, TrackPoint};
 use velopace::physics::{Environment, Rider, Wind};
 use velopace::sim::{PowerProfile, SimOptions, simulate};
@@ -60,7 +60,7 @@ proptest! {
             doc.push_str(&format!(r#"<trkpt lat="{lat}" lon="{lon}"><ele>{ele}</ele></trkpt>"#));
         }
         doc.push_str("</trkseg></trk></gpx>");
-        let read = FileFormat::Gpx.read(doc.as_bytes()).unwrap();
+        let read = FileFormat::Gpx.read(doc.as_bytes()).unwrap().points;
         let expected: Vec<TrackPoint> = pts.iter().map(|&(lat_deg, lon_deg, elevation_m)| TrackPoint { lat_deg, lon_deg, elevation_m }).collect();
         prop_assert_eq!(read, expected);
     }
@@ -69,6 +69,30 @@ proptest! {
     fn course_readers_never_panic_on_garbage(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
         for format in [FileFormat::Gpx, FileFormat::Tcx, FileFormat::Fit] {
             let _ = format.read(&bytes);
+            // The same bytes behind gzip's magic number, as a broken gzip stream.
+            let _ = format.read(&[&[0x1f, 0x8b][..], &bytes].concat());
+        }
+    }
+
+    #[test]
+    fn filled_elevations_keep_the_recorded_ones_and_stay_between_them(
+        pts in prop::collection::vec((-60.0..60.0f64, -170.0..170.0f64, -100.0..3000.0f64, any::<bool>()), 2..60),
+        share in 0.0..0.1f64,
+    ) {
+        // Drop the elevation of some points, at most a tenth of them and never all.
+        let drop = ((share * pts.len() as f64) as usize).min(pts.len() - 1);
+        let dropped: Vec<bool> = pts.iter().map(|p| p.3).scan(0, |n, flag| { let d = flag && *n < drop; *n += usize::from(d); Some(d) }).collect();
+        let recorded: Vec<Recorded> = pts.iter().zip(&dropped).map(|(&(lat_deg, lon_deg, e, _), &d)| Recorded { lat_deg, lon_deg, elevation_m: (!d).then_some(e) }).collect();
+        let track = fill_elevations(&recorded).unwrap();
+        prop_assert_eq!(track.filled_elevations, dropped.iter().filter(|&&d| d).count());
+        let known: Vec<f64> = recorded.iter().filter_map(|p| p.elevation_m).collect();
+        let (lo, hi) = known.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &e| (a.min(e), b.max(e)));
+        for (p, r) in track.points.iter().zip(&recorded) {
+            prop_assert_eq!((p.lat_deg, p.lon_deg), (r.lat_deg, r.lon_deg));
+            match r.elevation_m {
+                Some(e) => prop_assert_eq!(p.elevation_m, e),
+                None => prop_assert!(p.elevation_m >= lo - 1e-9 && p.elevation_m <= hi + 1e-9),
+            }
         }
     }
 

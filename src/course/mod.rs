@@ -25,6 +25,8 @@ pub enum CourseError {
     Unreadable(String),
     #[error("point {index} has no elevation")]
     MissingElevation { index: usize },
+    #[error("{missing} of {total} points have no elevation; at most a tenth can be filled in from their neighbours")]
+    MissingElevations { missing: usize, total: usize },
     #[error("the course has {count} usable point(s); at least 2 are needed")]
     TooFewPoints { count: usize },
     #[error("the course is {distance_m:.1} m long; at least 1 m is needed")]
@@ -150,6 +152,13 @@ impl Course {
     /// A course from a GPS track (GPX, TCX, FIT or JSON points).
     pub fn from_track(points: &[TrackPoint], options: &TrackOptions) -> Result<Self, CourseError> {
         track::build(points, options)
+    }
+
+    /// The course, its summary counting `count` points whose elevation the
+    /// file lacked and that were filled in from their neighbours.
+    pub fn with_filled_elevations(mut self, count: usize) -> Self {
+        self.summary.filled_elevation_points = count;
+        self
     }
 
     pub fn sections(&self) -> &[Section] {

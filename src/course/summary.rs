@@ -22,6 +22,10 @@ pub struct CourseSummary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub smoothing_sigma_m: Option<f64>,
     pub sections: usize,
+    /// Track points the file gave no elevation, filled in from their
+    /// neighbours (absent when none were).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub filled_elevation_points: usize,
     /// Tightest bend, m (absent: no bend known).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_corner_radius_m: Option<f64>,
@@ -65,7 +69,12 @@ impl CourseSummary {
             smoothing_ascent_change_m: ascent_m - raw_ascent_m,
             smoothing_sigma_m,
             sections: sections.len(),
+            filled_elevation_points: 0,
             min_corner_radius_m,
         }
     }
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }

@@ -297,8 +297,9 @@ fn course(doc: &CourseDoc, files: FileLoader, base: &str) -> Result<Course, Requ
             }
             course(&inner, files, &pointer)?
         } else {
-            let format = FileFormat::from_path(name)
-                .ok_or_else(|| err(&pointer, format!("{name}: unknown course format (use .gpx, .tcx, .fit or .json)")))?;
+            let format = FileFormat::from_path(name).ok_or_else(|| {
+                err(&pointer, format!("{name}: unknown course format (use .gpx, .tcx, .fit, each also gzipped, or .json)"))
+            })?;
             track_from(format, &bytes, &track_options, &pointer)?
         }
     };
@@ -309,8 +310,9 @@ fn course(doc: &CourseDoc, files: FileLoader, base: &str) -> Result<Course, Requ
 }
 
 fn track_from(format: FileFormat, bytes: &[u8], options: &TrackOptions, pointer: &str) -> Result<Course, RequestError> {
-    let points = format.read(bytes).map_err(|e| course_error(pointer, e))?;
-    Course::from_track(&points, options).map_err(|e| course_error(pointer, e))
+    let track = format.read(bytes).map_err(|e| course_error(pointer, e))?;
+    let course = Course::from_track(&track.points, options).map_err(|e| course_error(pointer, e))?;
+    Ok(course.with_filled_elevations(track.filled_elevations))
 }
 
 fn environment(doc: &EnvironmentDoc, course: &Course) -> Result<Environment, RequestError> {

@@ -3,10 +3,15 @@
 README's description only: great-circle distance of the raw points, raw
 ascent, and the ascent after resampling into n = round(D/10) equal steps and
 Gaussian smoothing (sigma 50 m, truncated at 3 sigma, renormalised at the
-ends). Prints the figures that tests/courses.rs asserts.
+ends). Files may be gzip-compressed; a point without elevation (at most a
+tenth of them) takes it linearly in distance between the nearest points on
+either side that have one, or level with the nearest where only one side
+has. Prints the figures that tests/courses.rs asserts.
 
 Usage: python3 course_check.py FILE...   (needs `pip install fitparse` for .fit)
 """
+import gzip
+import io
 import math
 import sys
 import xml.etree.ElementTree as ET
@@ -21,20 +26,26 @@ def hav(a, b):
     return 2 * R * math.asin(min(1.0, math.sqrt(h)))
 
 
+def raw_bytes(path):
+    data = open(path, 'rb').read()
+    return gzip.decompress(data) if data[:2] == b'\x1f\x8b' else data
+
+
 def gpx_points(path):
-    root = ET.parse(path).getroot()
+    root = ET.parse(io.BytesIO(raw_bytes(path))).getroot()
     ns = root.tag.split('}')[0] + '}'
     pts = root.iter(ns + 'trkpt')
     out = []
     for p in pts:
-        out.append((float(p.get('lat')), float(p.get('lon')), float(p.find(ns + 'ele').text)))
+        ele = p.find(ns + 'ele')
+        out.append((float(p.get('lat')), float(p.get('lon')), None if ele is None else float(ele.text)))
     return out
 
 
 def fit_points(path):
     import fitparse
     out = []
-    for rec in fitparse.FitFile(path).get_messages('record'):
+    for rec in fitparse.FitFile(raw_bytes(path)).get_messages('record'):
         v = rec.get_values()
         lat, lon = v.get('position_lat'), v.get('position_long')
         ele = v.get('enhanced_altitude', v.get('altitude'))
@@ -42,6 +53,33 @@ def fit_points(path):
             continue
         out.append((lat * 180 / 2**31, lon * 180 / 2**31, ele))
     return out
+
+
+def filled(pts):
+    """Missing elevations filled in (see the module docstring); and how many."""
+    missing = [i for i, p in enumerate(pts) if p[2] is None]
+    if not missing:
+        return pts, 0
+    assert len(missing) <= 0.1 * len(pts), "too many points without elevation"
+    along = [0.0]
+    for a, b in zip(pts, pts[1:]):
+        along.append(along[-1] + hav(a, b))
+    known = [i for i, p in enumerate(pts) if p[2] is not None]
+    out = []
+    for i, p in enumerate(pts):
+        if p[2] is not None:
+            out.append(p)
+            continue
+        before = [k for k in known if k < i]
+        after = [k for k in known if k > i]
+        if before and after and along[after[0]] > along[before[-1]]:
+            a, b = before[-1], after[0]
+            w = (along[i] - along[a]) / (along[b] - along[a])
+            ele = pts[a][2] + w * (pts[b][2] - pts[a][2])
+        else:
+            ele = pts[before[-1]][2] if before else pts[after[0]][2]
+        out.append((p[0], p[1], ele))
+    return out, len(missing)
 
 
 def track(pts):
@@ -83,14 +121,15 @@ def smoothed_profile(cum, ele, step_m=10.0, sigma=50.0):
 
 
 def check(path):
-    pts = gpx_points(path) if path.endswith('.gpx') else fit_points(path)
+    name = path[:-3] if path.endswith('.gz') else path
+    pts, missing = filled(gpx_points(path) if name.endswith('.gpx') else fit_points(path))
     kept, cum = track(pts)
     dist = cum[-1]
     ele = [p[2] for p in kept]
     raw = sum(max(0.0, b - a) for a, b in zip(ele, ele[1:]))
     step, _, _, grades = smoothed_profile(cum, ele)
     asc = sum(g * step for g in grades if g > 0)
-    print(f"{path}: points {len(pts)} kept {len(kept)} distance_m {dist:.3f} raw_ascent_m {raw:.3f} ascent_m {asc:.3f}")
+    print(f"{path}: points {len(pts)} filled {missing} kept {len(kept)} distance_m {dist:.3f} raw_ascent_m {raw:.3f} ascent_m {asc:.3f}")
 
 
 if __name__ == '__main__':

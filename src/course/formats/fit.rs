@@ -1,7 +1,9 @@
 //! FIT activity and course files: the `record` messages that carry a
-//! position, with `enhanced_altitude` (or `altitude`) as elevation.
+//! position, with `enhanced_altitude` (or `altitude`) as elevation if
+//! they carry one.
 
-use crate::course::{CourseError, TrackPoint};
+use super::Recorded;
+use crate::course::CourseError;
 use fitparser::profile::MesgNum;
 use fitparser::{FitDataRecord, Value};
 
@@ -20,23 +22,18 @@ fn field(record: &FitDataRecord, name: &str) -> Option<f64> {
     }
 }
 
-pub fn read(bytes: &[u8]) -> Result<Vec<TrackPoint>, CourseError> {
+pub fn read(bytes: &[u8]) -> Result<Vec<Recorded>, CourseError> {
     let records = fitparser::from_bytes(bytes).map_err(|e| CourseError::Unreadable(format!("FIT: {e}")))?;
-    records
+    Ok(records
         .iter()
         .filter(|r| r.kind() == MesgNum::Record)
         .filter_map(|r| {
             let lat = field(r, "position_lat")?;
             let lon = field(r, "position_long")?;
-            Some((r, lat * DEG_PER_SEMICIRCLE, lon * DEG_PER_SEMICIRCLE))
+            let elevation_m = field(r, "enhanced_altitude").or_else(|| field(r, "altitude"));
+            Some(Recorded { lat_deg: lat * DEG_PER_SEMICIRCLE, lon_deg: lon * DEG_PER_SEMICIRCLE, elevation_m })
         })
-        .enumerate()
-        .map(|(index, (r, lat_deg, lon_deg))| {
-            let elevation_m =
-                field(r, "enhanced_altitude").or_else(|| field(r, "altitude")).ok_or(CourseError::MissingElevation { index })?;
-            Ok(TrackPoint { lat_deg, lon_deg, elevation_m })
-        })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]

@@ -1,7 +1,8 @@
 //! Garmin TCX (activities and courses): every `Trackpoint` with a `Position`;
-//! a positioned point without `AltitudeMeters` is an error.
+//! its `AltitudeMeters` if it has one.
 
-use crate::course::{CourseError, TrackPoint};
+use super::Recorded;
+use crate::course::CourseError;
 use roxmltree::{Document, Node};
 
 fn child<'a, 'i>(node: Node<'a, 'i>, name: &str) -> Option<Node<'a, 'i>> {
@@ -12,7 +13,7 @@ fn number(node: Node, name: &str) -> Option<f64> {
     child(node, name)?.text()?.trim().parse().ok()
 }
 
-pub fn read(bytes: &[u8]) -> Result<Vec<TrackPoint>, CourseError> {
+pub fn read(bytes: &[u8]) -> Result<Vec<Recorded>, CourseError> {
     let text = std::str::from_utf8(bytes).map_err(|_| CourseError::Unreadable("TCX: not UTF-8 text".into()))?;
     let doc = Document::parse(text).map_err(|e| CourseError::Unreadable(format!("TCX: {e}")))?;
     if doc.root_element().tag_name().name() != "TrainingCenterDatabase" {
@@ -28,8 +29,7 @@ pub fn read(bytes: &[u8]) -> Result<Vec<TrackPoint>, CourseError> {
             let (Some(lat_deg), Some(lon_deg)) = (lat_deg, lon_deg) else {
                 return Err(CourseError::Unreadable(format!("TCX: trackpoint {index} has an unreadable position")));
             };
-            let elevation_m = number(tp, "AltitudeMeters").ok_or(CourseError::MissingElevation { index })?;
-            Ok(TrackPoint { lat_deg, lon_deg, elevation_m })
+            Ok(Recorded { lat_deg, lon_deg, elevation_m: number(tp, "AltitudeMeters") })
         })
         .collect()
 }
@@ -53,15 +53,15 @@ mod tests {
         );
         let pts = read(doc.as_bytes()).unwrap();
         assert_eq!(pts.len(), 2);
-        assert_eq!(pts[1].elevation_m, 11.0);
+        assert_eq!(pts[1].elevation_m, Some(11.0));
     }
 
     #[test]
-    fn a_positioned_point_without_altitude_is_named() {
+    fn a_positioned_point_without_altitude_has_none() {
         let doc = tcx(
             "<Trackpoint><Position><LatitudeDegrees>45</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position></Trackpoint>",
         );
-        assert_eq!(read(doc.as_bytes()), Err(CourseError::MissingElevation { index: 0 }));
+        assert_eq!(read(doc.as_bytes()).unwrap()[0].elevation_m, None);
     }
 
     #[test]

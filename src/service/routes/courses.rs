@@ -63,7 +63,7 @@ fn wrapped(bytes: &[u8]) -> bool {
 
 /// The course document of an uploaded file.
 fn file_course(format: FileFormat, bytes: &[u8], query: &FileQuery) -> Result<CourseDoc, ApiError> {
-    let points = format.read(bytes).map_err(|e| ApiError::invalid("", e.to_string()))?;
+    let points = format.read(bytes).map_err(|e| ApiError::invalid("", e.to_string()))?.points;
     if points.len() > MAX_COURSE_POINTS {
         return Err(ApiError::OverLimit { pointer: String::new(), what: "the number of track points".into(), limit: MAX_COURSE_POINTS });
     }
