@@ -1055,6 +1055,15 @@ impl Nlp for PacingNlp<'_> {
         format!("{:?}", self.rows[row])
     }
 
+    fn var_label(&self, col: usize) -> String {
+        let k = self.intervals;
+        let vars =
+            (0..=k).flat_map(|n| [Var::Power(n), Var::Speed(n), Var::Time(n), Var::Work(n), Var::Balance(n), Var::Np(n), Var::Recovery(n)]);
+        vars.filter(|v| !matches!(v, Var::Power(n) | Var::Recovery(n) if *n == k))
+            .find(|&v| self.col(v) == Some(col))
+            .map_or_else(|| format!("x{col}"), |v| format!("{v:?}"))
+    }
+
     /// The states ridden from the powers (and recovery powers) of `x`;
     /// with branches, the balance by SPEC's step.
     fn corrected(&mut self, x: &[f64]) -> Option<Vec<f64>> {

@@ -73,6 +73,10 @@ pub trait Nlp {
     fn row_label(&self, row: usize) -> String {
         row.to_string()
     }
+    /// A name for variable `col` in the iteration trace.
+    fn var_label(&self, col: usize) -> String {
+        format!("x{col}")
+    }
 }
 
 /// Objective and constraint values.
@@ -158,6 +162,18 @@ pub fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, mul
     feasibility_violation(n_eq, &values.constraints)
         .max(stationarity)
         .max(values.constraints[n_eq..].iter().zip(&multipliers[n_eq..]).fold(0.0_f64, |m, (c, z)| m.max((c * z.max(0.0)).abs())))
+}
+
+/// Where the KKT residual is largest, for the trace: the variable whose
+/// Lagrangian gradient is largest and by how much, and the inequality row
+/// with the largest complementarity product and its size.
+fn kkt_worst(n_eq: usize, values: &Values, derivatives: &Derivatives, multipliers: &[f64]) -> ((usize, f64), (usize, f64)) {
+    let mut grad = derivatives.gradient.clone();
+    derivatives.jacobian.mul_transpose_add(multipliers, &mut grad);
+    let largest = |worst: (usize, f64), (i, v): (usize, f64)| if v > worst.1 { (i, v) } else { worst };
+    let stationary = grad.iter().map(|g| g.abs()).enumerate().fold((0, 0.0), largest);
+    let products = values.constraints.iter().zip(multipliers).enumerate().skip(n_eq).map(|(r, (c, z))| (r, (c * z.max(0.0)).abs()));
+    (stationary, products.fold((n_eq, 0.0), largest))
 }
 
 /// Largest violation of any constraint.
@@ -454,6 +470,14 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             // A step cut below `STALLED_STEP` makes no progress: stop, converged
             // if the residual is at the numerical floor.
             let stalled = alpha < STALLED_STEP;
+            // Where the residual lies, named only when the trace is on.
+            let kkt_at = if tracing::enabled!(target: "velopace::sqp", tracing::Level::DEBUG) {
+                let ((col, g), (row, p)) = kkt_worst(n_eq, &values, &derivs, &multipliers);
+                let complementary = if row < m { nlp.row_label(row) } else { "-".to_owned() };
+                format!("{} {g:.1e}, {complementary} {p:.1e}", nlp.var_label(col))
+            } else {
+                String::new()
+            };
             tracing::debug!(
                 target: "velopace::sqp",
                 iteration,
@@ -461,6 +485,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                 kkt = residual,
                 violation = feasibility_violation(n_eq, &values.constraints),
                 worst = %nlp.row_label(worst_violation(n_eq, &values.constraints).0),
+                kkt_at = %kkt_at,
                 penalty,
                 rho,
                 stand_in = used_stand_in,
