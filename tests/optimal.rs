@@ -1,6 +1,7 @@
 //! The `optimal` strategy of SPEC §4: the plan is a true optimum of the
 //! discretised problem, reproduces the research case, and reports its solver.
 
+use velopace::optimize::pacing::SPEED_FLOOR_MPS;
 use velopace::plan::Plan;
 use velopace::request::{Problem, parse};
 use velopace::sim::{PowerProfile, PowerTrace, RideMetrics};
@@ -381,7 +382,7 @@ fn the_np_and_w_prime_plan_on_40_km_holds_and_no_single_change_beats_it() {
 /// spent mostly going down, and under a time-weighted mean every second
 /// crawled over the top adds to the budget spent elsewhere, so easing off
 /// pays all the way down to the stall. The optimum rides over the crest on
-/// the speed floor of 1 m/s — converged, and never slower than the floor.
+/// the speed floor (1.01 m/s) — converged, and never slower than the floor.
 #[test]
 fn a_crest_is_crawled_over_on_the_speed_floor() {
     let doc = r#"{"rider": {"mass_kg": 76, "cda_m2": 0.27},
@@ -391,7 +392,7 @@ fn a_crest_is_crawled_over_on_the_speed_floor() {
     let plan = optimal(&p);
     let (ride, _) = evaluate(&p, &PowerProfile::per_interval(p.options.cue_interval_m, &powers(&plan))).unwrap();
     let slowest = ride.steps.iter().min_by(|a, b| a.end_speed_mps.total_cmp(&b.end_speed_mps)).unwrap();
-    assert!((slowest.end_speed_mps - 1.0).abs() < 1e-6, "slowest {} m/s at {} m", slowest.end_speed_mps, slowest.end_m);
+    assert!((slowest.end_speed_mps - SPEED_FLOOR_MPS).abs() < 1e-6, "slowest {} m/s at {} m", slowest.end_speed_mps, slowest.end_m);
     assert!((slowest.end_m - 970.0).abs() < 1e-6, "slowest at {} m, not the crest", slowest.end_m);
     assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
 }

@@ -26,8 +26,10 @@ pub const POWER_SCALE_W: f64 = 100.0;
 /// optimum creeps towards the stall at 0.5 m/s, where the model ends and no
 /// optimum is attained; below 1 m/s the propulsive force is capped, a kink.
 /// The floor keeps the answer a true optimum of a well-posed problem
-/// (docs/real-roads.md measures what it costs against that infimum).
-pub const SPEED_FLOOR_MPS: f64 = 1.0;
+/// (docs/real-roads.md measures what it costs against that infimum), 1 %
+/// above the cap so that the RK4 stages of a step that ends on the floor
+/// stay clear of the kink.
+pub const SPEED_FLOOR_MPS: f64 = 1.01;
 /// How far below its starting plan's lowest speed an interval's floor lies,
 /// where that plan is slower than [`SPEED_FLOOR_MPS`].
 const FLOOR_MARGIN_MPS: f64 = 0.01;
