@@ -156,9 +156,7 @@ pub struct Outcome {
 /// gradient ‖∇f + Jᵀz‖∞, the constraint violation and the complementarity
 /// max |z_i·c_i| over the inequalities, all in the NLP's own scaling.
 pub fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, multipliers: &[f64]) -> f64 {
-    let mut grad = derivatives.gradient.clone();
-    derivatives.jacobian.mul_transpose_add(multipliers, &mut grad);
-    let stationarity = grad.iter().fold(0.0_f64, |m, g| m.max(g.abs()));
+    let stationarity = lagrangian_gradient(derivatives, multipliers).iter().fold(0.0_f64, |m, g| m.max(g.abs()));
     feasibility_violation(n_eq, &values.constraints)
         .max(stationarity)
         .max(values.constraints[n_eq..].iter().zip(&multipliers[n_eq..]).fold(0.0_f64, |m, (c, z)| m.max((c * z.max(0.0)).abs())))
@@ -168,12 +166,18 @@ pub fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, mul
 /// Lagrangian gradient is largest and by how much, and the inequality row
 /// with the largest complementarity product and its size.
 fn kkt_worst(n_eq: usize, values: &Values, derivatives: &Derivatives, multipliers: &[f64]) -> ((usize, f64), (usize, f64)) {
-    let mut grad = derivatives.gradient.clone();
-    derivatives.jacobian.mul_transpose_add(multipliers, &mut grad);
+    let grad = lagrangian_gradient(derivatives, multipliers);
     let largest = |worst: (usize, f64), (i, v): (usize, f64)| if v > worst.1 { (i, v) } else { worst };
     let stationary = grad.iter().map(|g| g.abs()).enumerate().fold((0, 0.0), largest);
     let products = values.constraints.iter().zip(multipliers).enumerate().skip(n_eq).map(|(r, (c, z))| (r, (c * z.max(0.0)).abs()));
     (stationary, products.fold((n_eq, 0.0), largest))
+}
+
+/// ∇f + Jᵀz.
+fn lagrangian_gradient(derivatives: &Derivatives, multipliers: &[f64]) -> Vec<f64> {
+    let mut grad = derivatives.gradient.clone();
+    derivatives.jacobian.mul_transpose_add(multipliers, &mut grad);
+    grad
 }
 
 /// Largest violation of any constraint.
@@ -429,6 +433,7 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
             let accepted = loop {
                 let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
                 if let Some(v) = nlp.values(&trial) {
+                    let at_trial = merit(&v);
                     let (worst, by) = worst_violation(n_eq, &v.constraints);
                     tracing::trace!(
                         target: "velopace::sqp",
@@ -437,20 +442,20 @@ pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Ou
                         violation = violation_l1(n_eq, &v.constraints),
                         worst = %nlp.row_label(worst),
                         by,
-                        merit = merit(&v) - here,
+                        merit = at_trial - here,
                         "trial step"
                     );
-                    // Near the answer the predicted decrease falls below the merit
-                    // function's rounding: a full step that does not add to the
-                    // violation is taken on the model's word.
-                    if alpha == 1.0 && (partly || used_stand_in) && !in_noise(&v) && merit(&v) <= here + EXPAND * slope.min(0.0) {
+                    if alpha == 1.0 && (partly || used_stand_in) && !in_noise(&v) && at_trial <= here + EXPAND * slope.min(0.0) {
                         // The rows' last change (what the next QP screens by)
                         // stays the unit step's: the next step is its own QP's.
-                        let (point, longer) = expanded(nlp, &x, &qp.step, trial, merit(&v), &merit);
+                        let (point, longer) = expanded(nlp, &x, &qp.step, trial, at_trial, &merit);
                         stretch = longer;
                         break Some(point);
                     }
-                    if (alpha == 1.0 && in_noise(&v)) || merit(&v) <= here + ARMIJO * alpha * slope.min(0.0) {
+                    // Near the answer the predicted decrease falls below the merit
+                    // function's rounding: a full step that does not add to the
+                    // violation is taken on the model's word.
+                    if (alpha == 1.0 && in_noise(&v)) || at_trial <= here + ARMIJO * alpha * slope.min(0.0) {
                         break Some(trial);
                     }
                 }
