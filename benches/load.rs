@@ -55,6 +55,8 @@ fn main() {
             workers,
             queue: 2 * clients,
             plan_time_limit: Duration::from_secs(60),
+            body_deadline: Duration::from_secs(60),
+            metrics_key: None,
         })
         .await
         .unwrap();

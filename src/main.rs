@@ -69,6 +69,22 @@ enum Command {
         /// A plan still running after this many seconds is cancelled
         #[arg(long, env = "VELOPACE_PLAN_TIME_LIMIT_S", default_value_t = 60)]
         plan_time_limit_s: u64,
+        /// Require this key (Authorization: Bearer) on /metrics
+        #[arg(long, env = "VELOPACE_METRICS_KEY")]
+        metrics_key: Option<String>,
+        /// A request body still arriving after this many seconds is refused (408)
+        #[arg(long, env = "VELOPACE_BODY_DEADLINE_S", default_value_t = 60)]
+        body_deadline_s: u64,
+        /// Open connections at most; at the limit the longest-idle one is closed
+        #[arg(long, env = "VELOPACE_MAX_CONNECTIONS", default_value_t = 512)]
+        max_connections: usize,
+        /// A connection that sends no complete request header for this many
+        /// seconds (after opening or after its last answer) is closed
+        #[arg(long, env = "VELOPACE_HEADER_TIMEOUT_S", default_value_t = 10)]
+        header_timeout_s: u64,
+        /// After SIGTERM or Ctrl-C, requests in progress get this many seconds to finish
+        #[arg(long, env = "VELOPACE_SHUTDOWN_GRACE_S", default_value_t = 30)]
+        shutdown_grace_s: u64,
     },
     /// Manage API keys
     Keys {
@@ -106,14 +122,32 @@ impl DatabaseArg {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Serve { addr, database, workers, queue, plan_time_limit_s } => {
+        Command::Serve {
+            addr,
+            database,
+            workers,
+            queue,
+            plan_time_limit_s,
+            metrics_key,
+            body_deadline_s,
+            max_connections,
+            header_timeout_s,
+            shutdown_grace_s,
+        } => {
             let config = velopace::service::Config {
                 database: database.path(),
                 workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
                 queue,
                 plan_time_limit: std::time::Duration::from_secs(plan_time_limit_s),
+                body_deadline: std::time::Duration::from_secs(body_deadline_s.max(1)),
+                metrics_key: metrics_key.filter(|k| !k.is_empty()),
             };
-            exit_on(runtime().and_then(|rt| rt.block_on(serve(&addr, config))))
+            let limits = velopace::service::connections::ConnectionLimits {
+                max_connections: max_connections.max(1),
+                header_read_timeout: std::time::Duration::from_secs(header_timeout_s.max(1)),
+                shutdown_grace: std::time::Duration::from_secs(shutdown_grace_s),
+            };
+            exit_on(runtime().and_then(|rt| rt.block_on(serve(&addr, config, limits))))
         }
         Command::Keys { command: KeysCommand::Create { name, database } } => {
             exit_on(runtime().and_then(|rt| rt.block_on(create_key(&name, &database.path()))))
@@ -188,7 +222,11 @@ fn init_logging() {
     tracing_subscriber::fmt().with_max_level(level).with_writer(std::io::stderr).with_ansi(false).init();
 }
 
-async fn serve(addr: &str, config: velopace::service::Config) -> Result<(), String> {
+async fn serve(
+    addr: &str,
+    config: velopace::service::Config,
+    limits: velopace::service::connections::ConnectionLimits,
+) -> Result<(), String> {
     init_logging();
     let service = velopace::service::Service::start(config).await?;
     if let Some((key, courses)) = &service.first_key {
@@ -199,8 +237,8 @@ async fn serve(addr: &str, config: velopace::service::Config) -> Result<(), Stri
     }
     let listener = tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let bound = listener.local_addr().map_or_else(|_| addr.to_owned(), |a| a.to_string());
-    tracing::info!(addr = %bound, workers = service.app.config.workers, queue = service.app.config.queue, "listening");
-    axum::serve(listener, service.router()).with_graceful_shutdown(shutdown_signal()).await.map_err(|e| format!("server: {e}"))?;
+    tracing::info!(addr = %bound, workers = service.app.config.workers, queue = service.app.config.queue, max_connections = limits.max_connections, "listening");
+    velopace::service::connections::serve(listener, service.router(), limits, shutdown_signal()).await;
     tracing::info!("finishing in-flight work");
     service.shutdown().await;
     Ok(())

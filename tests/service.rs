@@ -22,9 +22,7 @@ fn temp_db(name: &str) -> PathBuf {
 }
 
 async fn start(database: &std::path::Path, workers: usize, queue: usize, limit_s: u64) -> Service {
-    Service::start(Config { database: database.to_path_buf(), workers, queue, plan_time_limit: Duration::from_secs(limit_s) })
-        .await
-        .unwrap()
+    Service::start(Config { workers, queue, plan_time_limit: Duration::from_secs(limit_s), ..Config::new(database) }).await.unwrap()
 }
 
 /// A service on a fresh database: the database, the service, its first key and its router.

@@ -18,6 +18,10 @@ use thiserror::Error;
 /// Gradients are clipped to ±30 % (SPEC §3).
 pub const MAX_ABS_GRADE: f64 = 0.30;
 
+/// Most points a course may be given as: segments, profile points or
+/// track points (a day of riding recorded every second is 86 400).
+pub const MAX_POINTS: usize = 100_000;
+
 /// Why a course could not be built.
 #[derive(Debug, Error, PartialEq)]
 pub enum CourseError {
@@ -31,6 +35,8 @@ pub enum CourseError {
     TooFewPoints { count: usize },
     #[error("the course is {distance_m:.1} m long; at least 1 m is needed")]
     TooShort { distance_m: f64 },
+    #[error("the course has more than {limit} points")]
+    TooManyPoints { limit: usize },
     #[error("point {index} is not a valid position (lat {lat_deg}, lon {lon_deg})")]
     BadPosition { index: usize, lat_deg: f64, lon_deg: f64 },
 }

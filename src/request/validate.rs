@@ -4,7 +4,7 @@
 use super::RequestError;
 use super::doc::*;
 use crate::course::formats::FileFormat;
-use crate::course::{Course, CourseError, ProfilePoint, SegmentSpec, TrackOptions, TrackPoint};
+use crate::course::{Course, CourseError, MAX_POINTS, ProfilePoint, SegmentSpec, TrackOptions, TrackPoint};
 use crate::physics::rider::*;
 use crate::physics::{DragModel, Environment, Rider, Wind, WindPiece, air};
 use crate::sim::{PowerProfile, WPrime};
@@ -224,6 +224,16 @@ fn course(doc: &CourseDoc, files: FileLoader, base: &str) -> Result<Course, Requ
         0 => return Err(err(base, "give one of segments, profile, points, gpx, tcx or file")),
         1 => {}
         _ => return Err(err(base, "give only one of segments, profile, points, gpx, tcx or file")),
+    }
+    let counts = [
+        ("segments", doc.segments.as_ref().map(Vec::len)),
+        ("profile", doc.profile.as_ref().map(Vec::len)),
+        ("points", doc.points.as_ref().map(Vec::len)),
+    ];
+    for (name, count) in counts {
+        if count.is_some_and(|n| n > MAX_POINTS) {
+            return Err(course_error(&format!("{base}/{name}"), CourseError::TooManyPoints { limit: MAX_POINTS }));
+        }
     }
     let track_options = TrackOptions {
         resample_m: optional(&format!("{base}/resample_m"), doc.resample_m, 1.0, 100.0, crate::course::track::DEFAULT_RESAMPLE_M)?,

@@ -7,7 +7,7 @@
 use super::App;
 use super::auth::new_id;
 use super::error::ApiError;
-use super::planning::{compute_waiting, problem_of};
+use super::planning::compute_waiting;
 use crate::service::store::PendingItem;
 use std::time::Duration;
 use tokio::sync::watch;
@@ -53,11 +53,7 @@ pub async fn run(app: App, mut stop: watch::Receiver<bool>) {
 
 /// Plans one item and records the plan or the error.
 async fn work(app: &App, item: PendingItem) {
-    let planned = async {
-        let problem = problem_of(&item.request_json)?;
-        compute_waiting(app, problem).await
-    }
-    .await;
+    let planned = compute_waiting(app, item.request_json.clone()).await;
     let stored = match planned {
         Ok(plan_json) => app.store.finish_item(&item, &new_id("p"), &item.request_json, &plan_json).await,
         // Shutting down: the item stays pending for the next start.

@@ -34,6 +34,9 @@ pub enum ApiError {
         "unsupported content type {0:?}; send application/json, application/gpx+xml, application/vnd.garmin.tcx+xml or application/vnd.ant.fit"
     )]
     UnsupportedMediaType(String),
+    /// The body did not arrive within the deadline.
+    #[error("the request body did not arrive in time")]
+    BodyTimeout,
     /// The limits admit no plan, or the optimiser cannot honour them.
     #[error("{0}")]
     NoPlan(String),
@@ -68,6 +71,7 @@ impl ApiError {
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Self::Invalid { .. } | Self::OverLimit { .. } | Self::NoPlan(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::BodyTimeout => StatusCode::REQUEST_TIMEOUT,
             Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::Busy { .. } | Self::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
             Self::PlanTimeout { .. } => StatusCode::GATEWAY_TIMEOUT,
@@ -84,6 +88,7 @@ impl ApiError {
             Self::MethodNotAllowed => "method-not-allowed",
             Self::Invalid { .. } => "invalid-field",
             Self::PayloadTooLarge { .. } => "body-too-large",
+            Self::BodyTimeout => "body-timeout",
             Self::OverLimit { .. } => "over-limit",
             Self::UnsupportedMediaType(_) => "unsupported-media-type",
             Self::NoPlan(_) => "no-plan",

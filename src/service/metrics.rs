@@ -6,7 +6,7 @@
 use super::App;
 use super::auth::random_hex;
 use axum::extract::{MatchedPath, Request, State};
-use axum::http::HeaderValue;
+use axum::http::{HeaderValue, Method};
 use axum::middleware::Next;
 use axum::response::Response;
 use std::collections::BTreeMap;
@@ -82,7 +82,11 @@ impl Metrics {
         let counters = [
             ("velopace_plans_computed_total", "Plans computed and stored.", &self.plans_computed),
             ("velopace_plans_failed_total", "Plan requests the engine could not plan (infeasible, invalid).", &self.plans_failed),
-            ("velopace_plans_rejected_busy_total", "Plan requests refused because the queue was full.", &self.plans_rejected_busy),
+            (
+                "velopace_plans_rejected_busy_total",
+                "Requests (plans, course files) refused because the worker queue was full.",
+                &self.plans_rejected_busy,
+            ),
             ("velopace_plans_timed_out_total", "Plans cancelled at their time limit.", &self.plans_timed_out),
         ];
         for (name, help, value) in counters {
@@ -100,25 +104,66 @@ impl Metrics {
     }
 }
 
+/// The method as a metrics label: the standard ones by name, any other as
+/// `other`, so that no client can grow the label set.
+fn method_label(method: &Method) -> &'static str {
+    match *method {
+        Method::GET => "GET",
+        Method::HEAD => "HEAD",
+        Method::POST => "POST",
+        Method::PUT => "PUT",
+        Method::PATCH => "PATCH",
+        Method::DELETE => "DELETE",
+        Method::OPTIONS => "OPTIONS",
+        _ => "other",
+    }
+}
+
+/// A client's `x-request-id`, if it is 1 to 64 characters of letters,
+/// digits, `-`, `_`, `.` and `:` — nothing that could forge a log line.
+fn client_request_id(value: &HeaderValue) -> Option<&str> {
+    let id = value.to_str().ok()?;
+    let safe = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.' | ':');
+    (!id.is_empty() && id.len() <= 64 && id.chars().all(safe)).then_some(id)
+}
+
 /// Middleware: request id, log span, and the request's count and latency.
 pub async fn track(State(app): State<App>, request: Request, next: Next) -> Response {
     let started = Instant::now();
-    let method = request.method().to_string();
-    let route = request.extensions().get::<MatchedPath>().map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
-    let id = request
-        .headers()
-        .get("x-request-id")
-        .and_then(|v| v.to_str().ok())
-        .filter(|v| !v.is_empty() && v.len() <= 64)
-        .map_or_else(|| random_hex(8), str::to_owned);
+    let method = method_label(request.method());
+    let route = request.extensions().get::<MatchedPath>().map_or("unmatched", |p| p.as_str()).to_owned();
+    let id = request.headers().get("x-request-id").and_then(client_request_id).map_or_else(|| random_hex(8), str::to_owned);
     let span = tracing::info_span!("request", id = %id, method = %method, route = %route);
     let mut response = next.run(request).instrument(span.clone()).await;
     let seconds = started.elapsed().as_secs_f64();
     let status = response.status().as_u16();
     span.in_scope(|| tracing::info!(status, ms = seconds * 1000.0, "answered"));
-    app.metrics.record(&method, &route, status, seconds);
+    app.metrics.record(method, &route, status, seconds);
     if let Ok(v) = HeaderValue::from_str(&id) {
         response.headers_mut().insert("x-request-id", v);
     }
     response
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_come_from_a_closed_set() {
+        assert_eq!(method_label(&Method::GET), "GET");
+        for odd in ["FOO", "PROPFIND", "X1"] {
+            assert_eq!(method_label(&Method::from_bytes(odd.as_bytes()).unwrap()), "other");
+        }
+    }
+
+    #[test]
+    fn request_ids_are_taken_only_when_safe() {
+        let id = |s: &str| client_request_id(&HeaderValue::from_str(s).unwrap()).map(str::to_owned);
+        assert_eq!(id("abc-123_x.y:z").as_deref(), Some("abc-123_x.y:z"));
+        for forged in ["a b", "x} status=200", "a\"b", "", &"a".repeat(65), "é"] {
+            let Ok(value) = HeaderValue::from_str(forged) else { continue };
+            assert_eq!(client_request_id(&value), None, "{forged:?}");
+        }
+    }
 }

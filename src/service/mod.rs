@@ -5,6 +5,7 @@
 
 pub mod auth;
 pub mod batches;
+pub mod connections;
 pub mod error;
 pub mod metrics;
 pub mod planning;
@@ -30,6 +31,24 @@ pub struct Config {
     pub queue: usize,
     /// A plan still running after this is cancelled.
     pub plan_time_limit: Duration,
+    /// A request body still arriving after this is refused (408).
+    pub body_deadline: Duration,
+    /// When set, `/metrics` answers only `Authorization: Bearer` this.
+    pub metrics_key: Option<String>,
+}
+
+impl Config {
+    /// The defaults of `velopace serve` for a database file.
+    pub fn new(database: impl Into<PathBuf>) -> Self {
+        Self {
+            database: database.into(),
+            workers: std::thread::available_parallelism().map_or(1, usize::from),
+            queue: 32,
+            plan_time_limit: Duration::from_secs(60),
+            body_deadline: Duration::from_secs(60),
+            metrics_key: None,
+        }
+    }
 }
 
 /// What every handler shares.

@@ -14,7 +14,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 /// Most points (segments, profile or track points) a course may have.
-pub const MAX_COURSE_POINTS: usize = 100_000;
+pub const MAX_COURSE_POINTS: usize = crate::course::MAX_POINTS;
 /// Most cue intervals a plan may have (200 km at the default 80 m).
 pub const MAX_INTERVALS: usize = 2_500;
 /// What a client is told to wait before retrying when the queue is full, s.
@@ -52,21 +52,7 @@ pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Valu
 /// within the size limits.
 pub fn problem_of(text: &str) -> Result<Problem, ApiError> {
     let request = request::parse(text)?;
-    let course = &request.course;
-    let counts = [
-        ("segments", course.segments.as_ref().map(Vec::len)),
-        ("profile", course.profile.as_ref().map(Vec::len)),
-        ("points", course.points.as_ref().map(Vec::len)),
-    ];
-    for (name, count) in counts {
-        if count.is_some_and(|n| n > MAX_COURSE_POINTS) {
-            return Err(ApiError::OverLimit {
-                pointer: format!("/course/{name}"),
-                what: "the number of course points".into(),
-                limit: MAX_COURSE_POINTS,
-            });
-        }
-    }
+    check_course_size(&request.course, "/course")?;
     let problem = request.into_problem(&request::no_files)?;
     if problem.course.sections().len() > MAX_COURSE_POINTS {
         return Err(ApiError::OverLimit {
@@ -86,11 +72,56 @@ pub fn problem_of(text: &str) -> Result<Problem, ApiError> {
     Ok(problem)
 }
 
-/// The job a worker runs: the plan under the time limit, as JSON.
-fn job(problem: Problem, limit: Duration) -> impl FnOnce() -> Result<String, PlanError> + Send + 'static {
+/// 422 `over-limit` for a course document of more than
+/// [`MAX_COURSE_POINTS`] segments, profile points or track points, before
+/// any of them is looked at.
+pub fn check_course_size(course: &request::CourseDoc, base: &str) -> Result<(), ApiError> {
+    let counts = [
+        ("segments", course.segments.as_ref().map(Vec::len)),
+        ("profile", course.profile.as_ref().map(Vec::len)),
+        ("points", course.points.as_ref().map(Vec::len)),
+    ];
+    for (name, count) in counts {
+        if count.is_some_and(|n| n > MAX_COURSE_POINTS) {
+            return Err(ApiError::OverLimit {
+                pointer: format!("{base}/{name}"),
+                what: "the number of course points".into(),
+                limit: MAX_COURSE_POINTS,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A job's answer: the request refused, or what the engine made of it.
+type Planned = Result<Result<String, PlanError>, ApiError>;
+
+/// The job a worker runs: the resolved request (its JSON text) validated,
+/// then planned under the time limit, as JSON.
+fn job(text: String, limit: Duration) -> impl FnOnce() -> Planned + Send + 'static {
     move || {
-        let plan = cancel::with_deadline(Instant::now() + limit, || strategy::plan(&problem))?;
-        serde_json::to_string(&plan).map_err(|_| PlanError::NotConverged { what: "writing the plan" })
+        let problem = problem_of(&text)?;
+        Ok(cancel::with_deadline(Instant::now() + limit, || strategy::plan(&problem))
+            .and_then(|plan| serde_json::to_string(&plan).map_err(|_| PlanError::NotConverged { what: "writing the plan" })))
+    }
+}
+
+/// Runs CPU-bound request work (reading a course file, validating a
+/// document) on the worker pool, under the same admission control as
+/// plans: 503 at once when the queue is full.
+pub async fn on_worker<T: Send + 'static>(app: &App, work: impl FnOnce() -> Result<T, ApiError> + Send + 'static) -> Result<T, ApiError> {
+    let receiver = app.pool.try_run(work).map_err(|e| refused(app, e))?;
+    receiver.await.map_err(|_| ApiError::Internal("a worker dropped its job".into()))?
+}
+
+/// The answer to a job the queue would not take.
+fn refused(app: &App, e: Refused) -> ApiError {
+    match e {
+        Refused::Full => {
+            app.metrics.plans_rejected_busy.fetch_add(1, Ordering::Relaxed);
+            ApiError::Busy { retry_after_s: RETRY_AFTER_S }
+        }
+        Refused::Closed => ApiError::Unavailable,
     }
 }
 
@@ -109,21 +140,17 @@ fn finish(app: &App, outcome: Result<String, PlanError>) -> Result<String, ApiEr
     }
 }
 
-/// Computes a plan now, or refuses with 503 when the queue is full.
-pub async fn compute_now(app: &App, problem: Problem) -> Result<String, ApiError> {
-    let receiver = app.pool.try_run(job(problem, app.config.plan_time_limit)).map_err(|e| match e {
-        Refused::Full => {
-            app.metrics.plans_rejected_busy.fetch_add(1, Ordering::Relaxed);
-            ApiError::Busy { retry_after_s: RETRY_AFTER_S }
-        }
-        Refused::Closed => ApiError::Unavailable,
-    })?;
+/// Validates and plans a resolved request now, or refuses with 503 when
+/// the queue is full.
+pub async fn compute_now(app: &App, request_json: String) -> Result<String, ApiError> {
+    let receiver = app.pool.try_run(job(request_json, app.config.plan_time_limit)).map_err(|e| refused(app, e))?;
     let outcome = receiver.await.map_err(|_| ApiError::Internal("a worker dropped its job".into()))?;
-    finish(app, outcome)
+    finish(app, outcome?)
 }
 
-/// Computes a plan, waiting for room in the queue (batch items).
-pub async fn compute_waiting(app: &App, problem: Problem) -> Result<String, ApiError> {
-    let outcome = app.pool.run(job(problem, app.config.plan_time_limit)).await.map_err(|_| ApiError::Unavailable)?;
-    finish(app, outcome)
+/// Validates and plans a resolved request, waiting for room in the queue
+/// (batch items).
+pub async fn compute_waiting(app: &App, request_json: String) -> Result<String, ApiError> {
+    let outcome = app.pool.run(job(request_json, app.config.plan_time_limit)).await.map_err(|_| ApiError::Unavailable)?;
+    finish(app, outcome?)
 }

@@ -63,7 +63,10 @@ pub struct PendingItem {
 }
 
 impl Store {
-    /// Opens (creating if missing) the database file and applies the migrations.
+    /// Opens (creating if missing) the database file, checks it and applies
+    /// the migrations. A file that fails SQLite's `quick_check` is refused
+    /// (a damaged file, or one whose `-wal` was deleted mid-write) rather
+    /// than served half-right.
     pub async fn open(path: &Path) -> Result<Self, sqlx::Error> {
         let options = SqliteConnectOptions::new()
             .filename(path)
@@ -73,12 +76,22 @@ impl Store {
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(true);
         let pool = SqlitePoolOptions::new().max_connections(8).connect_with(options).await?;
+        let check: Vec<String> = sqlx::query_scalar("PRAGMA quick_check").fetch_all(&pool).await?;
+        if check != ["ok"] {
+            pool.close().await;
+            return Err(sqlx::Error::Configuration(format!("the database fails its integrity check: {}", check.join("; ")).into()));
+        }
         sqlx::migrate!().run(&pool).await?;
         Ok(Self { pool })
     }
 
-    /// Closes every connection (the WAL is checkpointed).
+    /// Copies every committed write from the WAL into the database file and
+    /// empties the WAL, then closes every connection: a stopped server's
+    /// database is the one file.
     pub async fn close(&self) {
+        if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.pool).await {
+            tracing::warn!(error = %e, "cannot checkpoint the WAL");
+        }
         self.pool.close().await;
     }
 

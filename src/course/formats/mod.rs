@@ -56,6 +56,9 @@ impl FileFormat {
     }
 
     /// Reads the track from a file of this format, gzip-compressed or not.
+    /// A file of more than [`MAX_POINTS`](crate::course::MAX_POINTS) points
+    /// is refused before it is decoded in full, so what reading costs stays
+    /// in proportion to what is kept.
     pub fn read(self, bytes: &[u8]) -> Result<Track, CourseError> {
         let unpacked;
         let bytes = if bytes.starts_with(&[0x1f, 0x8b]) {
@@ -65,12 +68,25 @@ impl FileFormat {
             bytes
         };
         let recorded = match self {
-            Self::Gpx => gpx::read(bytes),
-            Self::Tcx => tcx::read(bytes),
-            Self::Fit => fit::read(bytes),
+            Self::Gpx => gpx::read(bytes, crate::course::MAX_POINTS),
+            Self::Tcx => tcx::read(bytes, crate::course::MAX_POINTS),
+            Self::Fit => fit::read(bytes, crate::course::MAX_POINTS),
         }?;
         fill_elevations(&recorded)
     }
+}
+
+/// Refuses an XML document that declares a DTD (no course format uses
+/// one; its entities could expand a small file into a huge one) or that
+/// has more than `max_points` elements named by one of `tags` (counted in
+/// the text, before any parsing).
+fn check_xml(text: &[u8], format: &str, tags: &[&str], max_points: usize) -> Result<(), CourseError> {
+    let count = |needle: &[u8]| text.windows(needle.len()).filter(|w| *w == needle).count();
+    if count(b"<!DOCTYPE") > 0 || count(b"<!ENTITY") > 0 {
+        return Err(CourseError::Unreadable(format!("{format}: a document type declaration (DTD) is not accepted")));
+    }
+    let count: usize = tags.iter().map(|t| count(format!("<{t}").as_bytes())).sum();
+    if count > max_points { Err(CourseError::TooManyPoints { limit: max_points }) } else { Ok(()) }
 }
 
 /// The bytes of a gzip stream, at most [`MAX_UNPACKED_BYTES`] of them.

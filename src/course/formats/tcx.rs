@@ -13,7 +13,9 @@ fn number(node: Node, name: &str) -> Option<f64> {
     child(node, name)?.text()?.trim().parse().ok()
 }
 
-pub fn read(bytes: &[u8]) -> Result<Vec<Recorded>, CourseError> {
+/// The points, or an error past `max_points` trackpoints.
+pub fn read(bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
+    super::check_xml(bytes, "TCX", &["Trackpoint"], max_points)?;
     let text = std::str::from_utf8(bytes).map_err(|_| CourseError::Unreadable("TCX: not UTF-8 text".into()))?;
     let doc = Document::parse(text).map_err(|e| CourseError::Unreadable(format!("TCX: {e}")))?;
     if doc.root_element().tag_name().name() != "TrainingCenterDatabase" {
@@ -51,7 +53,7 @@ mod tests {
              <Trackpoint><AltitudeMeters>10</AltitudeMeters></Trackpoint>\
              <Trackpoint><Position><LatitudeDegrees>45.001</LatitudeDegrees><LongitudeDegrees>13.0</LongitudeDegrees></Position><AltitudeMeters>11</AltitudeMeters></Trackpoint>",
         );
-        let pts = read(doc.as_bytes()).unwrap();
+        let pts = read(doc.as_bytes(), 100).unwrap();
         assert_eq!(pts.len(), 2);
         assert_eq!(pts[1].elevation_m, Some(11.0));
     }
@@ -61,11 +63,11 @@ mod tests {
         let doc = tcx(
             "<Trackpoint><Position><LatitudeDegrees>45</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position></Trackpoint>",
         );
-        assert_eq!(read(doc.as_bytes()).unwrap()[0].elevation_m, None);
+        assert_eq!(read(doc.as_bytes(), 100).unwrap()[0].elevation_m, None);
     }
 
     #[test]
     fn other_xml_is_refused() {
-        assert!(matches!(read(b"<gpx/>"), Err(CourseError::Unreadable(_))));
+        assert!(matches!(read(b"<gpx/>", 100), Err(CourseError::Unreadable(_))));
     }
 }

@@ -1,16 +1,16 @@
 //! `/v1/batches`: many plan requests at once. Every item is validated and
 //! stored before the 202; the batch runner then works them in order.
 
-use super::{body, document};
+use super::{Id, document, json_body};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
-use crate::service::planning::{problem_of, resolve};
+use crate::service::planning::{on_worker, problem_of, resolve};
 use axum::Json;
 use axum::body::Bytes;
+use axum::extract::State;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{Path, State};
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -33,8 +33,13 @@ fn in_item(i: usize, e: ApiError) -> ApiError {
     }
 }
 
-pub async fn create(State(app): State<App>, account: Account, bytes: Result<Bytes, BytesRejection>) -> Result<impl IntoResponse, ApiError> {
-    let batch: BatchBody = document(&body(bytes)?)?;
+pub async fn create(
+    State(app): State<App>,
+    account: Account,
+    headers: HeaderMap,
+    bytes: Result<Bytes, BytesRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let batch: BatchBody = document(&json_body(&headers, bytes)?)?;
     if batch.items.is_empty() {
         return Err(ApiError::invalid("/items", "needs at least one plan request"));
     }
@@ -43,10 +48,16 @@ pub async fn create(State(app): State<App>, account: Account, bytes: Result<Byte
     }
     let mut requests = Vec::with_capacity(batch.items.len());
     for (i, item) in batch.items.into_iter().enumerate() {
-        let resolved = resolve(&app, account, item).await.map_err(|e| in_item(i, e))?.to_string();
-        problem_of(&resolved).map_err(|e| in_item(i, e))?;
-        requests.push(resolved);
+        requests.push(resolve(&app, account, item).await.map_err(|e| in_item(i, e))?.to_string());
     }
+    // Every item validated, on a worker, before anything is stored.
+    let requests = on_worker(&app, move || {
+        for (i, request) in requests.iter().enumerate() {
+            problem_of(request).map_err(|e| in_item(i, e))?;
+        }
+        Ok(requests)
+    })
+    .await?;
     let id = new_id("b");
     app.store.insert_batch(account.0, &id, &requests).await?;
     app.batch_wake.notify_one();
@@ -78,6 +89,6 @@ async fn batch_view(app: &App, account: Account, id: &str) -> Result<Value, ApiE
     }))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     Ok(Json(batch_view(&app, account, &id).await?))
 }

@@ -2,19 +2,19 @@
 //! FIT file as the raw body. Files are kept as the track points read from
 //! them, so a stored course is always a course document.
 
-use super::{body, check_name, document};
-use crate::course::Course;
+use super::{Id, body, check_name, document};
 use crate::course::formats::FileFormat;
+use crate::course::{Course, CourseError};
 use crate::request::{CourseDoc, PointDoc};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
-use crate::service::planning::MAX_COURSE_POINTS;
+use crate::service::planning::{check_course_size, on_worker};
 use crate::service::store::{CourseRecord, Store};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
@@ -37,23 +37,29 @@ pub struct FileQuery {
 }
 
 /// The query of an upload, or 422 saying what is wrong with it.
-fn query_of(query: Result<Query<FileQuery>, QueryRejection>) -> Result<FileQuery, ApiError> {
-    query.map(|q| q.0).map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))
+fn query_of(query: Result<FileQuery, QueryRejection>) -> Result<FileQuery, ApiError> {
+    query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))
 }
 
-/// Validates and stores a course; its id.
-pub async fn store_course(store: &Store, account: i64, name: &str, source: &str, doc: CourseDoc) -> Result<String, ApiError> {
+/// A validated course, ready to store: the document and its summary.
+/// CPU-bound (the whole course is built), so run on a worker.
+pub fn prepare_course(name: &str, source: &str, doc: &CourseDoc) -> Result<CourseRecord, ApiError> {
+    check_course_size(doc, "/course")?;
     let course = doc.to_course("/course")?;
-    let record = CourseRecord {
+    Ok(CourseRecord {
         id: new_id("c"),
         name: name.to_owned(),
         source: source.to_owned(),
-        course_json: serde_json::to_string(&doc).map_err(|e| ApiError::Internal(e.to_string()))?,
+        course_json: serde_json::to_string(doc).map_err(|e| ApiError::Internal(e.to_string()))?,
         summary_json: serde_json::to_string(course.summary()).map_err(|e| ApiError::Internal(e.to_string()))?,
         created_at: String::new(),
-    };
-    store.insert_course(account, &record).await?;
-    Ok(record.id)
+    })
+}
+
+/// Stores a prepared course; its id.
+pub async fn store_course(store: &Store, account: i64, record: &CourseRecord) -> Result<String, ApiError> {
+    store.insert_course(account, record).await?;
+    Ok(record.id.clone())
 }
 
 /// Whether a JSON body is a `{"name", "course"}` wrapper (else a bare course document).
@@ -63,10 +69,15 @@ fn wrapped(bytes: &[u8]) -> bool {
 
 /// The course document of an uploaded file.
 fn file_course(format: FileFormat, bytes: &[u8], query: &FileQuery) -> Result<CourseDoc, ApiError> {
-    let points = format.read(bytes).map_err(|e| ApiError::invalid("", e.to_string()))?.points;
-    if points.len() > MAX_COURSE_POINTS {
-        return Err(ApiError::OverLimit { pointer: String::new(), what: "the number of track points".into(), limit: MAX_COURSE_POINTS });
-    }
+    let points = format
+        .read(bytes)
+        .map_err(|e| match e {
+            CourseError::TooManyPoints { limit } => {
+                ApiError::OverLimit { pointer: String::new(), what: "the number of track points".into(), limit }
+            }
+            other => ApiError::invalid("", other.to_string()),
+        })?
+        .points;
     let points = points.iter().map(|p| PointDoc { lat: p.lat_deg, lon: p.lon_deg, ele_m: p.elevation_m }).collect();
     Ok(CourseDoc { points: Some(points), resample_m: query.resample_m, smoothing_sigma_m: query.smoothing_sigma_m, ..CourseDoc::default() })
 }
@@ -79,7 +90,7 @@ pub async fn create(
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
     let bytes = body(bytes)?;
-    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("application/json");
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("(none)");
     let media = content_type.split(';').next().unwrap_or_default().trim().to_ascii_lowercase();
     let format = match media.as_str() {
         "application/json" => None,
@@ -88,29 +99,35 @@ pub async fn create(
         "application/vnd.ant.fit" => Some((FileFormat::Fit, "fit")),
         other => return Err(ApiError::UnsupportedMediaType(other.to_owned())),
     };
-    let (name, source, doc) = match format {
-        // `{"name", "course": {…}}`, or the course document itself named by `?name=`.
-        None if wrapped(&bytes) => {
-            let body: CourseBody = document(&bytes)?;
-            check_name(&body.name, "/name")?;
-            (body.name, "json", body.course)
-        }
-        None => {
-            let query = query_of(query)?;
-            let name = query.name.unwrap_or_else(|| "course".to_owned());
-            check_name(&name, "name")?;
-            let doc: CourseDoc = document(&bytes)?;
-            (name, "json", doc)
-        }
-        Some((format, source)) => {
-            let query = query_of(query)?;
-            let name = query.name.clone().unwrap_or_else(|| format!("uploaded {source} course"));
-            check_name(&name, "name")?;
-            let doc = file_course(format, &bytes, &query)?;
-            (name, source, doc)
-        }
-    };
-    let id = store_course(&app.store, account.0, &name, source, doc).await?;
+    let query = query.map(|q| q.0);
+    // Reading the file and building the course happen on a worker.
+    let record = on_worker(&app, move || {
+        let (name, source, doc) = match format {
+            // `{"name", "course": {…}}`, or the course document itself named by `?name=`.
+            None if wrapped(&bytes) => {
+                let body: CourseBody = document(&bytes)?;
+                check_name(&body.name, "/name")?;
+                (body.name, "json", body.course)
+            }
+            None => {
+                let query = query_of(query)?;
+                let name = query.name.unwrap_or_else(|| "course".to_owned());
+                check_name(&name, "name")?;
+                let doc: CourseDoc = document(&bytes)?;
+                (name, "json", doc)
+            }
+            Some((format, source)) => {
+                let query = query_of(query)?;
+                let name = query.name.clone().unwrap_or_else(|| format!("uploaded {source} course"));
+                check_name(&name, "name")?;
+                let doc = file_course(format, &bytes, &query)?;
+                (name, source, doc)
+            }
+        };
+        prepare_course(&name, source, &doc)
+    })
+    .await?;
+    let id = store_course(&app.store, account.0, &record).await?;
     let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/courses/{id}"))], Json(view(&stored, None))))
 }
@@ -140,13 +157,18 @@ pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoR
     Ok(Json(json!({"courses": courses})))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
-    let doc: CourseDoc = serde_json::from_str(&stored.course_json).map_err(|e| ApiError::Internal(e.to_string()))?;
-    let course = doc.to_course("/course").map_err(|e| ApiError::Internal(e.to_string()))?;
-    Ok(Json(view(&stored, Some(&course))))
+    // Rebuilding the profile is CPU work: a worker's.
+    let view = on_worker(&app, move || {
+        let doc: CourseDoc = serde_json::from_str(&stored.course_json).map_err(|e| ApiError::Internal(e.to_string()))?;
+        let course = doc.to_course("/course").map_err(|e| ApiError::Internal(e.to_string()))?;
+        Ok(view(&stored, Some(&course)))
+    })
+    .await?;
+    Ok(Json(view))
 }
 
-pub async fn remove(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     if app.store.delete_course(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("course")) }
 }

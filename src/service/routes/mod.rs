@@ -16,10 +16,13 @@ use axum::Router;
 use axum::body::Bytes;
 use axum::extract::DefaultBodyLimit;
 use axum::extract::rejection::BytesRejection;
-use axum::http::StatusCode;
+use axum::extract::{FromRequestParts, Path};
+use axum::http::request::Parts;
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::middleware;
 use axum::routing::get;
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutError};
 
 /// Largest request body accepted (a long GPX track fits), bytes.
 pub const BODY_LIMIT_BYTES: usize = 16 * 1024 * 1024;
@@ -46,14 +49,24 @@ pub fn router(app: App) -> Router {
         .fallback(|| async { ApiError::NoRoute })
         .route_layer(middleware::from_fn_with_state(app.clone(), track))
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
+        .layer(RequestBodyDeadlineLayer::new(app.config.body_deadline))
         .layer(CatchPanicLayer::custom(|_| axum::response::IntoResponse::into_response(ApiError::Internal("a handler panicked".into()))))
         .with_state(app)
 }
 
-/// The body, or 413 past the limit.
+/// The body, or 413 past the limit, or 408 past the deadline (`Config::body_deadline`).
 fn body(bytes: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
     bytes.map_err(|e| {
-        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(&e);
+        let timed_out = std::iter::from_fn(|| {
+            let here = cause?;
+            cause = here.source();
+            Some(here)
+        })
+        .any(|c| c.is::<TimeoutError>());
+        if timed_out {
+            ApiError::BodyTimeout
+        } else if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::PayloadTooLarge { limit_bytes: BODY_LIMIT_BYTES }
         } else {
             ApiError::invalid("", e.body_text())
@@ -61,9 +74,43 @@ fn body(bytes: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
     })
 }
 
-/// A stored name: 1 to 200 characters, not all blank.
+/// Longest stored name, in characters.
+const NAME_MAX_CHARS: usize = 200;
+
+/// The body of a request that must be JSON: 415 unless its Content-Type is
+/// `application/json` (parameters such as `charset=utf-8` allowed).
+fn json_body(headers: &HeaderMap, bytes: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
+    let given = headers.get(header::CONTENT_TYPE).map(|v| v.to_str().unwrap_or("(not text)"));
+    let media = given.map(|t| t.split(';').next().unwrap_or_default().trim().to_ascii_lowercase());
+    if media.as_deref() != Some("application/json") {
+        return Err(ApiError::UnsupportedMediaType(given.unwrap_or("(none)").to_owned()));
+    }
+    body(bytes)
+}
+
+/// A resource id from the path; one that is not text names no resource (404).
+pub struct Id(pub String);
+
+impl<S: Send + Sync> FromRequestParts<S> for Id {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
+        Path::<String>::from_request_parts(parts, state).await.map(|p| Id(p.0)).map_err(|_| ApiError::NotFound("resource"))
+    }
+}
+
+/// A stored name: 1 to 200 characters of text, not all blank, with no
+/// control characters (NUL, line breaks…) and no bidirectional overrides
+/// or isolates, which would let a name reorder what is shown around it.
 fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
-    if name.trim().is_empty() || name.len() > 200 { Err(ApiError::invalid(pointer, "must be 1 to 200 characters")) } else { Ok(()) }
+    let bidi = |c: char| matches!(c, '\u{061C}' | '\u{200E}' | '\u{200F}' | '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}');
+    if name.trim().is_empty() || name.chars().count() > NAME_MAX_CHARS {
+        Err(ApiError::invalid(pointer, format!("must be 1 to {NAME_MAX_CHARS} characters, not all blank")))
+    } else if name.chars().any(|c| c.is_control() || bidi(c)) {
+        Err(ApiError::invalid(pointer, "must be plain text: no control characters or bidirectional overrides"))
+    } else {
+        Ok(())
+    }
 }
 
 /// A JSON document of the API, errors naming the field.
@@ -78,5 +125,21 @@ pub async fn import_bundled(store: &Store, account: i64, name: &str, source: &st
         "gpx" => crate::request::CourseDoc { gpx: Some(text.to_owned()), ..Default::default() },
         _ => serde_json::from_str(text).map_err(|e| e.to_string())?,
     };
-    courses::store_course(store, account, name, source, doc).await.map_err(|e| e.to_string())
+    let record = courses::prepare_course(name, source, &doc).map_err(|e| e.to_string())?;
+    courses::store_course(store, account, &record).await.map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_plain_text_of_at_most_200_characters() {
+        for good in ["Poreč 70.3", "a", &"é".repeat(200), "Ronde — 2026"] {
+            assert!(check_name(good, "/name").is_ok(), "{good:?}");
+        }
+        for bad in ["", "   ", &"é".repeat(201), "a\0b", "line\nbreak", "tab\there", "evil\u{202E}txt.exe", "x\u{2066}y", "\u{200F}"] {
+            assert!(check_name(bad, "/name").is_err(), "{bad:?}");
+        }
+    }
 }

@@ -2,8 +2,10 @@
 
 use super::OPENAPI_JSON;
 use crate::service::App;
+use crate::service::auth::{bearer, key_hash};
+use crate::service::error::ApiError;
 use axum::extract::State;
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde_json::json;
 
@@ -19,8 +21,16 @@ pub async fn readyz(State(app): State<App>) -> impl IntoResponse {
     (status, axum::Json(json!({"status": if database { "ready" } else { "not ready" }, "database": database})))
 }
 
-pub async fn metrics(State(app): State<App>) -> impl IntoResponse {
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render(app.pool.queued(), app.pool.capacity()))
+/// The Prometheus exposition; behind `Config::metrics_key` when one is set.
+pub async fn metrics(State(app): State<App>, headers: HeaderMap) -> Result<impl IntoResponse, ApiError> {
+    if let Some(want) = &app.config.metrics_key {
+        let given = bearer(&headers).ok_or(ApiError::Unauthorized)?;
+        // Compared as hashes: equal-length inputs, no early exit on the key's bytes.
+        if key_hash(given) != key_hash(want) {
+            return Err(ApiError::Unauthorized);
+        }
+    }
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render(app.pool.queued(), app.pool.capacity())))
 }
 
 pub async fn openapi() -> impl IntoResponse {

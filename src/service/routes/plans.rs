@@ -2,14 +2,14 @@
 //! `velopace plan`), read it back, and its cue schedule as JSON, CSV or
 //! plain text lines for a speech engine.
 
-use super::{body, document};
+use super::{Id, document, json_body};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
-use crate::service::planning::{compute_now, problem_of, resolve};
+use crate::service::planning::{compute_now, resolve};
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
@@ -18,11 +18,15 @@ use std::fmt::Write;
 
 const JSON: &str = "application/json";
 
-pub async fn create(State(app): State<App>, account: Account, bytes: Result<Bytes, BytesRejection>) -> Result<Response, ApiError> {
-    let doc: Value = document(&body(bytes)?)?;
+pub async fn create(
+    State(app): State<App>,
+    account: Account,
+    headers: HeaderMap,
+    bytes: Result<Bytes, BytesRejection>,
+) -> Result<Response, ApiError> {
+    let doc: Value = document(&json_body(&headers, bytes)?)?;
     let resolved = resolve(&app, account, doc).await?.to_string();
-    let problem = problem_of(&resolved)?;
-    let plan_json = compute_now(&app, problem).await?;
+    let plan_json = compute_now(&app, resolved.clone()).await?;
     let id = new_id("p");
     app.store.insert_plan(account.0, &id, &resolved, &plan_json).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/plans/{id}")), (header::CONTENT_TYPE, JSON.to_owned())], plan_json)
@@ -34,7 +38,7 @@ pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoR
     Ok(axum::Json(json!({"plans": plans})))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<Response, ApiError> {
+pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<Response, ApiError> {
     let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
     Ok(([(header::CONTENT_TYPE, JSON)], plan.plan_json).into_response())
 }
@@ -65,7 +69,7 @@ struct Cues {
 pub async fn cues(
     State(app): State<App>,
     account: Account,
-    Path(id): Path<String>,
+    Id(id): Id,
     query: Result<Query<CueQuery>, QueryRejection>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {

@@ -1,6 +1,6 @@
 //! `/v1/riders`: the rider documents of SPEC §7, stored under a name.
 
-use super::{body, check_name, document};
+use super::{Id, check_name, document, json_body};
 use crate::request::RiderDoc;
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
@@ -8,9 +8,9 @@ use crate::service::error::ApiError;
 use crate::service::store::Record;
 use axum::Json;
 use axum::body::Bytes;
+use axum::extract::State;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{Path, State};
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -36,8 +36,13 @@ fn view(r: &Record) -> Value {
     json!({"id": r.id, "name": r.name, "rider": serde_json::from_str::<Value>(&r.json).unwrap_or(Value::Null), "created_at": r.created_at})
 }
 
-pub async fn create(State(app): State<App>, account: Account, bytes: Result<Bytes, BytesRejection>) -> Result<impl IntoResponse, ApiError> {
-    let (name, json) = rider_body(&body(bytes)?)?;
+pub async fn create(
+    State(app): State<App>,
+    account: Account,
+    headers: HeaderMap,
+    bytes: Result<Bytes, BytesRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let (name, json) = rider_body(&json_body(&headers, bytes)?)?;
     let id = new_id("r");
     app.store.insert_rider(account.0, &id, &name, &json).await?;
     let stored = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
@@ -49,7 +54,7 @@ pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoR
     Ok(Json(json!({"riders": riders})))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
     Ok(Json(view(&rider)))
 }
@@ -57,10 +62,11 @@ pub async fn read(State(app): State<App>, account: Account, Path(id): Path<Strin
 pub async fn update(
     State(app): State<App>,
     account: Account,
-    Path(id): Path<String>,
+    Id(id): Id,
+    headers: HeaderMap,
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
-    let (name, json) = rider_body(&body(bytes)?)?;
+    let (name, json) = rider_body(&json_body(&headers, bytes)?)?;
     if !app.store.update_rider(account.0, &id, &name, &json).await? {
         return Err(ApiError::NotFound("rider"));
     }
@@ -68,6 +74,6 @@ pub async fn update(
     Ok(Json(view(&rider)))
 }
 
-pub async fn remove(State(app): State<App>, account: Account, Path(id): Path<String>) -> Result<impl IntoResponse, ApiError> {
+pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     if app.store.delete_rider(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("rider")) }
 }
