@@ -57,6 +57,7 @@ fn main() {
             plan_time_limit: Duration::from_secs(60),
             body_deadline: Duration::from_secs(60),
             metrics_key: None,
+            cors_origins: Vec::new(),
         })
         .await
         .unwrap();

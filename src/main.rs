@@ -69,6 +69,10 @@ enum Command {
         /// A plan still running after this many seconds is cancelled
         #[arg(long, env = "VELOPACE_PLAN_TIME_LIMIT_S", default_value_t = 60)]
         plan_time_limit_s: u64,
+        /// Allow browser front ends on this origin (https://host[:port], or * for any) to
+        /// call the API; repeat for several. Off by default
+        #[arg(long = "cors-origin", env = "VELOPACE_CORS_ORIGINS", value_delimiter = ',')]
+        cors_origins: Vec<String>,
         /// Require this key (Authorization: Bearer) on /metrics
         #[arg(long, env = "VELOPACE_METRICS_KEY")]
         metrics_key: Option<String>,
@@ -128,6 +132,7 @@ fn main() -> ExitCode {
             workers,
             queue,
             plan_time_limit_s,
+            cors_origins,
             metrics_key,
             body_deadline_s,
             max_connections,
@@ -141,6 +146,7 @@ fn main() -> ExitCode {
                 plan_time_limit: std::time::Duration::from_secs(plan_time_limit_s),
                 body_deadline: std::time::Duration::from_secs(body_deadline_s.max(1)),
                 metrics_key: metrics_key.filter(|k| !k.is_empty()),
+                cors_origins,
             };
             let limits = velopace::service::connections::ConnectionLimits {
                 max_connections: max_connections.max(1),

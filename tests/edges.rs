@@ -26,9 +26,14 @@ struct Server {
 
 impl Server {
     async fn start(name: &str, limits: ConnectionLimits, body_deadline: Duration) -> Self {
+        Self::start_with(name, limits, |config| Config { body_deadline, ..config }).await
+    }
+
+    /// A server on a fresh database, its configuration changed by `configure`.
+    async fn start_with(name: &str, limits: ConnectionLimits, configure: impl FnOnce(Config) -> Config) -> Self {
         let dir = std::env::temp_dir().join(format!("velopace-edges-{name}-{}-{:?}", std::process::id(), std::time::Instant::now()));
         std::fs::create_dir_all(&dir).unwrap();
-        let service = Service::start(Config { workers: 2, body_deadline, ..Config::new(dir.join("velopace.db")) }).await.unwrap();
+        let service = Service::start(configure(Config { workers: 2, ..Config::new(dir.join("velopace.db")) })).await.unwrap();
         let key = service.first_key.clone().unwrap().0;
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
@@ -381,4 +386,46 @@ async fn a_stopped_server_leaves_everything_in_the_database_file() {
     let garbage = dir.join("garbage.db");
     std::fs::write(&garbage, vec![0xA5_u8; 8192]).unwrap();
     assert!(velopace::service::store::Store::open(&garbage).await.is_err());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cors_is_off_by_default_and_answers_the_configured_origins() {
+    let preflight = |origin: &str| {
+        format!(
+            "OPTIONS /v1/plans HTTP/1.1\r\nHost: test\r\nOrigin: {origin}\r\nAccess-Control-Request-Method: POST\r\nAccess-Control-Request-Headers: authorization, content-type\r\nConnection: close\r\n\r\n"
+        )
+    };
+    let off = Server::start("cors-off", limits(8, Duration::from_secs(5)), Duration::from_secs(5)).await;
+    let answer = exchange(off.addr, &preflight("https://app.example.com"), b"").await;
+    assert_eq!(answer.header("access-control-allow-origin"), None);
+    off.stop().await;
+
+    let on = Server::start_with("cors-on", limits(8, Duration::from_secs(5)), |c| Config {
+        cors_origins: vec!["https://app.example.com".into()],
+        ..c
+    })
+    .await;
+    let answer = exchange(on.addr, &preflight("https://app.example.com"), b"").await;
+    assert_eq!(answer.status, 200, "{}", answer.text());
+    assert_eq!(answer.header("access-control-allow-origin"), Some("https://app.example.com"));
+    let methods = answer.header("access-control-allow-methods").unwrap_or_default().to_owned();
+    assert!(methods.contains("POST"), "{methods}");
+    let headers = answer.header("access-control-allow-headers").unwrap_or_default().to_ascii_lowercase();
+    assert!(headers.contains("authorization") && headers.contains("content-type"), "{headers}");
+    // Another origin gets no grant.
+    let answer = exchange(on.addr, &preflight("https://evil.example.net"), b"").await;
+    assert_eq!(answer.header("access-control-allow-origin"), None);
+    // A simple request from the allowed origin sees Location and the request id.
+    let head = format!("GET /healthz HTTP/1.1\r\nHost: test\r\nOrigin: https://app.example.com\r\nConnection: close\r\n\r\n");
+    let answer = exchange(on.addr, &head, b"").await;
+    assert_eq!(answer.header("access-control-allow-origin"), Some("https://app.example.com"));
+    let exposed = answer.header("access-control-expose-headers").unwrap_or_default().to_ascii_lowercase();
+    assert!(exposed.contains("location") && exposed.contains("x-request-id"), "{exposed}");
+    on.stop().await;
+
+    // An origin with a path is refused at start.
+    let dir = std::env::temp_dir().join(format!("velopace-edges-cors-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = Service::start(Config { cors_origins: vec!["https://app.example.com/x".into()], ..Config::new(dir.join("v.db")) }).await;
+    assert!(bad.err().is_some_and(|e| e.contains("--cors-origin")));
 }

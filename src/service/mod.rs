@@ -35,6 +35,9 @@ pub struct Config {
     pub body_deadline: Duration,
     /// When set, `/metrics` answers only `Authorization: Bearer` this.
     pub metrics_key: Option<String>,
+    /// Browser origins (`https://app.example.com`, or `*` for any) allowed to
+    /// call the API from another origin; none by default (CORS off).
+    pub cors_origins: Vec<String>,
 }
 
 impl Config {
@@ -47,6 +50,7 @@ impl Config {
             plan_time_limit: Duration::from_secs(60),
             body_deadline: Duration::from_secs(60),
             metrics_key: None,
+            cors_origins: Vec::new(),
         }
     }
 }
@@ -91,6 +95,7 @@ pub struct Service {
 impl Service {
     /// Opens the database, starts the workers and the batch runner.
     pub async fn start(config: Config) -> Result<Self, String> {
+        routes::check_cors_origins(&config.cors_origins)?;
         let store = store::Store::open(&config.database).await.map_err(|e| format!("cannot open {}: {e}", config.database.display()))?;
         let first_key = if store.key_count().await.map_err(|e| e.to_string())? == 0 {
             let key = auth::new_key();

@@ -18,10 +18,11 @@ use axum::extract::DefaultBodyLimit;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{FromRequestParts, Path};
 use axum::http::request::Parts;
-use axum::http::{HeaderMap, StatusCode, header};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, Method, StatusCode, header};
 use axum::middleware;
 use axum::routing::get;
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutError};
 
 /// Largest request body accepted (a long GPX track fits), bytes.
@@ -50,8 +51,45 @@ pub fn router(app: App) -> Router {
         .route_layer(middleware::from_fn_with_state(app.clone(), track))
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
         .layer(RequestBodyDeadlineLayer::new(app.config.body_deadline))
+        .layer(cors(&app.config.cors_origins))
         .layer(CatchPanicLayer::custom(|_| axum::response::IntoResponse::into_response(ApiError::Internal("a handler panicked".into()))))
         .with_state(app)
+}
+
+/// Refuses an origin CORS could not match: each is `*` or
+/// `scheme://host[:port]`, with no path.
+pub fn check_cors_origins(origins: &[String]) -> Result<(), String> {
+    for origin in origins.iter().filter(|o| o.as_str() != "*") {
+        let rest = origin.strip_prefix("https://").or_else(|| origin.strip_prefix("http://"));
+        let valid = rest.is_some_and(|r| !r.is_empty() && !r.contains('/')) && HeaderValue::from_str(origin).is_ok();
+        if !valid {
+            return Err(format!(
+                "--cors-origin {origin:?}: give an origin such as https://app.example.com (scheme, host, optional port; no path), or *"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Cross-origin access for browser front ends on the given origins (none:
+/// no CORS headers at all). Keys travel in `Authorization`, never in
+/// cookies, so no credentials mode is needed.
+fn cors(origins: &[String]) -> CorsLayer {
+    if origins.is_empty() {
+        return CorsLayer::new();
+    }
+    let allow = if origins.iter().any(|o| o == "*") {
+        AllowOrigin::any()
+    } else {
+        AllowOrigin::list(origins.iter().filter_map(|o| HeaderValue::from_str(o).ok()))
+    };
+    let request_id = HeaderName::from_static("x-request-id");
+    CorsLayer::new()
+        .allow_origin(allow)
+        .allow_methods([Method::GET, Method::POST, Method::PUT, Method::PATCH, Method::DELETE])
+        .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE, header::ACCEPT, request_id.clone()])
+        .expose_headers([header::LOCATION, header::RETRY_AFTER, request_id])
+        .max_age(std::time::Duration::from_secs(3600))
 }
 
 /// The body, or 413 past the limit, or 408 past the deadline (`Config::body_deadline`).
