@@ -416,8 +416,8 @@ async fn cors_is_off_by_default_and_answers_the_configured_origins() {
     let answer = exchange(on.addr, &preflight("https://evil.example.net"), b"").await;
     assert_eq!(answer.header("access-control-allow-origin"), None);
     // A simple request from the allowed origin sees Location and the request id.
-    let head = format!("GET /healthz HTTP/1.1\r\nHost: test\r\nOrigin: https://app.example.com\r\nConnection: close\r\n\r\n");
-    let answer = exchange(on.addr, &head, b"").await;
+    let head = "GET /healthz HTTP/1.1\r\nHost: test\r\nOrigin: https://app.example.com\r\nConnection: close\r\n\r\n";
+    let answer = exchange(on.addr, head, b"").await;
     assert_eq!(answer.header("access-control-allow-origin"), Some("https://app.example.com"));
     let exposed = answer.header("access-control-expose-headers").unwrap_or_default().to_ascii_lowercase();
     assert!(exposed.contains("location") && exposed.contains("x-request-id"), "{exposed}");
