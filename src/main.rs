@@ -99,7 +99,7 @@ enum Command {
 
 #[derive(Subcommand)]
 enum KeysCommand {
-    /// Create an account with a new key and print the key (once, alone on stdout)
+    /// Create an account (with the bundled example courses) and a new key; print the key (once, alone on stdout)
     Create {
         /// A name for the account and its key
         #[arg(long)]
@@ -274,8 +274,7 @@ async fn shutdown_signal() {
 
 async fn create_key(name: &str, database: &Path) -> Result<(), String> {
     let store = velopace::service::store::Store::open(database).await.map_err(|e| format!("cannot open {}: {e}", database.display()))?;
-    let key = velopace::service::auth::new_key();
-    store.create_account_with_key(name, &velopace::service::auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
+    let (key, _courses) = velopace::service::create_account(&store, name).await?;
     store.close().await;
     println!("{key}");
     Ok(())

@@ -379,7 +379,7 @@ async fn a_stopped_server_leaves_everything_in_the_database_file() {
     std::fs::copy(&db, copy.join("velopace.db")).unwrap();
     let store = velopace::service::store::Store::open(&copy.join("velopace.db")).await.unwrap();
     let account = store.account_for_key(&velopace::service::auth::key_hash(&key)).await.unwrap().unwrap();
-    let riders = store.riders(account).await.unwrap();
+    let riders = store.riders(account, &velopace::service::store::Page { limit: 100, after: None }).await.unwrap();
     assert!(riders.iter().any(|r| r.name == "last one in"), "{riders:?}");
     store.close().await;
     // A file that is not a database is refused, not served.

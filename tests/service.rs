@@ -206,7 +206,12 @@ async fn every_endpoint_walked_as_a_client() {
     assert_eq!(plan, direct, "the service plans exactly what the core plans");
     let location = planned.headers[header::LOCATION].to_str().unwrap().to_owned();
     let plan_id = location.rsplit('/').next().unwrap().to_owned();
-    assert_eq!(get(&router, &location, &key).await.json(), plan);
+    // GET answers the same plan, with the list's facts added.
+    let mut read = get(&router, &location, &key).await.json();
+    for member in ["id", "created_at", "rider_id", "course_id"] {
+        assert!(read.as_object_mut().unwrap().remove(member).is_some(), "GET {location} lacks {member}");
+    }
+    assert_eq!(read, plan);
     conforms("PlanList", &get(&router, "/v1/plans", &key).await.json());
 
     // The cue schedule in its three forms.
@@ -214,7 +219,7 @@ async fn every_endpoint_walked_as_a_client() {
     conforms("CueSchedule", &cues);
     let n = plan["cues"].as_array().unwrap().len();
     assert_eq!(cues["cues"].as_array().unwrap().len(), n);
-    assert_eq!(cues["cues"][1]["distance_m"], plan["cues"][1]["announce_at_m"]);
+    assert_eq!(cues["cues"][1]["announce_at_m"], plan["cues"][1]["announce_at_m"]);
     let csv = get(&router, &format!("/v1/plans/{plan_id}/cues?format=csv"), &key).await;
     assert_eq!(csv.headers[header::CONTENT_TYPE], "text/csv; charset=utf-8");
     assert_eq!(csv.text().lines().count(), n + 1);
@@ -397,7 +402,7 @@ async fn a_batch_survives_a_restart() {
         let router = service.router();
         let at_restart = get(&router, &url, &key).await.json();
         let done = wait_for_batch(&router, &url, &key).await;
-        let plans = get(&router, "/v1/plans", &key).await.json();
+        let plans = get(&router, "/v1/plans?limit=500", &key).await.json();
         service.shutdown().await;
         (at_restart, done, plans)
     };
@@ -433,5 +438,162 @@ async fn a_real_gps_course_plans_over_http() {
     assert_eq!(plan["solver"]["termination"], "converged");
     assert!(plan.get("warnings").is_none(), "{}", plan["warnings"]);
     assert!(plan["limits"].as_array().unwrap().iter().all(|l| l["satisfied"] == true), "{}", plan["limits"]);
+    service.shutdown().await;
+}
+
+async fn send(router: &Router, method: Method, uri: &str, key: &str, body: &Value) -> Reply {
+    call(router, method, uri, Some(key), Some("application/json"), body.to_string().into_bytes()).await
+}
+
+/// The resources an app builds on: keys, riders with default limits,
+/// paged and filtered plan lists, renames, deletes, batch lists and cancels.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_resources_an_app_builds_on() {
+    let (_db, service, key, router) = fresh("resources", 2, 64, 60).await;
+
+    // Keys: another, named, shown once; the first still works; revoking
+    // leaves the last one standing.
+    let made = send(&router, Method::POST, "/v1/keys", &key, &json!({"name": "phone app"})).await;
+    assert_eq!(made.status, StatusCode::CREATED, "{}", made.text());
+    let made = made.json();
+    conforms("NewKey", &made);
+    let second = made["key"].as_str().unwrap().to_owned();
+    let keys = get(&router, "/v1/keys", &second).await.json();
+    conforms("KeyList", &keys);
+    assert_eq!(keys["keys"].as_array().unwrap().len(), 2);
+    assert!(!keys.to_string().contains(&second), "a list never shows a key");
+    let first_id = keys["keys"][0]["id"].as_str().unwrap().to_owned();
+    let second_id = made["id"].as_str().unwrap().to_owned();
+    assert_eq!(
+        call(&router, Method::DELETE, &format!("/v1/keys/{first_id}"), Some(&second), None, vec![]).await.status,
+        StatusCode::NO_CONTENT
+    );
+    problem_of(&get(&router, "/v1/keys", &key).await, StatusCode::UNAUTHORIZED);
+    let last = call(&router, Method::DELETE, &format!("/v1/keys/{second_id}"), Some(&second), None, vec![]).await;
+    assert_eq!(problem_of(&last, StatusCode::CONFLICT)["type"], "/problems/conflict");
+    let key = second;
+
+    // A rider with default limits: a plan naming it uses them where it sets none.
+    let limits = json!({"mean_power_w": 289.0, "max_power_w": 318.0});
+    let body = json!({"name": "Ana", "rider": serde_json::from_str::<Value>(RIDER).unwrap(), "limits": limits});
+    let rider = send(&router, Method::POST, "/v1/riders", &key, &body).await;
+    assert_eq!(rider.status, StatusCode::CREATED, "{}", rider.text());
+    let rider = rider.json();
+    assert_eq!(rider["limits"], limits);
+    let rider_id = rider["id"].as_str().unwrap().to_owned();
+    let bad = send(
+        &router,
+        Method::POST,
+        "/v1/riders",
+        &key,
+        &json!({"name": "B", "rider": {"mass_kg": 70, "cda_m2": 0.3}, "limits": {"cp_w": 250}}),
+    )
+    .await;
+    assert_eq!(problem_of(&bad, StatusCode::UNPROCESSABLE_ENTITY)["pointer"], "/limits/w_prime_j");
+    let courses = get(&router, "/v1/courses", &key).await.json();
+    let research =
+        courses["courses"].as_array().unwrap().iter().find(|c| c["name"] == "research-10km").unwrap()["id"].as_str().unwrap().to_owned();
+    let request = |extra: Value| {
+        let mut r = json!({"rider_id": rider_id, "course": {"course_id": research}, "environment": {"air_density_kg_m3": 1.22},
+                           "options": {"include_profile": false}});
+        for (k, v) in extra.as_object().unwrap() {
+            r[k] = v.clone();
+        }
+        r
+    };
+    let by_rider = send(&router, Method::POST, "/v1/plans", &key, &request(json!({}))).await;
+    assert_eq!(by_rider.status, StatusCode::CREATED, "{}", by_rider.text());
+    let by_rider = by_rider.json();
+    let limit =
+        |plan: &Value, name: &str| plan["limits"].as_array().unwrap().iter().find(|l| l["limit"] == name).map(|l| l["value"].clone());
+    assert_eq!(limit(&by_rider, "mean_power_w"), Some(json!(289.0)));
+    assert_eq!(limit(&by_rider, "max_power_w"), Some(json!(318.0)));
+    // The request's own limit wins; the rider's others still apply.
+    let own = send(&router, Method::POST, "/v1/plans", &key, &request(json!({"limits": {"mean_power_w": 250}}))).await.json();
+    assert_eq!(limit(&own, "mean_power_w"), Some(json!(250.0)));
+    assert_eq!(limit(&own, "max_power_w"), Some(json!(318.0)));
+    // An inline plan, for the filters.
+    let inline = post(&router, "/v1/plans", &key, &research_request()).await;
+    assert_eq!(inline.status, StatusCode::CREATED);
+
+    // Lists: rider and course on every plan, filters, pages.
+    let all = get(&router, "/v1/plans", &key).await.json();
+    conforms("PlanList", &all);
+    assert_eq!(all["plans"].as_array().unwrap().len(), 3);
+    assert_eq!(all["next_cursor"], Value::Null);
+    let newest = &all["plans"][0];
+    assert_eq!(newest["rider_id"], Value::Null);
+    assert_eq!(all["plans"][1]["rider_id"], rider_id.as_str());
+    assert_eq!(all["plans"][1]["course_id"], research.as_str());
+    assert_eq!(all["plans"][1]["predicted_time_s"], own["predicted_time_s"]);
+    assert_eq!(all["plans"][1]["summary"], own["summary"]);
+    let mine = get(&router, &format!("/v1/plans?rider_id={rider_id}"), &key).await.json();
+    assert_eq!(mine["plans"].as_array().unwrap().len(), 2);
+    let on_course = get(&router, &format!("/v1/plans?course_id={research}&rider_id={rider_id}"), &key).await.json();
+    assert_eq!(on_course["plans"].as_array().unwrap().len(), 2);
+    let later = get(&router, "/v1/plans?created_from=2999-01-01T00:00:00Z", &key).await.json();
+    assert_eq!(later["plans"].as_array().unwrap().len(), 0);
+    let mut seen = Vec::new();
+    let mut uri = "/v1/plans?limit=1".to_owned();
+    loop {
+        let page = get(&router, &uri, &key).await.json();
+        let rows = page["plans"].as_array().unwrap();
+        assert!(rows.len() <= 1);
+        seen.extend(rows.iter().map(|p| p["id"].as_str().unwrap().to_owned()));
+        match page["next_cursor"].as_str() {
+            Some(c) => uri = format!("/v1/plans?limit=1&cursor={c}"),
+            None => break,
+        }
+    }
+    let listed: Vec<String> = all["plans"].as_array().unwrap().iter().map(|p| p["id"].as_str().unwrap().to_owned()).collect();
+    assert_eq!(seen, listed, "pages of one walk the whole list in order");
+    for bad in
+        ["/v1/plans?rider=x", "/v1/plans?limit=0", "/v1/plans?cursor=nonsense", "/v1/plans?created_from=yesterday", "/v1/riders?rider_id=x"]
+    {
+        problem_of(&get(&router, bad, &key).await, StatusCode::UNPROCESSABLE_ENTITY);
+    }
+
+    // Rename a course; delete a plan.
+    let renamed = send(&router, Method::PATCH, &format!("/v1/courses/{research}"), &key, &json!({"name": "Hilly 10"})).await;
+    assert_eq!(renamed.status, StatusCode::OK, "{}", renamed.text());
+    assert_eq!(renamed.json()["name"], "Hilly 10");
+    let gone = newest["id"].as_str().unwrap();
+    assert_eq!(call(&router, Method::DELETE, &format!("/v1/plans/{gone}"), Some(&key), None, vec![]).await.status, StatusCode::NO_CONTENT);
+    problem_of(&get(&router, &format!("/v1/plans/{gone}"), &key).await, StatusCode::NOT_FOUND);
+
+    // Batches: listed, and cancelled before all their items ran.
+    let items: Vec<Value> = (0..40).map(|_| request(json!({}))).collect();
+    let batch = send(&router, Method::POST, "/v1/batches", &key, &json!({"items": items})).await;
+    assert_eq!(batch.status, StatusCode::ACCEPTED, "{}", batch.text());
+    let batch_id = batch.json()["id"].as_str().unwrap().to_owned();
+    let cancelled = send(&router, Method::POST, &format!("/v1/batches/{batch_id}/cancel"), &key, &json!({})).await;
+    assert_eq!(cancelled.status, StatusCode::OK, "{}", cancelled.text());
+    let listed = get(&router, "/v1/batches", &key).await.json();
+    conforms("BatchList", &listed);
+    assert_eq!(listed["batches"][0]["id"], batch_id.as_str());
+    let url = format!("/v1/batches/{batch_id}");
+    let done = wait_for_batch(&router, &url, &key).await;
+    conforms("Batch", &done);
+    let count = |s: &str| done[s].as_u64().unwrap();
+    assert_eq!(count("done") + count("cancelled"), 40, "{done}");
+    assert!(count("cancelled") > 0, "cancelled before the runner reached every item: {done}");
+    // Plans a batch made name its rider too.
+    let from_batch = get(&router, &format!("/v1/plans?rider_id={rider_id}&limit=500"), &key).await.json();
+    assert_eq!(from_batch["plans"].as_array().unwrap().len() as u64, 2 + count("done"));
+    service.shutdown().await;
+}
+
+/// Every new account gets the bundled example courses.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn new_accounts_get_the_bundled_courses() {
+    let (db, service, _key, router) = fresh("bundled", 1, 4, 60).await;
+    let store = velopace::service::store::Store::open(&db).await.unwrap();
+    let (key, courses) = velopace::service::create_account(&store, "second coach").await.unwrap();
+    assert_eq!(courses.len(), 3);
+    let listed = get(&router, "/v1/courses", &key).await.json();
+    let names: Vec<&str> = listed["courses"].as_array().unwrap().iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 3, "{names:?}");
+    assert!(names.contains(&"porec-70.3-bike"));
+    store.close().await;
     service.shutdown().await;
 }

@@ -397,6 +397,14 @@ fn environment(doc: &EnvironmentDoc, course: &Course) -> Result<Environment, Req
     Ok(Environment { air_density_kg_m3, wind })
 }
 
+impl LimitsDoc {
+    /// Whether these limits are valid on their own, as a request's `limits`
+    /// member (errors point into `/limits`).
+    pub fn check(&self) -> Result<(), RequestError> {
+        limits(Some(self)).map(|_| ())
+    }
+}
+
 fn limits(doc: Option<&LimitsDoc>) -> Result<Limits, RequestError> {
     let Some(doc) = doc else { return Ok(Limits::default()) };
     let power = |name: &str, v: Option<f64>| v.map(|p| above(&format!("/limits/{name}"), p, 0.0, MAX_POWER_W)).transpose();

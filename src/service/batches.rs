@@ -55,7 +55,7 @@ pub async fn run(app: App, mut stop: watch::Receiver<bool>) {
 async fn work(app: &App, item: PendingItem) {
     let planned = compute_waiting(app, item.request_json.clone()).await;
     let stored = match planned {
-        Ok(plan_json) => app.store.finish_item(&item, &new_id("p"), &item.request_json, &plan_json).await,
+        Ok(plan_json) => app.store.finish_item(&item, &new_id("p"), &plan_json).await,
         // Shutting down: the item stays pending for the next start.
         Err(ApiError::Unavailable) => return,
         Err(e) => {

@@ -34,6 +34,10 @@ pub enum ApiError {
         "unsupported content type {0:?}; send application/json, application/gpx+xml, application/vnd.garmin.tcx+xml or application/vnd.ant.fit"
     )]
     UnsupportedMediaType(String),
+    /// The request conflicts with the resource's state (e.g. revoking an
+    /// account's last key).
+    #[error("{0}")]
+    Conflict(String),
     /// The body did not arrive within the deadline.
     #[error("the request body did not arrive in time")]
     BodyTimeout,
@@ -72,6 +76,7 @@ impl ApiError {
             Self::Invalid { .. } | Self::OverLimit { .. } | Self::NoPlan(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             Self::BodyTimeout => StatusCode::REQUEST_TIMEOUT,
+            Self::Conflict(_) => StatusCode::CONFLICT,
             Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::Busy { .. } | Self::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
             Self::PlanTimeout { .. } => StatusCode::GATEWAY_TIMEOUT,
@@ -89,6 +94,7 @@ impl ApiError {
             Self::Invalid { .. } => "invalid-field",
             Self::PayloadTooLarge { .. } => "body-too-large",
             Self::BodyTimeout => "body-timeout",
+            Self::Conflict(_) => "conflict",
             Self::OverLimit { .. } => "over-limit",
             Self::UnsupportedMediaType(_) => "unsupported-media-type",
             Self::NoPlan(_) => "no-plan",

@@ -75,12 +75,25 @@ impl std::ops::Deref for App {
     }
 }
 
-/// The bundled example courses, imported for the first account.
+/// The bundled example courses, imported for every new account.
 const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
     ("research-10km", "json", include_str!("../../courses/research-10km.json")),
     ("flat-40km-out-and-back", "json", include_str!("../../courses/flat-40km-out-and-back.json")),
     ("porec-70.3-bike", "gpx", include_str!("../../courses/porec-70.3-bike.gpx")),
 ];
+
+/// Makes an account with one key and the bundled example courses; the key
+/// (to show once) and the courses' (name, id).
+pub async fn create_account(store: &store::Store, name: &str) -> Result<(String, Vec<(String, String)>), String> {
+    let key = auth::new_key();
+    let account = store.create_account_with_key(name, &auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
+    let mut courses = Vec::new();
+    for (course, source, text) in BUNDLED_COURSES {
+        let id = routes::import_bundled(store, account, course, source, text).await.map_err(|e| format!("bundled course {course}: {e}"))?;
+        courses.push((course.to_owned(), id));
+    }
+    Ok((key, courses))
+}
 
 /// A running service: its state, router and batch runner.
 pub struct Service {
@@ -97,19 +110,8 @@ impl Service {
     pub async fn start(config: Config) -> Result<Self, String> {
         routes::check_cors_origins(&config.cors_origins)?;
         let store = store::Store::open(&config.database).await.map_err(|e| format!("cannot open {}: {e}", config.database.display()))?;
-        let first_key = if store.key_count().await.map_err(|e| e.to_string())? == 0 {
-            let key = auth::new_key();
-            let account = store.create_account_with_key("default", &auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
-            let mut courses = Vec::new();
-            for (name, source, text) in BUNDLED_COURSES {
-                let id =
-                    routes::import_bundled(&store, account, name, source, text).await.map_err(|e| format!("bundled course {name}: {e}"))?;
-                courses.push((name.to_owned(), id));
-            }
-            Some((key, courses))
-        } else {
-            None
-        };
+        let first_key =
+            if store.key_count().await.map_err(|e| e.to_string())? == 0 { Some(create_account(&store, "default").await?) } else { None };
         let app = App(Arc::new(Inner {
             store,
             pool: workers::Pool::new(config.workers, config.queue),

@@ -5,6 +5,7 @@
 use super::App;
 use super::auth::Account;
 use super::error::ApiError;
+use super::store::Resolved;
 use super::workers::Refused;
 use crate::optimize::cancel;
 use crate::request::{self, Problem};
@@ -21,18 +22,37 @@ pub const MAX_INTERVALS: usize = 2_500;
 pub const RETRY_AFTER_S: u64 = 1;
 
 /// Replaces `rider_id` and `course.course_id` by the account's stored
-/// documents, so the stored request says exactly what was planned.
-pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Value, ApiError> {
+/// documents, so the stored request says exactly what was planned. A
+/// stored rider's default limits fill in every limit the request does not
+/// set itself.
+pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Resolved, ApiError> {
     let Some(object) = doc.as_object_mut() else {
         return Err(ApiError::invalid("", "the request must be a JSON object"));
     };
+    let internal = |e: serde_json::Error| ApiError::Internal(e.to_string());
+    let mut rider_id = None;
+    let mut course_id = None;
     if let Some(id) = object.remove("rider_id") {
         if object.contains_key("rider") {
             return Err(ApiError::invalid("/rider_id", "give rider or rider_id, not both"));
         }
         let id = id.as_str().ok_or_else(|| ApiError::invalid("/rider_id", "must be a rider id (a string)"))?;
         let rider = app.store.rider(account.0, id).await?.ok_or_else(|| ApiError::invalid("/rider_id", format!("no rider {id}")))?;
-        object.insert("rider".into(), serde_json::from_str(&rider.json).map_err(|e| ApiError::Internal(e.to_string()))?);
+        object.insert("rider".into(), serde_json::from_str(&rider.json).map_err(internal)?);
+        if let Some(defaults) = &rider.limits_json {
+            let Value::Object(defaults) = serde_json::from_str(defaults).map_err(internal)? else {
+                return Err(ApiError::Internal(format!("rider {id}: stored limits are not an object")));
+            };
+            match object.entry("limits").or_insert_with(|| Value::Object(Default::default())) {
+                Value::Object(limits) => {
+                    for (name, value) in defaults {
+                        limits.entry(name).or_insert(value);
+                    }
+                }
+                _ => return Err(ApiError::invalid("/limits", "must be an object")),
+            }
+        }
+        rider_id = Some(rider.id);
     }
     if let Some(course) = object.get_mut("course").and_then(Value::as_object_mut) {
         if let Some(id) = course.remove("course_id") {
@@ -42,10 +62,11 @@ pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Valu
             let id = id.as_str().ok_or_else(|| ApiError::invalid("/course/course_id", "must be a course id (a string)"))?;
             let stored =
                 app.store.course(account.0, id).await?.ok_or_else(|| ApiError::invalid("/course/course_id", format!("no course {id}")))?;
-            *course = serde_json::from_str(&stored.course_json).map_err(|e| ApiError::Internal(e.to_string()))?;
+            *course = serde_json::from_str(&stored.course_json).map_err(internal)?;
+            course_id = Some(stored.id);
         }
     }
-    Ok(doc)
+    Ok(Resolved { request_json: doc.to_string(), rider_id, course_id })
 }
 
 /// Validates a resolved request (its JSON text, as stored) into a problem

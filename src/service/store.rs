@@ -3,7 +3,8 @@
 //! Every read and write is scoped to an account: another account's ids are
 //! simply not found.
 
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::QueryBuilder;
+use sqlx::sqlite::{Sqlite, SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
 use std::path::Path;
 use std::time::Duration;
 
@@ -16,12 +17,77 @@ pub struct Store {
     pool: SqlitePool,
 }
 
-/// A stored rider or course: its id, name, document and creation time.
+/// A stored rider: its id, name, document, default limits and creation time.
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct Record {
     pub id: String,
     pub name: String,
     pub json: String,
+    pub limits_json: Option<String>,
+    pub created_at: String,
+}
+
+/// Where a page of a list starts: after this (created_at, id).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct After {
+    pub created_at: String,
+    pub id: String,
+}
+
+/// A page of a list: at most `limit` rows after `after`.
+#[derive(Debug, Clone)]
+pub struct Page {
+    pub limit: u32,
+    pub after: Option<After>,
+}
+
+/// Which of an account's plans a list shows.
+#[derive(Debug, Clone, Default)]
+pub struct PlanFilter {
+    pub rider_id: Option<String>,
+    pub course_id: Option<String>,
+    /// Created at or after this time (RFC 3339, UTC).
+    pub created_from: Option<String>,
+    /// Created before this time.
+    pub created_before: Option<String>,
+}
+
+/// A plan about to be stored, with the stored rider and course it named.
+#[derive(Debug, Clone)]
+pub struct NewPlan<'a> {
+    pub id: &'a str,
+    pub request_json: &'a str,
+    pub plan_json: &'a str,
+    pub rider_id: Option<&'a str>,
+    pub course_id: Option<&'a str>,
+}
+
+/// A batch as lists show it: its item counts by status.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct BatchRecord {
+    pub id: String,
+    pub created_at: String,
+    pub total: i64,
+    pub done: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+    pub pending: i64,
+}
+
+/// What revoking a key did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyRevocation {
+    Revoked,
+    NotFound,
+    /// The account's only key is kept.
+    LastKey,
+}
+
+/// An API key as its account sees it (never the key itself).
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct KeyRecord {
+    pub id: i64,
+    pub name: String,
     pub created_at: String,
 }
 
@@ -36,12 +102,17 @@ pub struct CourseRecord {
     pub created_at: String,
 }
 
-/// A stored plan.
+/// A stored plan (lists leave `plan_json` empty).
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct PlanRecord {
     pub id: String,
     pub plan_json: String,
     pub created_at: String,
+    pub rider_id: Option<String>,
+    pub course_id: Option<String>,
+    pub strategy: Option<String>,
+    pub predicted_time_s: Option<f64>,
+    pub summary_json: Option<String>,
 }
 
 /// One item of a batch and where it stands.
@@ -60,6 +131,21 @@ pub struct PendingItem {
     pub position: i64,
     pub account_id: i64,
     pub request_json: String,
+    pub rider_id: Option<String>,
+    pub course_id: Option<String>,
+}
+
+/// Appends the keyset condition and order of a page: rows after `page.after`
+/// in `(created_at, id)` order, newest first when `newest_first`, and one
+/// row more than the limit (its presence says there is a next page).
+fn paged(query: &mut QueryBuilder<Sqlite>, page: &Page, newest_first: bool) {
+    let (cmp, order) = if newest_first { ("<", "DESC") } else { (">", "ASC") };
+    if let Some(after) = &page.after {
+        query.push(format!(" AND (created_at {cmp} ")).push_bind(after.created_at.clone());
+        query.push(" OR (created_at = ").push_bind(after.created_at.clone()).push(format!(" AND id {cmp} ")).push_bind(after.id.clone());
+        query.push("))");
+    }
+    query.push(format!(" ORDER BY created_at {order}, id {order} LIMIT ")).push_bind(i64::from(page.limit) + 1);
 }
 
 impl Store {
@@ -118,44 +204,95 @@ impl Store {
         Ok(account)
     }
 
+    /// The account's keys, oldest first.
+    pub async fn keys(&self, account: i64) -> Result<Vec<KeyRecord>, sqlx::Error> {
+        sqlx::query_as("SELECT id, name, created_at FROM api_keys WHERE account_id = ? ORDER BY created_at, id")
+            .bind(account)
+            .fetch_all(&self.pool)
+            .await
+    }
+
+    /// Adds a key (by its hash) to an account.
+    pub async fn insert_key(&self, account: i64, name: &str, key_sha256: &str) -> Result<KeyRecord, sqlx::Error> {
+        sqlx::query_as("INSERT INTO api_keys (account_id, name, key_sha256) VALUES (?, ?, ?) RETURNING id, name, created_at")
+            .bind(account)
+            .bind(name)
+            .bind(key_sha256)
+            .fetch_one(&self.pool)
+            .await
+    }
+
+    /// Revokes one of an account's keys, unless it is the last (an account
+    /// without a key could never be reached again).
+    pub async fn delete_key(&self, account: i64, id: i64) -> Result<KeyRevocation, sqlx::Error> {
+        let mut tx = self.pool.begin().await?;
+        let count: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM api_keys WHERE account_id = ?").bind(account).fetch_one(&mut *tx).await?;
+        let owned: Option<i64> = sqlx::query_scalar("SELECT id FROM api_keys WHERE account_id = ? AND id = ?")
+            .bind(account)
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        let outcome = match owned {
+            None => KeyRevocation::NotFound,
+            Some(_) if count <= 1 => KeyRevocation::LastKey,
+            Some(_) => {
+                sqlx::query("DELETE FROM api_keys WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&mut *tx).await?;
+                KeyRevocation::Revoked
+            }
+        };
+        tx.commit().await?;
+        Ok(outcome)
+    }
+
     /// The account a key hash belongs to.
     pub async fn account_for_key(&self, key_sha256: &str) -> Result<Option<i64>, sqlx::Error> {
         sqlx::query_scalar("SELECT account_id FROM api_keys WHERE key_sha256 = ?").bind(key_sha256).fetch_optional(&self.pool).await
     }
 
-    pub async fn insert_rider(&self, account: i64, id: &str, name: &str, json: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT INTO riders (id, account_id, name, rider_json) VALUES (?, ?, ?, ?)")
+    pub async fn insert_rider(&self, account: i64, id: &str, name: &str, json: &str, limits_json: Option<&str>) -> Result<(), sqlx::Error> {
+        sqlx::query("INSERT INTO riders (id, account_id, name, rider_json, limits_json) VALUES (?, ?, ?, ?, ?)")
             .bind(id)
             .bind(account)
             .bind(name)
             .bind(json)
+            .bind(limits_json)
             .execute(&self.pool)
             .await?;
         Ok(())
     }
 
     pub async fn rider(&self, account: i64, id: &str) -> Result<Option<Record>, sqlx::Error> {
-        sqlx::query_as("SELECT id, name, rider_json AS json, created_at FROM riders WHERE account_id = ? AND id = ?")
+        sqlx::query_as("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = ? AND id = ?")
             .bind(account)
             .bind(id)
             .fetch_optional(&self.pool)
             .await
     }
 
-    pub async fn riders(&self, account: i64) -> Result<Vec<Record>, sqlx::Error> {
-        sqlx::query_as("SELECT id, name, rider_json AS json, created_at FROM riders WHERE account_id = ? ORDER BY created_at, id")
-            .bind(account)
-            .fetch_all(&self.pool)
-            .await
+    /// A page of the account's riders, oldest first.
+    pub async fn riders(&self, account: i64, page: &Page) -> Result<Vec<Record>, sqlx::Error> {
+        let mut query = QueryBuilder::new("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = ");
+        query.push_bind(account);
+        paged(&mut query, page, false);
+        query.build_query_as().fetch_all(&self.pool).await
     }
 
     /// Replaces a rider; false when the account has no such rider.
-    pub async fn update_rider(&self, account: i64, id: &str, name: &str, json: &str) -> Result<bool, sqlx::Error> {
+    pub async fn update_rider(
+        &self,
+        account: i64,
+        id: &str,
+        name: &str,
+        json: &str,
+        limits_json: Option<&str>,
+    ) -> Result<bool, sqlx::Error> {
         let done = sqlx::query(
-            "UPDATE riders SET name = ?, rider_json = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE account_id = ? AND id = ?",
+            "UPDATE riders SET name = ?, rider_json = ?, limits_json = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+             WHERE account_id = ? AND id = ?",
         )
         .bind(name)
         .bind(json)
+        .bind(limits_json)
         .bind(account)
         .bind(id)
         .execute(&self.pool)
@@ -189,13 +326,24 @@ impl Store {
             .await
     }
 
-    pub async fn courses(&self, account: i64) -> Result<Vec<CourseRecord>, sqlx::Error> {
-        sqlx::query_as(
-            "SELECT id, name, source, '' AS course_json, summary_json, created_at FROM courses WHERE account_id = ? ORDER BY created_at, id",
-        )
-        .bind(account)
-        .fetch_all(&self.pool)
-        .await
+    /// A page of the account's courses, oldest first, without their documents.
+    pub async fn courses(&self, account: i64, page: &Page) -> Result<Vec<CourseRecord>, sqlx::Error> {
+        let mut query =
+            QueryBuilder::new("SELECT id, name, source, '' AS course_json, summary_json, created_at FROM courses WHERE account_id = ");
+        query.push_bind(account);
+        paged(&mut query, page, false);
+        query.build_query_as().fetch_all(&self.pool).await
+    }
+
+    /// Renames a course; false when the account has no such course.
+    pub async fn rename_course(&self, account: i64, id: &str, name: &str) -> Result<bool, sqlx::Error> {
+        let done = sqlx::query("UPDATE courses SET name = ? WHERE account_id = ? AND id = ?")
+            .bind(name)
+            .bind(account)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(done.rows_affected() == 1)
     }
 
     pub async fn delete_course(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
@@ -203,46 +351,99 @@ impl Store {
         Ok(done.rows_affected() == 1)
     }
 
-    pub async fn insert_plan(&self, account: i64, id: &str, request_json: &str, plan_json: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT INTO plans (id, account_id, request_json, plan_json) VALUES (?, ?, ?, ?)")
-            .bind(id)
-            .bind(account)
-            .bind(request_json)
-            .bind(plan_json)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
+    pub async fn insert_plan(&self, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
+        insert_plan(&self.pool, account, plan).await
     }
 
     pub async fn plan(&self, account: i64, id: &str) -> Result<Option<PlanRecord>, sqlx::Error> {
-        sqlx::query_as("SELECT id, plan_json, created_at FROM plans WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        sqlx::query_as(
+            "SELECT id, plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json \
+             FROM plans WHERE account_id = ? AND id = ?",
+        )
+        .bind(account)
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await
     }
 
-    /// The account's plans, newest first, without their documents.
-    pub async fn plans(&self, account: i64) -> Result<Vec<PlanRecord>, sqlx::Error> {
-        sqlx::query_as("SELECT id, '' AS plan_json, created_at FROM plans WHERE account_id = ? ORDER BY created_at DESC, id")
-            .bind(account)
-            .fetch_all(&self.pool)
-            .await
+    /// A page of the account's plans that pass `filter`, newest first,
+    /// without their documents.
+    pub async fn plans(&self, account: i64, filter: &PlanFilter, page: &Page) -> Result<Vec<PlanRecord>, sqlx::Error> {
+        let mut query = QueryBuilder::new(
+            "SELECT id, '' AS plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json FROM plans WHERE account_id = ",
+        );
+        query.push_bind(account);
+        if let Some(rider) = &filter.rider_id {
+            query.push(" AND rider_id = ").push_bind(rider.clone());
+        }
+        if let Some(course) = &filter.course_id {
+            query.push(" AND course_id = ").push_bind(course.clone());
+        }
+        if let Some(from) = &filter.created_from {
+            query.push(" AND created_at >= ").push_bind(from.clone());
+        }
+        if let Some(before) = &filter.created_before {
+            query.push(" AND created_at < ").push_bind(before.clone());
+        }
+        paged(&mut query, page, true);
+        query.build_query_as().fetch_all(&self.pool).await
     }
 
-    /// Stores a batch and all its items, pending, in one transaction.
-    pub async fn insert_batch(&self, account: i64, id: &str, requests: &[String]) -> Result<(), sqlx::Error> {
+    pub async fn delete_plan(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
+        let done = sqlx::query("DELETE FROM plans WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Stores a batch and all its items, pending, in one transaction. Each
+    /// item is its resolved request and the stored rider and course it named.
+    pub async fn insert_batch(&self, account: i64, id: &str, items: &[Resolved]) -> Result<(), sqlx::Error> {
         let mut tx = self.pool.begin().await?;
         sqlx::query("INSERT INTO batches (id, account_id) VALUES (?, ?)").bind(id).bind(account).execute(&mut *tx).await?;
-        for (position, request) in requests.iter().enumerate() {
-            sqlx::query("INSERT INTO batch_items (batch_id, position, request_json) VALUES (?, ?, ?)")
+        for (position, item) in items.iter().enumerate() {
+            sqlx::query("INSERT INTO batch_items (batch_id, position, request_json, rider_id, course_id) VALUES (?, ?, ?, ?, ?)")
                 .bind(id)
                 .bind(position as i64)
-                .bind(request)
+                .bind(&item.request_json)
+                .bind(&item.rider_id)
+                .bind(&item.course_id)
                 .execute(&mut *tx)
                 .await?;
         }
         tx.commit().await
+    }
+
+    /// A page of the account's batches, newest first, with their counts.
+    pub async fn batches(&self, account: i64, page: &Page) -> Result<Vec<BatchRecord>, sqlx::Error> {
+        let mut query = QueryBuilder::new(
+            "SELECT id, created_at, total, done, failed, cancelled, pending FROM (SELECT b.id, b.created_at, b.account_id, \
+             COUNT(i.position) AS total, \
+             COALESCE(SUM(i.status = 'done'), 0) AS done, COALESCE(SUM(i.status = 'failed'), 0) AS failed, \
+             COALESCE(SUM(i.status = 'cancelled'), 0) AS cancelled, COALESCE(SUM(i.status = 'pending'), 0) AS pending \
+             FROM batches b LEFT JOIN batch_items i ON i.batch_id = b.id GROUP BY b.id) WHERE account_id = ",
+        );
+        query.push_bind(account);
+        paged(&mut query, page, true);
+        query.build_query_as().fetch_all(&self.pool).await
+    }
+
+    /// Marks a batch's pending items cancelled (those being planned finish);
+    /// `None` when the account has no such batch, else how many were cancelled.
+    pub async fn cancel_batch(&self, account: i64, id: &str) -> Result<Option<u64>, sqlx::Error> {
+        let mut tx = self.pool.begin().await?;
+        let owned: Option<i64> = sqlx::query_scalar("SELECT 1 FROM batches WHERE account_id = ? AND id = ?")
+            .bind(account)
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if owned.is_none() {
+            return Ok(None);
+        }
+        let done = sqlx::query("UPDATE batch_items SET status = 'cancelled' WHERE batch_id = ? AND status = 'pending'")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(Some(done.rows_affected()))
     }
 
     /// A batch's creation time, when the account has it.
@@ -264,7 +465,8 @@ impl Store {
     /// The oldest pending items, in batch and item order.
     pub async fn pending_items(&self, limit: usize) -> Result<Vec<PendingItem>, sqlx::Error> {
         sqlx::query_as(
-            "SELECT i.batch_id, i.position, b.account_id, i.request_json FROM batch_items i JOIN batches b ON b.id = i.batch_id \
+            "SELECT i.batch_id, i.position, b.account_id, i.request_json, i.rider_id, i.course_id \
+             FROM batch_items i JOIN batches b ON b.id = i.batch_id \
              WHERE i.status = 'pending' ORDER BY b.created_at, b.id, i.position LIMIT ?",
         )
         .bind(limit as i64)
@@ -274,15 +476,16 @@ impl Store {
 
     /// Stores an item's plan and marks it done, together: a restart either
     /// sees both or neither, so no item is lost or planned twice.
-    pub async fn finish_item(&self, item: &PendingItem, plan_id: &str, request_json: &str, plan_json: &str) -> Result<(), sqlx::Error> {
+    pub async fn finish_item(&self, item: &PendingItem, plan_id: &str, plan_json: &str) -> Result<(), sqlx::Error> {
         let mut tx = self.pool.begin().await?;
-        sqlx::query("INSERT INTO plans (id, account_id, request_json, plan_json) VALUES (?, ?, ?, ?)")
-            .bind(plan_id)
-            .bind(item.account_id)
-            .bind(request_json)
-            .bind(plan_json)
-            .execute(&mut *tx)
-            .await?;
+        let plan = NewPlan {
+            id: plan_id,
+            request_json: &item.request_json,
+            plan_json,
+            rider_id: item.rider_id.as_deref(),
+            course_id: item.course_id.as_deref(),
+        };
+        insert_plan(&mut *tx, item.account_id, &plan).await?;
         sqlx::query("UPDATE batch_items SET status = 'done', plan_id = ? WHERE batch_id = ? AND position = ? AND status = 'pending'")
             .bind(plan_id)
             .bind(&item.batch_id)
@@ -302,4 +505,31 @@ impl Store {
             .await?;
         Ok(())
     }
+}
+
+/// A plan request with the stored rider and course it named replaced by
+/// their documents (`request_json`), and their ids.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    pub request_json: String,
+    pub rider_id: Option<String>,
+    pub course_id: Option<String>,
+}
+
+/// Inserts a plan with the facts lists show, taken from its document by
+/// SQLite's JSON functions.
+async fn insert_plan<'e>(executor: impl sqlx::SqliteExecutor<'e>, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "INSERT INTO plans (id, account_id, request_json, plan_json, rider_id, course_id, strategy, predicted_time_s, summary_json) \
+         SELECT ?1, ?2, ?3, ?4, ?5, ?6, json_extract(?4, '$.strategy'), json_extract(?4, '$.predicted_time_s'), json_extract(?4, '$.summary')",
+    )
+    .bind(plan.id)
+    .bind(account)
+    .bind(plan.request_json)
+    .bind(plan.plan_json)
+    .bind(plan.rider_id)
+    .bind(plan.course_id)
+    .execute(executor)
+    .await?;
+    Ok(())
 }

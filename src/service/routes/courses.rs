@@ -2,7 +2,7 @@
 //! FIT file as the raw body. Files are kept as the track points read from
 //! them, so a stored course is always a course document.
 
-use super::{Id, body, check_name, document};
+use super::{Id, PageQuery, body, check_name, document, json_body, page_of, paginate};
 use crate::course::formats::FileFormat;
 use crate::course::{Course, CourseError};
 use crate::request::{CourseDoc, PointDoc};
@@ -10,7 +10,7 @@ use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
 use crate::service::planning::{check_course_size, on_worker};
-use crate::service::store::{CourseRecord, Store};
+use crate::service::store::{After, CourseRecord, Store};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -37,7 +37,7 @@ pub struct FileQuery {
 }
 
 /// The query of an upload, or 422 saying what is wrong with it.
-fn query_of(query: Result<FileQuery, QueryRejection>) -> Result<FileQuery, ApiError> {
+fn upload_query(query: Result<FileQuery, QueryRejection>) -> Result<FileQuery, ApiError> {
     query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))
 }
 
@@ -110,14 +110,14 @@ pub async fn create(
                 (body.name, "json", body.course)
             }
             None => {
-                let query = query_of(query)?;
+                let query = upload_query(query)?;
                 let name = query.name.unwrap_or_else(|| "course".to_owned());
                 check_name(&name, "name")?;
                 let doc: CourseDoc = document(&bytes)?;
                 (name, "json", doc)
             }
             Some((format, source)) => {
-                let query = query_of(query)?;
+                let query = upload_query(query)?;
                 let name = query.name.clone().unwrap_or_else(|| format!("uploaded {source} course"));
                 check_name(&name, "name")?;
                 let doc = file_course(format, &bytes, &query)?;
@@ -152,9 +152,40 @@ fn view(c: &CourseRecord, course: Option<&Course>) -> Value {
     out
 }
 
-pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
-    let courses: Vec<Value> = app.store.courses(account.0).await?.iter().map(|c| view(c, None)).collect();
-    Ok(Json(json!({"courses": courses})))
+pub async fn list(
+    State(app): State<App>,
+    account: Account,
+    query: Result<Query<PageQuery>, QueryRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let query = super::query_of(query)?;
+    let page = page_of(query.limit, query.cursor.as_deref())?;
+    let rows = app.store.courses(account.0, &page).await?;
+    let (rows, next) = paginate(rows, &page, |c| After { created_at: c.created_at.clone(), id: c.id.clone() });
+    let courses: Vec<Value> = rows.iter().map(|c| view(c, None)).collect();
+    Ok(Json(json!({"courses": courses, "next_cursor": next})))
+}
+
+/// What a course's PATCH may change: its name (a new file is a new course).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CoursePatch {
+    name: String,
+}
+
+pub async fn update(
+    State(app): State<App>,
+    account: Account,
+    Id(id): Id,
+    headers: HeaderMap,
+    bytes: Result<Bytes, BytesRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let patch: CoursePatch = document(&json_body(&headers, bytes)?)?;
+    check_name(&patch.name, "/name")?;
+    if !app.store.rename_course(account.0, &id, &patch.name).await? {
+        return Err(ApiError::NotFound("course"));
+    }
+    let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
+    Ok(Json(view(&stored, None)))
 }
 
 pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {

@@ -4,6 +4,7 @@
 
 mod batches;
 mod courses;
+mod keys;
 mod ops;
 mod plans;
 mod riders;
@@ -12,15 +13,18 @@ use super::App;
 use super::error::ApiError;
 use super::metrics::track;
 use super::store::Store;
+use super::store::{After, Page};
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::DefaultBodyLimit;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{FromRequestParts, Path};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{FromRequestParts, Path, Query};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, HeaderName, HeaderValue, Method, StatusCode, header};
 use axum::middleware;
 use axum::routing::get;
+use serde::Deserialize;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutError};
@@ -40,12 +44,15 @@ pub fn router(app: App) -> Router {
         .route("/v1/riders", get(riders::list).post(riders::create))
         .route("/v1/riders/{id}", get(riders::read).put(riders::update).delete(riders::remove))
         .route("/v1/courses", get(courses::list).post(courses::create))
-        .route("/v1/courses/{id}", get(courses::read).delete(courses::remove))
+        .route("/v1/courses/{id}", get(courses::read).patch(courses::update).delete(courses::remove))
         .route("/v1/plans", get(plans::list).post(plans::create))
-        .route("/v1/plans/{id}", get(plans::read))
+        .route("/v1/plans/{id}", get(plans::read).delete(plans::remove))
         .route("/v1/plans/{id}/cues", get(plans::cues))
-        .route("/v1/batches", axum::routing::post(batches::create))
+        .route("/v1/batches", get(batches::list).post(batches::create))
         .route("/v1/batches/{id}", get(batches::read))
+        .route("/v1/batches/{id}/cancel", axum::routing::post(batches::cancel))
+        .route("/v1/keys", get(keys::list).post(keys::create))
+        .route("/v1/keys/{id}", axum::routing::delete(keys::remove))
         .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
         .fallback(|| async { ApiError::NoRoute })
         .route_layer(middleware::from_fn_with_state(app.clone(), track))
@@ -126,6 +133,60 @@ fn json_body(headers: &HeaderMap, bytes: Result<Bytes, BytesRejection>) -> Resul
     body(bytes)
 }
 
+/// Rows a list answers when the client does not say.
+const DEFAULT_PAGE: u32 = 50;
+/// Most rows a list answers at once.
+const MAX_PAGE: u32 = 500;
+
+/// `?limit=&cursor=` of a list that has no filters.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PageQuery {
+    limit: Option<u32>,
+    cursor: Option<String>,
+}
+
+/// A list's query, or 422 naming what is wrong with it (unknown
+/// parameters included: a filter a list does not have is not ignored).
+fn query_of<T>(query: Result<Query<T>, QueryRejection>) -> Result<T, ApiError> {
+    query.map(|q| q.0).map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))
+}
+
+/// The page a list's `limit` and `cursor` ask for.
+fn page_of(limit: Option<u32>, cursor: Option<&str>) -> Result<Page, ApiError> {
+    let limit = limit.unwrap_or(DEFAULT_PAGE);
+    if !(1..=MAX_PAGE).contains(&limit) {
+        return Err(ApiError::invalid("limit", format!("must be 1 to {MAX_PAGE}")));
+    }
+    let after = cursor.map(|c| decode_cursor(c).ok_or_else(|| ApiError::invalid("cursor", "not a cursor this API gave"))).transpose()?;
+    Ok(Page { limit, after })
+}
+
+/// A cursor: the (created_at, id) of a page's last row, as hex, so that it
+/// is one opaque URL-safe token.
+fn encode_cursor(after: &After) -> String {
+    format!("{}\t{}", after.created_at, after.id).bytes().map(|b| format!("{b:02x}")).collect()
+}
+
+fn decode_cursor(cursor: &str) -> Option<After> {
+    if cursor.len() % 2 != 0 || cursor.len() > 512 {
+        return None;
+    }
+    let bytes: Option<Vec<u8>> = (0..cursor.len()).step_by(2).map(|i| u8::from_str_radix(cursor.get(i..i + 2)?, 16).ok()).collect();
+    let text = String::from_utf8(bytes?).ok()?;
+    let (created_at, id) = text.split_once('\t')?;
+    Some(After { created_at: created_at.to_owned(), id: id.to_owned() })
+}
+
+/// A page's rows (the store fetched one more than the limit, to know) and
+/// the cursor of the next page, if there is one.
+fn paginate<T>(mut rows: Vec<T>, page: &Page, key: impl Fn(&T) -> After) -> (Vec<T>, Option<String>) {
+    let more = rows.len() > page.limit as usize;
+    rows.truncate(page.limit as usize);
+    let next = if more { rows.last().map(|r| encode_cursor(&key(r))) } else { None };
+    (rows, next)
+}
+
 /// A resource id from the path; one that is not text names no resource (404).
 pub struct Id(pub String);
 
@@ -170,6 +231,17 @@ pub async fn import_bundled(store: &Store, account: i64, name: &str, source: &st
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cursors_round_trip_and_garbage_is_refused() {
+        let after = After { created_at: "2026-12-17T18:00:00.123Z".into(), id: "p_0123456789abcdef".into() };
+        assert_eq!(decode_cursor(&encode_cursor(&after)), Some(after));
+        for bad in ["", "zz", "abc", "00", &"61".repeat(300)] {
+            assert_eq!(decode_cursor(bad), None, "{bad:?}");
+        }
+        assert!(page_of(Some(0), None).is_err() && page_of(Some(MAX_PAGE + 1), None).is_err());
+        assert_eq!(page_of(None, None).unwrap().limit, DEFAULT_PAGE);
+    }
 
     #[test]
     fn names_are_plain_text_of_at_most_200_characters() {

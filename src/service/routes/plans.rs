@@ -2,11 +2,12 @@
 //! `velopace plan`), read it back, and its cue schedule as JSON, CSV or
 //! plain text lines for a speech engine.
 
-use super::{Id, document, json_body};
+use super::{Id, document, json_body, page_of, paginate, query_of};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
 use crate::service::planning::{compute_now, resolve};
+use crate::service::store::{After, NewPlan, PlanFilter, PlanRecord};
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{Query, State};
@@ -25,22 +26,103 @@ pub async fn create(
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ApiError> {
     let doc: Value = document(&json_body(&headers, bytes)?)?;
-    let resolved = resolve(&app, account, doc).await?.to_string();
-    let plan_json = compute_now(&app, resolved.clone()).await?;
+    let resolved = resolve(&app, account, doc).await?;
+    let plan_json = compute_now(&app, resolved.request_json.clone()).await?;
     let id = new_id("p");
-    app.store.insert_plan(account.0, &id, &resolved, &plan_json).await?;
+    let plan = NewPlan {
+        id: &id,
+        request_json: &resolved.request_json,
+        plan_json: &plan_json,
+        rider_id: resolved.rider_id.as_deref(),
+        course_id: resolved.course_id.as_deref(),
+    };
+    app.store.insert_plan(account.0, &plan).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/plans/{id}")), (header::CONTENT_TYPE, JSON.to_owned())], plan_json)
         .into_response())
 }
 
-pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
-    let plans: Vec<Value> = app.store.plans(account.0).await?.iter().map(|p| json!({"id": p.id, "created_at": p.created_at})).collect();
-    Ok(axum::Json(json!({"plans": plans})))
+/// The filters and page of the plans list.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanQuery {
+    rider_id: Option<String>,
+    course_id: Option<String>,
+    /// Plans created at or after this time (RFC 3339).
+    created_from: Option<String>,
+    /// Plans created before this time.
+    created_before: Option<String>,
+    limit: Option<u32>,
+    cursor: Option<String>,
 }
 
+/// A time filter: an RFC 3339 UTC time as the database writes them
+/// (`2026-12-17T18:00:00Z`, fractions allowed), compared as text.
+fn time_filter(value: Option<String>, name: &str) -> Result<Option<String>, ApiError> {
+    let Some(v) = value else { return Ok(None) };
+    let b = v.as_bytes();
+    let digits = |r: std::ops::Range<usize>| r.into_iter().all(|i| b.get(i).is_some_and(u8::is_ascii_digit));
+    let shape = b.len() >= 20
+        && digits(0..4)
+        && b[4] == b'-'
+        && digits(5..7)
+        && b[7] == b'-'
+        && digits(8..10)
+        && b[10] == b'T'
+        && digits(11..13)
+        && b[13] == b':'
+        && digits(14..16)
+        && b[16] == b':'
+        && digits(17..19)
+        && v.ends_with('Z')
+        && (b.len() == 20 || (b[19] == b'.' && digits(20..b.len() - 1) && b.len() > 21));
+    if shape { Ok(Some(v)) } else { Err(ApiError::invalid(name, "must be a UTC time such as 2026-12-17T18:00:00Z")) }
+}
+
+/// A plan as lists show it: which rider and course (when stored ones were
+/// named), strategy, predicted time and summary.
+fn listed(p: &PlanRecord) -> Value {
+    json!({
+        "id": p.id, "created_at": p.created_at, "rider_id": p.rider_id, "course_id": p.course_id,
+        "strategy": p.strategy, "predicted_time_s": p.predicted_time_s,
+        "summary": p.summary_json.as_deref().and_then(|s| serde_json::from_str::<Value>(s).ok()),
+    })
+}
+
+pub async fn list(
+    State(app): State<App>,
+    account: Account,
+    query: Result<Query<PlanQuery>, QueryRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let query = query_of(query)?;
+    let page = page_of(query.limit, query.cursor.as_deref())?;
+    let filter = PlanFilter {
+        rider_id: query.rider_id,
+        course_id: query.course_id,
+        created_from: time_filter(query.created_from, "created_from")?,
+        created_before: time_filter(query.created_before, "created_before")?,
+    };
+    let rows = app.store.plans(account.0, &filter, &page).await?;
+    let (rows, next) = paginate(rows, &page, |p| After { created_at: p.created_at.clone(), id: p.id.clone() });
+    let plans: Vec<Value> = rows.iter().map(listed).collect();
+    Ok(axum::Json(json!({"plans": plans, "next_cursor": next})))
+}
+
+/// The plan document as `POST` answered it, with the list's facts (`id`,
+/// `created_at`, `rider_id`, `course_id`) added at the top level.
 pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<Response, ApiError> {
     let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
-    Ok(([(header::CONTENT_TYPE, JSON)], plan.plan_json).into_response())
+    let mut doc: Value = serde_json::from_str(&plan.plan_json).map_err(|e| ApiError::Internal(e.to_string()))?;
+    if let Value::Object(members) = &mut doc {
+        members.insert("id".into(), json!(plan.id));
+        members.insert("created_at".into(), json!(plan.created_at));
+        members.insert("rider_id".into(), json!(plan.rider_id));
+        members.insert("course_id".into(), json!(plan.course_id));
+    }
+    Ok(axum::Json(doc).into_response())
+}
+
+pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+    if app.store.delete_plan(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("plan")) }
 }
 
 #[derive(Deserialize)]
@@ -88,14 +170,14 @@ pub async fn cues(
             let cues: Vec<Value> = cues
                 .iter()
                 .map(|c| {
-                    json!({"distance_m": c.announce_at_m, "start_m": c.start_m, "end_m": c.end_m, "target_w": c.target_w,
+                    json!({"announce_at_m": c.announce_at_m, "start_m": c.start_m, "end_m": c.end_m, "target_w": c.target_w,
                            "expected_elapsed_s": c.expected_elapsed_s, "text": c.text})
                 })
                 .collect();
             Ok(axum::Json(json!({"plan_id": id, "cues": cues})).into_response())
         }
         "csv" => {
-            let mut out = String::from("distance_m,start_m,end_m,target_w,expected_elapsed_s,text\n");
+            let mut out = String::from("announce_at_m,start_m,end_m,target_w,expected_elapsed_s,text\n");
             for c in &cues {
                 let text = c.text.replace('"', "\"\"");
                 let _ =

@@ -1,39 +1,66 @@
 //! `/v1/riders`: the rider documents of SPEC §7, stored under a name.
 
-use super::{Id, check_name, document, json_body};
-use crate::request::RiderDoc;
+use super::{Id, PageQuery, check_name, document, json_body, page_of, paginate, query_of};
+use crate::request::{LimitsDoc, RiderDoc};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
-use crate::service::store::Record;
+use crate::service::store::{After, Record};
 use axum::Json;
 use axum::body::Bytes;
-use axum::extract::State;
-use axum::extract::rejection::BytesRejection;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-/// A rider as clients send it.
+/// A rider as clients send it: the rider document of SPEC §7 and, if the
+/// coach wants, default limits (CP, W′, mean power…) that plans naming
+/// this rider use wherever they set no limit of their own.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RiderBody {
     name: String,
     rider: RiderDoc,
+    limits: Option<LimitsDoc>,
 }
 
-/// Parses and validates a rider body; (name, rider JSON).
-fn rider_body(bytes: &[u8]) -> Result<(String, String), ApiError> {
+/// A validated rider body: name, rider JSON, default limits JSON.
+struct RiderFields {
+    name: String,
+    rider_json: String,
+    limits_json: Option<String>,
+}
+
+/// Parses and validates a rider body.
+fn rider_body(bytes: &[u8]) -> Result<RiderFields, ApiError> {
     let body: RiderBody = document(bytes)?;
     check_name(&body.name, "/name")?;
     body.rider.to_rider()?;
-    let json = serde_json::to_string(&body.rider).map_err(|e| ApiError::Internal(e.to_string()))?;
-    Ok((body.name, json))
+    let internal = |e: serde_json::Error| ApiError::Internal(e.to_string());
+    let limits_json = match &body.limits {
+        Some(limits) => {
+            limits.check()?;
+            // Stored as given: only the limits set (unset ones stay open for the plan).
+            let mut value = serde_json::to_value(limits).map_err(internal)?;
+            if let Value::Object(members) = &mut value {
+                members.retain(|_, v| !v.is_null());
+            }
+            Some(value.to_string())
+        }
+        None => None,
+    };
+    Ok(RiderFields { name: body.name, rider_json: serde_json::to_string(&body.rider).map_err(internal)?, limits_json })
 }
 
 fn view(r: &Record) -> Value {
-    json!({"id": r.id, "name": r.name, "rider": serde_json::from_str::<Value>(&r.json).unwrap_or(Value::Null), "created_at": r.created_at})
+    let parsed = |j: &str| serde_json::from_str::<Value>(j).unwrap_or(Value::Null);
+    let mut out = json!({"id": r.id, "name": r.name, "rider": parsed(&r.json), "created_at": r.created_at});
+    if let Some(limits) = &r.limits_json {
+        out["limits"] = parsed(limits);
+    }
+    out
 }
 
 pub async fn create(
@@ -42,16 +69,24 @@ pub async fn create(
     headers: HeaderMap,
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
-    let (name, json) = rider_body(&json_body(&headers, bytes)?)?;
+    let fields = rider_body(&json_body(&headers, bytes)?)?;
     let id = new_id("r");
-    app.store.insert_rider(account.0, &id, &name, &json).await?;
+    app.store.insert_rider(account.0, &id, &fields.name, &fields.rider_json, fields.limits_json.as_deref()).await?;
     let stored = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/riders/{id}"))], Json(view(&stored))))
 }
 
-pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
-    let riders: Vec<Value> = app.store.riders(account.0).await?.iter().map(view).collect();
-    Ok(Json(json!({"riders": riders})))
+pub async fn list(
+    State(app): State<App>,
+    account: Account,
+    query: Result<Query<PageQuery>, QueryRejection>,
+) -> Result<impl IntoResponse, ApiError> {
+    let query = query_of(query)?;
+    let page = page_of(query.limit, query.cursor.as_deref())?;
+    let rows = app.store.riders(account.0, &page).await?;
+    let (rows, next) = paginate(rows, &page, |r| After { created_at: r.created_at.clone(), id: r.id.clone() });
+    let riders: Vec<Value> = rows.iter().map(view).collect();
+    Ok(Json(json!({"riders": riders, "next_cursor": next})))
 }
 
 pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
@@ -66,8 +101,8 @@ pub async fn update(
     headers: HeaderMap,
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
-    let (name, json) = rider_body(&json_body(&headers, bytes)?)?;
-    if !app.store.update_rider(account.0, &id, &name, &json).await? {
+    let fields = rider_body(&json_body(&headers, bytes)?)?;
+    if !app.store.update_rider(account.0, &id, &fields.name, &fields.rider_json, fields.limits_json.as_deref()).await? {
         return Err(ApiError::NotFound("rider"));
     }
     let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
