@@ -5,55 +5,28 @@
 //! `connections::serve`) on a temporary SQLite file, with its limits
 //! lowered so that each bound is reached quickly.
 
+mod common;
+
+use common::Server;
 use std::net::SocketAddr;
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::oneshot;
-use velopace::service::connections::{ConnectionLimits, serve};
+use tokio::net::TcpStream;
+use velopace::service::connections::ConnectionLimits;
 use velopace::service::{Config, Service};
 
 /// Longest any exchange may take before the test calls it a hang.
 const HANG: Duration = Duration::from_secs(30);
 
-/// A running server: its address, first key and what stops it.
-struct Server {
-    addr: SocketAddr,
-    key: String,
-    stop: Option<oneshot::Sender<()>>,
-    done: tokio::task::JoinHandle<()>,
+/// A server on a fresh database with the given limits and body deadline.
+async fn start(name: &str, limits: ConnectionLimits, body_deadline: Duration) -> Server {
+    start_with(name, limits, |config| Config { body_deadline, ..config }).await
 }
 
-impl Server {
-    async fn start(name: &str, limits: ConnectionLimits, body_deadline: Duration) -> Self {
-        Self::start_with(name, limits, |config| Config { body_deadline, ..config }).await
-    }
-
-    /// A server on a fresh database, its configuration changed by `configure`.
-    async fn start_with(name: &str, limits: ConnectionLimits, configure: impl FnOnce(Config) -> Config) -> Self {
-        let dir = std::env::temp_dir().join(format!("velopace-edges-{name}-{}-{:?}", std::process::id(), std::time::Instant::now()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let service = Service::start(configure(Config { workers: 2, ..Config::new(dir.join("velopace.db")) })).await.unwrap();
-        let key = service.first_key.clone().unwrap().0;
-        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let router = service.router();
-        let (stop, stopped) = oneshot::channel::<()>();
-        let done = tokio::spawn(async move {
-            serve(listener, router, limits, async {
-                let _ = stopped.await;
-            })
-            .await;
-            service.shutdown().await;
-        });
-        Self { addr, key, stop: Some(stop), done }
-    }
-
-    /// Sends the shutdown signal and waits for the server to finish.
-    async fn stop(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        tokio::time::timeout(HANG, self.done).await.expect("the server stops within its grace period").unwrap();
-    }
+/// A server on a fresh database, its configuration changed by `configure`.
+async fn start_with(name: &str, limits: ConnectionLimits, configure: impl FnOnce(Config) -> Config) -> Server {
+    let database = common::temp_dir(&format!("edges-{name}")).join("velopace.db");
+    Server::start(configure(Config { workers: 2, ..Config::new(database) }), limits).await
 }
 
 fn limits(max_connections: usize, header_read_timeout: Duration) -> ConnectionLimits {
@@ -121,7 +94,7 @@ async fn closed_by_server(stream: &mut TcpStream) -> bool {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_idle_flood_past_the_connection_limit_locks_nobody_out() {
-    let server = Server::start("flood", limits(8, Duration::from_secs(20)), Duration::from_secs(20)).await;
+    let server = start("flood", limits(8, Duration::from_secs(20)), Duration::from_secs(20)).await;
     // Five times the limit of connections that never send a byte.
     let mut idle = Vec::new();
     for _ in 0..40 {
@@ -142,12 +115,12 @@ async fn an_idle_flood_past_the_connection_limit_locks_nobody_out() {
         }
     }
     assert!(still_open <= 8, "{still_open} idle connections left open over a limit of 8");
-    server.stop().await;
+    server.stop(HANG).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_half_sent_header_is_cut_off_and_does_not_hold_up_shutdown() {
-    let server = Server::start("slow-header", limits(64, Duration::from_secs(1)), Duration::from_secs(20)).await;
+    let server = start("slow-header", limits(64, Duration::from_secs(1)), Duration::from_secs(20)).await;
     let mut slow = TcpStream::connect(server.addr).await.unwrap();
     slow.write_all(b"GET /healthz HTTP/1.1\r\nHost: te").await.unwrap();
     assert!(closed_by_server(&mut slow).await, "the header timeout closes a connection that never finishes its header");
@@ -162,12 +135,12 @@ async fn a_half_sent_header_is_cut_off_and_does_not_hold_up_shutdown() {
     // Shutdown with a half-sent header pending finishes (within the hang guard).
     let mut pending = TcpStream::connect(server.addr).await.unwrap();
     pending.write_all(b"POST /v1/riders HTTP/1.1\r\nContent-Length: 10").await.unwrap();
-    server.stop().await;
+    server.stop(HANG).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_body_that_stops_arriving_gets_408() {
-    let server = Server::start("slow-body", limits(64, Duration::from_secs(20)), Duration::from_secs(1)).await;
+    let server = start("slow-body", limits(64, Duration::from_secs(20)), Duration::from_secs(1)).await;
     let mut stream = TcpStream::connect(server.addr).await.unwrap();
     let head = request("POST", "/v1/riders", Some(&server.key), "application/json", &[0; 100]);
     stream.write_all(head.as_bytes()).await.unwrap();
@@ -178,7 +151,7 @@ async fn a_body_that_stops_arriving_gets_408() {
     assert_eq!(answer.status, 408, "{}", answer.text());
     assert_eq!(answer.header("content-type"), Some("application/problem+json"));
     assert!(answer.text().contains("body-timeout"), "{}", answer.text());
-    server.stop().await;
+    server.stop(HANG).await;
 }
 
 /// The FIT profile's CRC-16 (its nibble table).
@@ -231,7 +204,7 @@ async fn course_count(server: &Server) -> usize {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn files_and_documents_past_the_point_limit_are_refused_and_not_stored() {
-    let server = Server::start("points", limits(64, Duration::from_secs(20)), Duration::from_secs(20)).await;
+    let server = start("points", limits(64, Duration::from_secs(20)), Duration::from_secs(20)).await;
     let before = course_count(&server).await;
     let fit = "application/vnd.ant.fit";
     // A wide FIT (every record padded to 200 fields) within the limit is read.
@@ -261,12 +234,12 @@ async fn files_and_documents_past_the_point_limit_are_refused_and_not_stored() {
     assert_eq!(answer.status, 422, "{}", answer.text());
     assert!(answer.text().contains("DTD"), "{}", answer.text());
     assert_eq!(course_count(&server).await, before + 1);
-    server.stop().await;
+    server.stop(HANG).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn metrics_labels_and_request_ids_cannot_be_forged() {
-    let server = Server::start("labels", limits(64, Duration::from_secs(20)), Duration::from_secs(20)).await;
+    let server = start("labels", limits(64, Duration::from_secs(20)), Duration::from_secs(20)).await;
     for n in 0..30 {
         let answer = exchange(server.addr, &format!("FLOOD{n} /healthz HTTP/1.1\r\nHost: test\r\nConnection: close\r\n\r\n"), b"").await;
         assert_eq!(answer.status, 405, "{}", answer.text());
@@ -291,22 +264,15 @@ async fn metrics_labels_and_request_ids_cannot_be_forged() {
         assert_eq!(answer.status, 422, "{}", answer.text());
         assert!(answer.text().contains("/name"), "{}", answer.text());
     }
-    server.stop().await;
+    server.stop(HANG).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn metrics_can_be_put_behind_a_key() {
-    let dir = std::env::temp_dir().join(format!("velopace-edges-mkey-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("edges-metrics-key");
     let config = Config { metrics_key: Some("scrape-me".into()), ..Config::new(dir.join("velopace.db")) };
-    let service = Service::start(config).await.unwrap();
-    let router = service.router();
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop, stopped) = oneshot::channel::<()>();
-    let done = tokio::spawn(serve(listener, router, limits(8, Duration::from_secs(5)), async {
-        let _ = stopped.await;
-    }));
+    let server = Server::start(config, limits(8, Duration::from_secs(5))).await;
+    let addr = server.addr;
     let plain = exchange(addr, "GET /metrics HTTP/1.1\r\nHost: test\r\nConnection: close\r\n\r\n", b"").await;
     assert_eq!(plain.status, 401, "{}", plain.text());
     let wrong = exchange(addr, "GET /metrics HTTP/1.1\r\nHost: test\r\nAuthorization: Bearer nope\r\nConnection: close\r\n\r\n", b"").await;
@@ -315,14 +281,12 @@ async fn metrics_can_be_put_behind_a_key() {
         exchange(addr, "GET /metrics HTTP/1.1\r\nHost: test\r\nAuthorization: Bearer scrape-me\r\nConnection: close\r\n\r\n", b"").await;
     assert_eq!(keyed.status, 200);
     assert!(keyed.text().contains("velopace_http_requests_total"));
-    let _ = stop.send(());
-    tokio::time::timeout(HANG, done).await.unwrap().unwrap();
-    service.shutdown().await;
+    server.stop(HANG).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bodies_must_say_they_are_json_and_odd_ids_are_not_found() {
-    let server = Server::start("types", limits(64, Duration::from_secs(20)), Duration::from_secs(20)).await;
+    let server = start("types", limits(64, Duration::from_secs(20)), Duration::from_secs(20)).await;
     let rider = br#"{"name": "a", "rider": {"mass_kg": 75, "cda_m2": 0.25}}"#;
     for content_type in ["application/x-www-form-urlencoded", "text/plain"] {
         let answer = exchange(server.addr, &request("POST", "/v1/riders", Some(&server.key), content_type, rider), rider).await;
@@ -342,35 +306,19 @@ async fn bodies_must_say_they_are_json_and_odd_ids_are_not_found() {
     let answer = exchange(server.addr, &request("GET", "/v1/riders/%FF%FE", Some(&server.key), "application/json", b""), b"").await;
     assert_eq!(answer.status, 404, "{}", answer.text());
     assert_eq!(answer.header("content-type"), Some("application/problem+json"));
-    server.stop().await;
+    server.stop(HANG).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stopped_server_leaves_everything_in_the_database_file() {
-    let dir = std::env::temp_dir().join(format!("velopace-edges-wal-{}-{:?}", std::process::id(), std::time::Instant::now()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("edges-wal");
     let db = dir.join("velopace.db");
-    let server = {
-        let service = Service::start(Config::new(&db)).await.unwrap();
-        let key = service.first_key.clone().unwrap().0;
-        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let router = service.router();
-        let (stop, stopped) = oneshot::channel::<()>();
-        let done = tokio::spawn(async move {
-            serve(listener, router, limits(8, Duration::from_secs(5)), async {
-                let _ = stopped.await;
-            })
-            .await;
-            service.shutdown().await;
-        });
-        Server { addr, key, stop: Some(stop), done }
-    };
+    let server = Server::start(Config::new(&db), limits(8, Duration::from_secs(5))).await;
     let rider = br#"{"name": "last one in", "rider": {"mass_kg": 75, "cda_m2": 0.25}}"#;
     let answer = exchange(server.addr, &request("POST", "/v1/riders", Some(&server.key), "application/json", rider), rider).await;
     assert_eq!(answer.status, 201, "{}", answer.text());
     let key = server.key.clone();
-    server.stop().await;
+    server.stop(HANG).await;
     // The WAL is empty or gone: the main file alone holds the rider.
     let wal = dir.join("velopace.db-wal");
     assert!(std::fs::metadata(&wal).map_or(true, |m| m.len() == 0), "the WAL still holds {} bytes", std::fs::metadata(&wal).unwrap().len());
@@ -395,16 +343,14 @@ async fn cors_is_off_by_default_and_answers_the_configured_origins() {
             "OPTIONS /v1/plans HTTP/1.1\r\nHost: test\r\nOrigin: {origin}\r\nAccess-Control-Request-Method: POST\r\nAccess-Control-Request-Headers: authorization, content-type\r\nConnection: close\r\n\r\n"
         )
     };
-    let off = Server::start("cors-off", limits(8, Duration::from_secs(5)), Duration::from_secs(5)).await;
+    let off = start("cors-off", limits(8, Duration::from_secs(5)), Duration::from_secs(5)).await;
     let answer = exchange(off.addr, &preflight("https://app.example.com"), b"").await;
     assert_eq!(answer.header("access-control-allow-origin"), None);
-    off.stop().await;
+    off.stop(HANG).await;
 
-    let on = Server::start_with("cors-on", limits(8, Duration::from_secs(5)), |c| Config {
-        cors_origins: vec!["https://app.example.com".into()],
-        ..c
-    })
-    .await;
+    let on =
+        start_with("cors-on", limits(8, Duration::from_secs(5)), |c| Config { cors_origins: vec!["https://app.example.com".into()], ..c })
+            .await;
     let answer = exchange(on.addr, &preflight("https://app.example.com"), b"").await;
     assert_eq!(answer.status, 200, "{}", answer.text());
     assert_eq!(answer.header("access-control-allow-origin"), Some("https://app.example.com"));
@@ -421,11 +367,10 @@ async fn cors_is_off_by_default_and_answers_the_configured_origins() {
     assert_eq!(answer.header("access-control-allow-origin"), Some("https://app.example.com"));
     let exposed = answer.header("access-control-expose-headers").unwrap_or_default().to_ascii_lowercase();
     assert!(exposed.contains("location") && exposed.contains("x-request-id"), "{exposed}");
-    on.stop().await;
+    on.stop(HANG).await;
 
     // An origin with a path is refused at start.
-    let dir = std::env::temp_dir().join(format!("velopace-edges-cors-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("edges-cors-bad");
     let bad = Service::start(Config { cors_origins: vec!["https://app.example.com/x".into()], ..Config::new(dir.join("v.db")) }).await;
     assert!(bad.err().is_some_and(|e| e.contains("--cors-origin")));
 }
