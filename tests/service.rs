@@ -191,6 +191,17 @@ async fn every_endpoint_walked_as_a_client() {
     let read = get(&router, &format!("/v1/courses/{course_id}"), &key).await.json();
     conforms("CourseWithProfile", &read);
     assert_eq!(read["profile"]["distance_m"].as_array().unwrap().last().unwrap().as_f64(), Some(10_000.0));
+    assert!(read["profile"].get("lat_deg").is_none(), "segments have no positions");
+    // A course from positions draws its route: a position per profile point, on the Ardennes.
+    let ardennes = get(&router, &format!("/v1/courses/{}", uploaded.json()["id"].as_str().unwrap()), &key).await.json();
+    let profile = &ardennes["profile"];
+    let n = profile["distance_m"].as_array().unwrap().len();
+    for axis in ["lat_deg", "lon_deg"] {
+        assert_eq!(profile[axis].as_array().map(Vec::len), Some(n), "{axis}");
+    }
+    let lat0 = profile["lat_deg"][0].as_f64().unwrap();
+    let lon0 = profile["lon_deg"][0].as_f64().unwrap();
+    assert!((49.0..51.0).contains(&lat0) && (4.0..7.0).contains(&lon0), "the Ardennes start at {lat0}, {lon0}");
     conforms("CourseList", &get(&router, "/v1/courses", &key).await.json());
 
     // A plan from the stored rider and course: the same numbers as the core computes.
@@ -307,6 +318,12 @@ async fn openapi_document_and_router_agree() {
     let router = service.router();
     let served = call(&router, Method::GET, "/openapi.json", None, None, vec![]).await;
     assert_eq!(served.text(), OPENAPI_JSON);
+    let page = call(&router, Method::GET, "/docs", None, None, vec![]).await;
+    assert_eq!(page.status, StatusCode::OK);
+    assert_eq!(page.headers[header::CONTENT_TYPE], "text/html; charset=utf-8");
+    assert!(page.headers[header::CONTENT_SECURITY_POLICY].to_str().unwrap().contains("default-src 'none'"));
+    let html = page.text();
+    assert!(html.contains("fetch(\"/openapi.json\")") && !html.contains("http://") && !html.contains("https://"), "self-contained");
     let doc = openapi();
     let methods = [Method::GET, Method::POST, Method::PUT, Method::DELETE, Method::PATCH];
     for (path, item) in doc["paths"].as_object().unwrap() {

@@ -92,6 +92,9 @@ pub struct ProfilePoint {
 pub struct Course {
     sections: Vec<Section>,
     summary: CourseSummary,
+    /// For a course from positions: where each section starts, and the
+    /// finish (one more than the sections), as (latitude, longitude) in degrees.
+    route: Option<Vec<(f64, f64)>>,
 }
 
 impl Course {
@@ -99,7 +102,7 @@ impl Course {
     /// input (before smoothing) for the summary.
     fn new(sections: Vec<Section>, raw_ascent_m: f64, smoothing_sigma_m: Option<f64>) -> Self {
         let summary = CourseSummary::of(&sections, raw_ascent_m, smoothing_sigma_m);
-        Self { sections, summary }
+        Self { sections, summary, route: None }
     }
 
     /// A research course from segments, taken as given (no smoothing, corners
@@ -165,6 +168,12 @@ impl Course {
     pub fn with_filled_elevations(mut self, count: usize) -> Self {
         self.summary.filled_elevation_points = count;
         self
+    }
+
+    /// The route drawn by the course's positions (section starts, then the
+    /// finish), when it was built from positions.
+    pub fn route(&self) -> Option<&[(f64, f64)]> {
+        self.route.as_deref()
     }
 
     pub fn sections(&self) -> &[Section] {

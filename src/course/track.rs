@@ -107,7 +107,9 @@ pub(super) fn build(points: &[TrackPoint], options: &TrackOptions) -> Result<Cou
         elevation_m += grade * step_m;
     }
     let sigma = (options.smoothing_sigma_m > 0.0).then_some(options.smoothing_sigma_m);
-    Ok(Course::new(sections, raw_ascent_m, sigma))
+    let mut course = Course::new(sections, raw_ascent_m, sigma);
+    course.route = Some(nodes.iter().map(|p| (p.lat_deg, p.lon_deg)).collect());
+    Ok(course)
 }
 
 /// Linear interpolation of the track at n + 1 equally spaced distances,

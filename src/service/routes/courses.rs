@@ -148,6 +148,11 @@ fn view(c: &CourseRecord, course: Option<&Course>) -> Value {
         }
         let gradient: Vec<f64> = sections.iter().map(|s| s.grade).collect();
         out["profile"] = json!({"distance_m": distance_m, "elevation_m": elevation_m, "gradient": gradient});
+        // Where the course has positions: one per profile point, to draw the route.
+        if let Some(route) = course.route() {
+            out["profile"]["lat_deg"] = json!(route.iter().map(|p| p.0).collect::<Vec<f64>>());
+            out["profile"]["lon_deg"] = json!(route.iter().map(|p| p.1).collect::<Vec<f64>>());
+        }
     }
     out
 }

@@ -41,6 +41,7 @@ pub fn router(app: App) -> Router {
         .route("/readyz", get(ops::readyz))
         .route("/metrics", get(ops::metrics))
         .route("/openapi.json", get(ops::openapi))
+        .route("/docs", get(ops::api_page))
         .route("/v1/riders", get(riders::list).post(riders::create))
         .route("/v1/riders/{id}", get(riders::read).put(riders::update).delete(riders::remove))
         .route("/v1/courses", get(courses::list).post(courses::create))

@@ -1,4 +1,4 @@
-//! Health, readiness, metrics and the OpenAPI document (no key needed).
+//! Health, readiness, metrics, the OpenAPI document and its page (no key needed).
 
 use super::OPENAPI_JSON;
 use crate::service::App;
@@ -31,6 +31,17 @@ pub async fn metrics(State(app): State<App>, headers: HeaderMap) -> Result<impl 
         }
     }
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render(app.pool.queued(), app.pool.capacity())))
+}
+
+/// The page that renders the OpenAPI document for people (self-contained:
+/// it loads nothing but `/openapi.json`).
+const API_PAGE: &str = include_str!("../api.html");
+
+/// Only the page's own inline script and style, and fetches of this origin.
+const API_PAGE_POLICY: &str = "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; connect-src 'self'";
+
+pub async fn api_page() -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "text/html; charset=utf-8"), (header::CONTENT_SECURITY_POLICY, API_PAGE_POLICY)], API_PAGE)
 }
 
 pub async fn openapi() -> impl IntoResponse {
