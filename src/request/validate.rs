@@ -168,6 +168,19 @@ impl CourseDoc {
     pub fn to_course(&self, base: &str) -> Result<Course, RequestError> {
         course(self, &no_files, base)
     }
+
+    /// The member (segments, profile or points) that has more than
+    /// [`MAX_POINTS`] entries, if one has: checked before any is looked at.
+    pub fn oversized_member(&self) -> Option<&'static str> {
+        [
+            ("segments", self.segments.as_ref().map(Vec::len)),
+            ("profile", self.profile.as_ref().map(Vec::len)),
+            ("points", self.points.as_ref().map(Vec::len)),
+        ]
+        .into_iter()
+        .find(|(_, count)| count.is_some_and(|n| n > MAX_POINTS))
+        .map(|(name, _)| name)
+    }
 }
 
 fn rider(doc: &RiderDoc) -> Result<Rider, RequestError> {
@@ -225,15 +238,8 @@ fn course(doc: &CourseDoc, files: FileLoader, base: &str) -> Result<Course, Requ
         1 => {}
         _ => return Err(err(base, "give only one of segments, profile, points, gpx, tcx or file")),
     }
-    let counts = [
-        ("segments", doc.segments.as_ref().map(Vec::len)),
-        ("profile", doc.profile.as_ref().map(Vec::len)),
-        ("points", doc.points.as_ref().map(Vec::len)),
-    ];
-    for (name, count) in counts {
-        if count.is_some_and(|n| n > MAX_POINTS) {
-            return Err(course_error(&format!("{base}/{name}"), CourseError::TooManyPoints { limit: MAX_POINTS }));
-        }
+    if let Some(name) = doc.oversized_member() {
+        return Err(course_error(&format!("{base}/{name}"), CourseError::TooManyPoints { limit: MAX_POINTS }));
     }
     let track_options = TrackOptions {
         resample_m: optional(&format!("{base}/resample_m"), doc.resample_m, 1.0, 100.0, crate::course::track::DEFAULT_RESAMPLE_M)?,

@@ -97,21 +97,14 @@ pub fn problem_of(text: &str) -> Result<Problem, ApiError> {
 /// [`MAX_COURSE_POINTS`] segments, profile points or track points, before
 /// any of them is looked at.
 pub fn check_course_size(course: &request::CourseDoc, base: &str) -> Result<(), ApiError> {
-    let counts = [
-        ("segments", course.segments.as_ref().map(Vec::len)),
-        ("profile", course.profile.as_ref().map(Vec::len)),
-        ("points", course.points.as_ref().map(Vec::len)),
-    ];
-    for (name, count) in counts {
-        if count.is_some_and(|n| n > MAX_COURSE_POINTS) {
-            return Err(ApiError::OverLimit {
-                pointer: format!("{base}/{name}"),
-                what: "the number of course points".into(),
-                limit: MAX_COURSE_POINTS,
-            });
-        }
+    match course.oversized_member() {
+        Some(name) => Err(ApiError::OverLimit {
+            pointer: format!("{base}/{name}"),
+            what: "the number of course points".into(),
+            limit: MAX_COURSE_POINTS,
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// A job's answer: the request refused, or what the engine made of it.
