@@ -107,6 +107,29 @@ enum KeysCommand {
         #[command(flatten)]
         database: DatabaseArg,
     },
+    /// List every account's keys (account id and name, key id and name, created; never the keys themselves)
+    List {
+        #[command(flatten)]
+        database: DatabaseArg,
+    },
+    /// Add a key to an existing account; print the key (once, alone on stdout)
+    Add {
+        /// The account's id, as `keys list` shows it
+        #[arg(long)]
+        account: i64,
+        /// A name for the key
+        #[arg(long)]
+        name: String,
+        #[command(flatten)]
+        database: DatabaseArg,
+    },
+    /// Revoke a key by its id (never an account's last: add another first)
+    Revoke {
+        /// The key's id, as `keys list` and `GET /v1/keys` show it
+        id: i64,
+        #[command(flatten)]
+        database: DatabaseArg,
+    },
 }
 
 #[derive(clap::Args)]
@@ -155,9 +178,7 @@ fn main() -> ExitCode {
             };
             exit_on(runtime().and_then(|rt| rt.block_on(serve(&addr, config, limits))))
         }
-        Command::Keys { command: KeysCommand::Create { name, database } } => {
-            exit_on(runtime().and_then(|rt| rt.block_on(create_key(&name, &database.path()))))
-        }
+        Command::Keys { command } => exit_on(runtime().and_then(|rt| rt.block_on(keys(command)))),
         Command::Plan { input, pretty, trace } => match run_plan(&input, pretty, trace) {
             Ok(json) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
@@ -272,10 +293,52 @@ async fn shutdown_signal() {
     }
 }
 
-async fn create_key(name: &str, database: &Path) -> Result<(), String> {
-    let store = velopace::service::store::Store::open(database).await.map_err(|e| format!("cannot open {}: {e}", database.display()))?;
-    let (key, _courses) = velopace::service::create_account(&store, name).await?;
+/// The operator's key commands, on the database directly (the server may
+/// be running: SQLite takes both).
+async fn keys(command: KeysCommand) -> Result<(), String> {
+    use velopace::service::store::{KeyRevocation, Store};
+    let database = match &command {
+        KeysCommand::Create { database, .. }
+        | KeysCommand::List { database }
+        | KeysCommand::Add { database, .. }
+        | KeysCommand::Revoke { database, .. } => database.path(),
+    };
+    if let KeysCommand::Create { name, .. } | KeysCommand::Add { name, .. } = &command
+        && let Some(reason) = velopace::service::name_problem(name)
+    {
+        return Err(format!("--name {reason}"));
+    }
+    let store = Store::open(&database).await.map_err(|e| format!("cannot open {}: {e}", database.display()))?;
+    let db = |e: sqlx::Error| format!("database: {e}");
+    let outcome = match command {
+        KeysCommand::Create { name, .. } => velopace::service::create_account(&store, &name).await.map(|(key, _courses)| println!("{key}")),
+        KeysCommand::List { .. } => store.all_keys().await.map_err(db).map(|keys| {
+            println!("account\taccount name\tkey id\tkey name\tcreated");
+            for k in keys {
+                println!("{}\t{}\t{}\t{}\t{}", k.account_id, k.account_name, k.id, k.name, k.created_at);
+            }
+        }),
+        KeysCommand::Add { account, name, .. } => match store.account_exists(account).await.map_err(db) {
+            Ok(true) => {
+                let key = velopace::service::auth::new_key();
+                store.insert_key(account, &name, &velopace::service::auth::key_hash(&key)).await.map_err(db).map(|_| println!("{key}"))
+            }
+            Ok(false) => Err(format!("no account {account} (see `velopace keys list`)")),
+            Err(e) => Err(e),
+        },
+        KeysCommand::Revoke { id, .. } => match store.account_of_key_id(id).await.map_err(db) {
+            Ok(Some(account)) => match store.delete_key(account, id).await.map_err(db) {
+                Ok(KeyRevocation::Revoked) => Ok(()),
+                Ok(KeyRevocation::NotFound) => Err(format!("no key {id}")),
+                Ok(KeyRevocation::LastKey) => Err(format!(
+                    "key {id} is account {account}'s only key: add another first (`velopace keys add --account {account} --name …`)"
+                )),
+                Err(e) => Err(e),
+            },
+            Ok(None) => Err(format!("no key {id} (see `velopace keys list`)")),
+            Err(e) => Err(e),
+        },
+    };
     store.close().await;
-    println!("{key}");
-    Ok(())
+    outcome
 }

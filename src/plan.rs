@@ -1,4 +1,4 @@
-//! The plan document of SPEC §5: predicted time, summary figures, the cue
+//! The plan document: predicted time, summary figures, the cue
 //! intervals exactly as ridden, the merged cues a rider hears, limit checks
 //! and the per-step profile for plotting.
 
@@ -6,6 +6,7 @@ use crate::course::CourseSummary;
 use crate::optimize::SolverReport;
 use crate::request::{Limits, Problem};
 use crate::sim::{PowerTrace, Ride, RideMetrics};
+use schemars::JsonSchema;
 use serde::Serialize;
 
 /// Cue targets are rounded to this many watts.
@@ -16,26 +17,36 @@ pub const CUE_ANNOUNCE_AHEAD_M: f64 = 10.0;
 pub const TERRAIN_GRADE: f64 = 0.02;
 
 /// The answer to a plan request.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct Plan {
-    /// How the powers were chosen: `evaluated` (given), `constant`, …
+    /// How the powers were chosen: `evaluated` (given), `constant`,
+    /// `steady_speed` or `optimal`.
+    #[schemars(extend("enum" = ["evaluated", "constant", "steady_speed", "optimal"]))]
     pub strategy: &'static str,
+    /// Finishing time, s.
     pub predicted_time_s: f64,
+    /// Speed at the start line, m/s.
     pub start_speed_mps: f64,
     /// The held target speed of a `steady_speed` plan, m/s.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub target_speed_mps: Option<f64>,
+    /// Air density the plan was computed with, kg/m³.
     pub air_density_kg_m3: f64,
     /// The baseline strategies for the same rider, course and limits, and
     /// the time this plan saves on each (strategy plans only).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub baselines: Vec<Baseline>,
+    /// The ride's figures.
     pub summary: RideMetrics,
+    /// The course as processed.
     pub course: CourseSummary,
     /// Each limit of the request against what the plan does.
     pub limits: Vec<LimitCheck>,
+    /// One per cue interval, exactly as ridden.
     pub intervals: Vec<Interval>,
+    /// What the rider hears: intervals with the same rounded target merged.
     pub cues: Vec<Cue>,
+    /// Columns for plotting (absent with `include_profile: false`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub profile: Option<Profile>,
     /// How the optimiser got there (optimal plans only).
@@ -48,9 +59,11 @@ pub struct Plan {
 }
 
 /// A baseline strategy's predicted time and what the plan saves on it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct Baseline {
+    #[schemars(extend("enum" = ["constant", "steady_speed"]))]
     pub strategy: &'static str,
+    /// The baseline's finishing time, s.
     pub predicted_time_s: f64,
     /// Baseline time minus the plan's time, s (positive: the plan is faster).
     pub time_saved_s: f64,
@@ -59,10 +72,13 @@ pub struct Baseline {
 }
 
 /// One cue interval, exactly as ridden.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct Interval {
+    /// Position in the plan, from 0.
     pub index: usize,
+    /// Where the interval starts, m from the start line.
     pub start_m: f64,
+    /// Where it ends, m.
     pub end_m: f64,
     /// Time-weighted mean power over the interval (the plan's power when it is per interval), W.
     pub power_w: f64,
@@ -70,6 +86,7 @@ pub struct Interval {
     pub expected_speed_mps: f64,
     /// Elapsed time at the interval's start, s.
     pub expected_elapsed_s: f64,
+    /// Mean gradient of the interval's road (rise over run).
     pub grade: f64,
     /// Whether the rider brakes for a bend within the interval.
     #[serde(skip)]
@@ -78,34 +95,50 @@ pub struct Interval {
 
 /// What the rider hears and sees: consecutive intervals whose targets round
 /// to the same 5 W, merged.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct Cue {
+    /// Where the cue's target begins, m.
     pub start_m: f64,
+    /// Where it ends, m.
     pub end_m: f64,
+    /// Where to announce it: 10 m before `start_m` (0 for the first).
     pub announce_at_m: f64,
+    /// The target rounded to 5 W, never outside the power limits.
     pub target_w: f64,
+    /// Elapsed time at `start_m`, s.
     pub expected_elapsed_s: f64,
+    /// A short phrase to speak, e.g. "310 watts, climbing, for 240 metres".
     pub text: String,
 }
 
 /// One limit of the request and how the plan stands against it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct LimitCheck {
+    /// The limit's member name in the request (`w_prime_balance_j`: the
+    /// W′ balance of `cp_w` and `w_prime_j`, which must stay at least 0).
+    #[schemars(extend("enum" = ["mean_power_w", "work_j", "normalized_power_w", "max_power_w", "min_power_w", "peak_30s_w", "max_step_w", "w_prime_balance_j"]))]
     pub limit: &'static str,
+    /// The limit as requested, W or J (0 for `w_prime_balance_j`).
     pub value: f64,
+    /// What the plan does: its mean, work, NP, highest or lowest power,
+    /// highest 30 s mean, largest step or lowest W′ balance.
     pub actual: f64,
+    /// Whether the plan keeps the limit.
     pub satisfied: bool,
 }
 
 /// Columns at every integration step end (plus the start), for plotting.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, JsonSchema)]
 pub struct Profile {
+    /// Distance of each row, m.
     pub distance_m: Vec<f64>,
     pub elevation_m: Vec<f64>,
     pub gradient: Vec<f64>,
+    /// Power the rider holds over the step ending at each row, W.
     pub power_w: Vec<f64>,
     pub speed_mps: Vec<f64>,
     pub elapsed_s: Vec<f64>,
+    /// W′ balance at each row, J (with CP and W′).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub w_prime_balance_j: Option<Vec<f64>>,
 }

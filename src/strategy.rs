@@ -1,5 +1,5 @@
 //! From a validated [`Problem`] to a [`Plan`]: evaluate a given power plan,
-//! or choose the powers by a strategy of SPEC §4.
+//! or choose the powers by a strategy of docs/model.md.
 
 use crate::optimize::pacing::Row;
 use crate::optimize::{OptimiseError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimise};
@@ -71,7 +71,7 @@ fn check_climbable(problem: &Problem) -> Result<(), PlanError> {
     }
 }
 
-/// The two baseline strategies of SPEC §4, worked out once per request.
+/// The two baseline strategies of docs/model.md, worked out once per request.
 struct Baselines {
     /// The constant power, its ride and start speed.
     constant: Result<(f64, Ride, f64), PlanError>,
@@ -122,7 +122,7 @@ impl Baselines {
     }
 }
 
-/// The `optimal` plan (SPEC §4): SQP from the faster baseline plan, its W′
+/// The `optimal` plan (docs/model.md): SQP from the faster baseline plan, its W′
 /// branches seeded by the steady-speed plan. Without a given start speed
 /// the start is the flat steady speed at the plan's own mean power, a fixed
 /// point: the optimiser settles it as far as it can ([`StartSpeed`]), and
@@ -413,7 +413,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
 }
 
 /// Steady speed (m/s) on a flat, windless road at `power_w` — the default
-/// rolling-start speed ("critical speed") of SPEC §2.
+/// rolling-start speed ("critical speed") of docs/model.md.
 pub fn flat_steady_speed_mps(problem: &Problem, power_w: f64) -> f64 {
     let model = ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3);
     model.steady_speed_mps(power_w, &RoadConditions::new(0.0, problem.rider.crr, None, 0.0, 0.0))
@@ -492,7 +492,7 @@ const STEADY_TRIAL_REFINE: f64 = 1e-6;
 /// Search ceiling for a constant power when only work or W′ bound it, W.
 const CONSTANT_SEARCH_CEILING_W: f64 = 2500.0;
 
-/// The largest constant power the limits allow (SPEC §4 `constant`).
+/// The largest constant power the limits allow (docs/model.md `constant`).
 /// Mean, normalized and peak-30-s power of a constant plan all equal the
 /// power itself; work and W′ balance are monotone in it and are met by
 /// regula falsi to 1e-6 W (or exactly, to 1e-11, when they bind).
@@ -574,7 +574,7 @@ fn power_ceiling_w(l: &Limits) -> Result<f64, PlanError> {
     Ok(ceiling)
 }
 
-/// The `steady_speed` plan for `target_mps` (SPEC §4, the research's
+/// The `steady_speed` plan for `target_mps` (docs/model.md, the research's
 /// heuristic): in every stretch of constant road and wind, the crank power
 /// that holds the target speed there, clipped to [min_power_w, max_power_w];
 /// each cue interval gets the distance-weighted mean of its stretches.

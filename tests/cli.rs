@@ -202,3 +202,41 @@ fn serve_prints_a_working_key_and_keys_create_adds_one() {
     assert_eq!(printed.lines().count(), 1);
     assert!(printed.starts_with("vp_") && printed.trim().len() == 35, "{printed:?}");
 }
+
+/// An operator's key work: list every account's keys (never the keys), add
+/// one to an account, revoke one, and refuse to revoke an account's last.
+#[test]
+fn keys_are_listed_added_and_revoked_but_never_the_last() {
+    let dir = std::env::temp_dir().join(format!("velopace-cli-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("velopace.db");
+    let _ = std::fs::remove_file(&db);
+    let db = db.to_str().unwrap();
+    let ok = |args: &[&str]| {
+        let out = velopace(args, "");
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let first = ok(&["keys", "create", "--name", "club", "--database", db]);
+    let rows = |listing: &str| listing.lines().skip(1).map(|l| l.split('\t').map(str::to_owned).collect::<Vec<_>>()).collect::<Vec<_>>();
+    let listed = rows(&ok(&["keys", "list", "--database", db]));
+    assert_eq!(listed.len(), 1);
+    assert_eq!((listed[0][1].as_str(), listed[0][3].as_str()), ("club", "club"));
+    assert!(!ok(&["keys", "list", "--database", db]).contains(first.trim()), "a listing never shows a key");
+    let (account, first_id) = (listed[0][0].clone(), listed[0][2].clone());
+
+    let refused = refusal(&velopace(&["keys", "revoke", &first_id, "--database", db], ""));
+    assert!(refused.contains("only key") && refused.contains(&format!("--account {account}")), "{refused}");
+
+    let second = ok(&["keys", "add", "--account", &account, "--name", "laptop", "--database", db]);
+    assert!(second.starts_with("vp_") && second.trim() != first.trim());
+    assert_eq!(rows(&ok(&["keys", "list", "--database", db])).len(), 2);
+    ok(&["keys", "revoke", &first_id, "--database", db]);
+    let left = rows(&ok(&["keys", "list", "--database", db]));
+    assert_eq!(left.len(), 1);
+    assert_eq!(left[0][3], "laptop");
+
+    assert!(refusal(&velopace(&["keys", "add", "--account", "999", "--name", "x", "--database", db], "")).contains("no account 999"));
+    assert!(refusal(&velopace(&["keys", "revoke", "999", "--database", db], "")).contains("no key 999"));
+    assert!(refusal(&velopace(&["keys", "add", "--account", &account, "--name", " ", "--database", db], "")).contains("--name"));
+}

@@ -154,6 +154,39 @@ async fn a_body_that_stops_arriving_gets_408() {
     server.stop(HANG).await;
 }
 
+/// A client that sends its whole body before it reads, as simple HTTP
+/// clients do, reads a 413 problem for a body past the limit (chunked, so
+/// that the server learns of it only by reading), not a reset: the server
+/// reads and drops the rest of the body before it closes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_body_past_the_limit_sent_in_full_gets_a_readable_413() {
+    let server = start("big-body", limits(64, Duration::from_secs(20)), Duration::from_secs(30)).await;
+    let mut stream = TcpStream::connect(server.addr).await.unwrap();
+    let head = format!(
+        "POST /v1/plans HTTP/1.1\r\nHost: test\r\nAuthorization: Bearer {}\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n",
+        server.key
+    );
+    let chunk = [b' '; 64 << 10];
+    let framed = [format!("{:x}\r\n", chunk.len()).into_bytes(), chunk.to_vec(), b"\r\n".to_vec()].concat();
+    let raw = tokio::time::timeout(HANG, async {
+        stream.write_all(head.as_bytes()).await.unwrap();
+        // 20 MiB against the 16 MiB limit.
+        for i in 0..320 {
+            stream.write_all(&framed).await.unwrap_or_else(|e| panic!("the server cut the body off at chunk {i}: {e}"));
+        }
+        stream.write_all(b"0\r\n\r\n").await.unwrap();
+        let mut raw = Vec::new();
+        stream.read_to_end(&mut raw).await.expect("the answer, not a reset");
+        raw
+    })
+    .await
+    .expect("an answer, not a hang");
+    let answer = parse(&raw);
+    assert_eq!(answer.status, 413, "{}", answer.text());
+    assert_eq!(answer.header("content-type"), Some("application/problem+json"));
+    server.stop(HANG).await;
+}
+
 /// The FIT profile's CRC-16 (its nibble table).
 fn fit_crc(bytes: &[u8]) -> u16 {
     const TABLE: [u16; 16] =

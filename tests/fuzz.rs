@@ -4,14 +4,13 @@
 //! no answer is a 5xx, that every status and content type is one the
 //! document lists, and that every body matches its schema.
 //!
-//! schemathesis comes from `PATH` (`.ci/run` installs it with pip) or, on a
-//! machine without it, from a virtual environment this test makes once in
-//! `target/schemathesis` (which needs `python3` and the package index).
+//! schemathesis comes from `PATH` (`.ci/run` installs it with pip) or from
+//! a virtual environment in `target/` (see `python`).
 
 mod common;
+mod python;
 
 use common::Server;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 use velopace::service::Config;
@@ -25,34 +24,9 @@ const FUZZ_SECONDS: &str = "90";
 /// A fixed seed, to replay a failure.
 const SEED: &str = "20261217";
 
-fn on_path(program: &str) -> Option<PathBuf> {
-    std::env::var_os("PATH")?.to_str()?.split(':').map(|dir| Path::new(dir).join(program)).find(|p| p.is_file())
-}
-
-/// The schemathesis executable: on `PATH`, or installed into `target/`.
-fn schemathesis() -> PathBuf {
-    if let Some(found) = on_path("schemathesis") {
-        return found;
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target").join("schemathesis");
-    let bin = venv.join("bin").join("schemathesis");
-    if !bin.is_file() {
-        let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).status();
-        assert!(
-            made.is_ok_and(|s| s.success()),
-            "python3 -m venv {} failed: install python3, or `pip install {SCHEMATHESIS}`",
-            venv.display()
-        );
-        let pip = venv.join("bin").join("pip");
-        let installed = Command::new(&pip).args(["install", "--quiet", SCHEMATHESIS]).status();
-        assert!(installed.is_ok_and(|s| s.success()), "{} install {SCHEMATHESIS} failed", pip.display());
-    }
-    bin
-}
-
 #[test]
 fn schemathesis_finds_no_server_error_and_no_answer_outside_the_document() {
-    let fuzzer = schemathesis();
+    let (fuzzer, _) = python::tool("schemathesis", SCHEMATHESIS);
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let database = common::temp_dir("fuzz").join("velopace.db");
     let config = Config { workers: 2, queue: 16, plan_time_limit: Duration::from_secs(5), ..Config::new(database) };
@@ -62,7 +36,10 @@ fn schemathesis_finds_no_server_error_and_no_answer_outside_the_document() {
         .arg("run")
         .arg(format!("http://{addr}/openapi.json"))
         .args(["-H", &format!("Authorization: Bearer {key}")])
-        .args(["--max-time", FUZZ_SECONDS, "--seed", SEED, "--workers", "2"])
+        // One worker: with two, hypothesis parses its own sources in two
+        // threads at once and Python 3.11's parser can fail ("AST constructor
+        // recursion depth mismatch"), a schemathesis error, not ours.
+        .args(["--max-time", FUZZ_SECONDS, "--seed", SEED, "--workers", "1"])
         // A plan is cancelled at 5 s; the rest is queueing, which is not a failure.
         .args(["--request-timeout", "120"])
         .args(["--checks", "not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance"])

@@ -1,4 +1,4 @@
-//! velopace's optimiser against an independent NLP solver (SPEC §4): IPOPT,
+//! velopace's optimiser against an independent NLP solver (docs/model.md): IPOPT,
 //! through CasADi, given the same problem (tools/reference/ipopt_check.py;
 //! its answers are committed in tests/data/ipopt/*.ipopt.json). IPOPT must
 //! not find a plan more than 0.05 % faster — here the two agree to 10⁻⁵ —

@@ -1,4 +1,4 @@
-//! The `optimal` strategy of SPEC §4: the plan is a true optimum of the
+//! The `optimal` strategy of docs/model.md: the plan is a true optimum of the
 //! discretised problem, reproduces the research case, and reports its solver.
 
 use velopace::optimize::pacing::SPEED_FLOOR_MPS;

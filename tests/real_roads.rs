@@ -148,11 +148,11 @@ fn shifts_are_slower(p: &Problem, label: &str, best: &[f64], (t_best, work_j): (
 /// Interval pairs tried per plan.
 const PAIRS: usize = 6;
 /// Relative time a shift may gain: the KKT residual's worth (10⁻⁸ of the
-/// time, 40 µs on the 41 km ride), far inside SPEC's 0.05 %.
+/// time, 40 µs on the 41 km ride), far inside the required 0.05 %.
 const SLACK: f64 = 1e-8;
 
-/// The corner blend the optimiser needs changes SPEC's model of corners
-/// (min(arrival, limit)) by far less than SPEC's 0.05 % on every real road:
+/// The corner blend the optimiser needs changes the model of corners
+/// (min(arrival, limit)) by far less than the required 0.05 % on every real road:
 /// at constant power, and at a plan that surges into and out of bends.
 #[test]
 fn the_corner_blend_keeps_the_engine_within_spec() {
@@ -165,8 +165,8 @@ fn the_corner_blend_keeps_the_engine_within_spec() {
                 simulate(&p.course, &p.rider, &p.environment, &power, &[], &options).unwrap().time_s()
             };
             let (blended, spec) = (time(SimOptions::with_start_speed(9.0).corner_blend_u), time(0.0));
-            assert!(blended > 0.0 && (blended - spec).abs() < 5e-4 * spec, "{file}: {blended} s blended, {spec} s as SPEC's");
-            assert!((blended - spec).abs() < 1e-5 * spec, "{file}: {blended} s blended, {spec} s as SPEC's");
+            assert!(blended > 0.0 && (blended - spec).abs() < 5e-4 * spec, "{file}: {blended} s blended, {spec} s as the model's");
+            assert!((blended - spec).abs() < 1e-5 * spec, "{file}: {blended} s blended, {spec} s as the model's");
         }
     }
 }

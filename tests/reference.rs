@@ -1,4 +1,4 @@
-//! `velopace plan` against an independent implementation of SPEC §2
+//! `velopace plan` against an independent implementation of docs/model.md
 //! (tools/reference/reference_model.py): within 0.05 % in finishing time on
 //! courses with hills, wind, corners, standing starts and weather.
 

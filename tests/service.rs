@@ -10,6 +10,8 @@ use std::time::Duration;
 use tower::ServiceExt;
 use velopace::service::{Config, OPENAPI_JSON, Service};
 
+mod schema;
+
 const RESEARCH: &str = include_str!("../courses/research-10km.json");
 const RIDER: &str = r#"{"mass_kg": 80, "cda_m2": 0.258, "crr": 0.004, "drivetrain_efficiency": 1.0, "bearing_losses": false}"#;
 const LIMITS: &str = r#"{"mean_power_w": 289, "max_power_w": 318, "min_power_w": 260}"#;
@@ -81,24 +83,12 @@ fn openapi() -> Value {
     serde_json::from_str(OPENAPI_JSON).unwrap()
 }
 
-/// `value` has every member the named schema of the OpenAPI document requires.
+/// `value` fits the named schema of the OpenAPI document.
 fn conforms(schema: &str, value: &Value) {
     let doc = openapi();
-    let s = &doc["components"]["schemas"][schema];
-    let parts: Vec<&Value> = match s.get("allOf") {
-        Some(Value::Array(all)) => all
-            .iter()
-            .map(|p| p.get("$ref").and_then(Value::as_str).map_or(p, |r| &doc["components"]["schemas"][r.rsplit('/').next().unwrap()]))
-            .collect(),
-        _ => vec![s],
-    };
-    assert!(!parts.iter().all(|p| p.is_null()), "no schema {schema}");
-    for part in parts {
-        for member in part["required"].as_array().into_iter().flatten() {
-            let name = member.as_str().unwrap();
-            assert!(value.get(name).is_some(), "{schema} requires {name}: {value}");
-        }
-    }
+    assert!(doc["components"]["schemas"].get(schema).is_some(), "no schema {schema}");
+    let broken = schema::violations(&doc, &json!({"$ref": format!("#/components/schemas/{schema}")}), value);
+    assert!(broken.is_empty(), "{schema}:\n{}", broken.join("\n"));
 }
 
 fn problem_of(reply: &Reply, status: StatusCode) -> Value {

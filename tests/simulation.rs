@@ -1,4 +1,4 @@
-//! The simulator against closed-form physics (SPEC §2).
+//! The simulator against closed-form physics (docs/model.md).
 
 use velopace::G_MPS2;
 use velopace::course::{Course, SegmentSpec};

@@ -1,4 +1,4 @@
-//! The `steady_speed` baseline of SPEC §4: hold a target speed with power
+//! The `steady_speed` baseline of docs/model.md: hold a target speed with power
 //! clipped to the bounds, the target chosen so the limits are met exactly.
 
 use velopace::request::{Problem, parse};

@@ -1,4 +1,4 @@
-//! Courses (SPEC §3): what the rider rides, as a sequence of [`Section`]s of
+//! Courses (docs/model.md): what the rider rides, as a sequence of [`Section`]s of
 //! constant gradient, heading and rolling resistance, with bends at their ends.
 //!
 //! GPS tracks (GPX, TCX, FIT, JSON points) go through [`track`]: great-circle
@@ -15,7 +15,7 @@ pub use track::{TrackOptions, TrackPoint};
 
 use thiserror::Error;
 
-/// Gradients are clipped to ±30 % (SPEC §3).
+/// Gradients are clipped to ±30 % (docs/model.md).
 pub const MAX_ABS_GRADE: f64 = 0.30;
 
 /// Most points a course may be given as: segments, profile points or
@@ -69,7 +69,7 @@ impl Section {
     }
 }
 
-/// One research segment (SPEC §3 JSON segments).
+/// One research segment (docs/model.md JSON segments).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentSpec {
     pub length_m: f64,
@@ -79,7 +79,7 @@ pub struct SegmentSpec {
     pub corner_radius_m: Option<f64>,
 }
 
-/// One point of a distance–elevation profile (SPEC §3 JSON profile).
+/// One point of a distance–elevation profile (docs/model.md JSON profile).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ProfilePoint {
     pub distance_m: f64,

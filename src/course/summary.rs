@@ -1,14 +1,16 @@
-//! The course summary of SPEC §3.
+//! The course summary of docs/model.md.
 
 use super::Section;
 use serde::Serialize;
 
 /// Distance, climbing and steepness of a course, and what smoothing did.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct CourseSummary {
+    /// Length of the course, m.
     pub distance_m: f64,
     /// Sum of rises of the processed (smoothed, resampled) profile, m.
     pub ascent_m: f64,
+    /// Sum of falls of the processed profile, m.
     pub descent_m: f64,
     /// Steepest uphill gradient (fraction), after clipping.
     pub max_grade: f64,
@@ -21,6 +23,8 @@ pub struct CourseSummary {
     /// Gaussian smoothing width used, m (absent: the profile was taken as given).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub smoothing_sigma_m: Option<f64>,
+    /// Sections of constant gradient, heading and rolling resistance
+    /// the course is ridden in.
     pub sections: usize,
     /// Track points the file gave no elevation, filled in from their
     /// neighbours (absent when none were).

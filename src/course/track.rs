@@ -1,11 +1,11 @@
-//! GPS track processing (SPEC §3): great-circle distances, resampling into
+//! GPS track processing (docs/model.md): great-circle distances, resampling into
 //! equal steps, Gaussian elevation smoothing, clipped gradients, headings and
 //! plan-view bend radii.
 
 use super::geo::{haversine_m, heading_change_deg, initial_bearing_deg};
 use super::{Course, CourseError, MAX_ABS_GRADE, Section, summary};
 
-/// Default resampling step, m (SPEC §3).
+/// Default resampling step, m (docs/model.md).
 pub const DEFAULT_RESAMPLE_M: f64 = 10.0;
 /// Default Gaussian smoothing width (standard deviation) over distance, m.
 ///

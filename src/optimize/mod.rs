@@ -1,4 +1,4 @@
-//! The `optimal` strategy of SPEC §4: the cue-interval powers that minimise
+//! The `optimal` strategy of docs/model.md: the cue-interval powers that minimise
 //! the finishing time under the rider's limits, by SQP on a
 //! multiple-shooting formulation ([`pacing`]) whose QPs clarabel solves.
 
@@ -49,7 +49,7 @@ const MAX_RELAYOUTS: usize = 10;
 pub const MAX_ITERATIONS: usize = 300;
 
 /// How the optimiser reached its answer (the plan's solver facts).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct SolverReport {
     /// Always "sqp": SQP over multiple shooting, QPs by clarabel.
     pub method: &'static str,
@@ -73,7 +73,7 @@ pub struct SolverReport {
 }
 
 /// Why the optimiser stopped, as the plan's solver facts name it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Termination {
     /// A KKT point: the plan is an optimum.
@@ -176,7 +176,7 @@ pub enum StartSpeed<'a> {
     /// This speed throughout.
     Fixed(f64),
     /// From `initial`, following the plan: `at_mean` gives the start speed
-    /// for a mean power (SPEC §2's default start, the flat steady speed at
+    /// for a mean power (the model's default start, the flat steady speed at
     /// the plan's own mean power, is a fixed point). With CP/W′ the start
     /// moves to it at the end of each early (loose) W′ branch round and,
     /// from the first on, along every accepted step of the branch rounds
@@ -237,7 +237,7 @@ pub enum OptimiseError {
 ///
 /// With CP/W′ the W′ kink is first handled by branches (fast); an answer
 /// that still has intervals pressing across CP when their flips run out may
-/// not be an optimum of SPEC's problem, and is polished by the smooth model
+/// not be an optimum of the model's problem, and is polished by the smooth model
 /// ([`Kink::Smooth`]) from there — kept only if that converges.
 pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
     let start_speed_mps = start_speed.initial();

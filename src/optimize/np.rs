@@ -1,4 +1,4 @@
-//! The normalized-power integral ∫ Pbar30(t)⁴ dt of SPEC §4 as a function of
+//! The normalized-power integral ∫ Pbar30(t)⁴ dt of docs/model.md as a function of
 //! the NLP's boundary states, with exact first and second derivatives: the
 //! increment over one cue interval, for the NP state rows of the pacing NLP.
 //!

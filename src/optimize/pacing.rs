@@ -1,4 +1,4 @@
-//! The pacing problem of SPEC §4 as an NLP in multiple-shooting form.
+//! The pacing problem of docs/model.md as an NLP in multiple-shooting form.
 //!
 //! Variables: the power of every cue interval and, at every cue boundary,
 //! the speed, the elapsed time, the work done, with a CP/W′ pair the W′
@@ -20,7 +20,7 @@ use crate::sim::{IntervalMap, Shooter, SimError, WPrime};
 /// Power variables are in units of this many watts.
 pub const POWER_SCALE_W: f64 = 100.0;
 /// No plan has the rider slower than this at a change of gradient or a
-/// cue (or than its starting plan, where that is slower). SPEC's
+/// cue (or than its starting plan, where that is slower). The pacing problem's
 /// time-weighted mean power pays for every second of crawling with power
 /// to spend elsewhere, so over a steep crest or up a finishing ramp its
 /// optimum creeps towards the stall at 0.5 m/s, where the model ends and no
@@ -128,8 +128,8 @@ pub enum Var {
     /// with branches r is 0 or CP − P by the branch), in the smooth form
     /// of the Skiba step (see [`balance_step`]): W′ recovers at the rate of
     /// r and falls at the rate of P − CP + r. With r = max(0, CP − P) that is
-    /// the SPEC's step; any larger r only lowers the balance, so the
-    /// constraint set in the powers is exactly the SPEC's, without its kink.
+    /// the model's step; any larger r only lowers the balance, so the
+    /// constraint set in the powers is exactly the model's, without its kink.
     Recovery(usize),
 }
 
@@ -581,7 +581,7 @@ impl<'a> PacingNlp<'a> {
     }
 
     /// The consistent point for `powers_w`: every state by riding the
-    /// intervals in order, recovery powers max(0, CP − P) (the SPEC's step).
+    /// intervals in order, recovery powers max(0, CP − P) (the model's step).
     pub fn consistent_point(&self, powers_w: &[f64]) -> Result<Point, SimError> {
         let recovery_w = self.limits.w_prime.map(|wp| powers_w.iter().map(|p| (wp.cp_w - p).max(0.0)).collect()).unwrap_or_default();
         self.ridden(powers_w, recovery_w)
@@ -827,10 +827,10 @@ struct BalanceStep {
 /// The W′ balance after `tau` s at `p` W from `b0`, recovering at the rate
 /// of `r` W and depleting at that of P − CP + r: first the exact
 /// exponential recovery W′ − (W′ − b)·exp(−r·τ/W′), then the linear drop
-/// (P − CP + r)·τ. With r = max(0, CP − P) this is SPEC §4's step on either
+/// (P − CP + r)·τ. With r = max(0, CP − P) this is the model's step on either
 /// side of CP; for b ≥ 0 every larger r gives less (exp(−x) ≥ 1 − x), and
 /// the step grows with b, so over a ride this balance never exceeds the
-/// SPEC's — a plan feasible here is feasible there, and the SPEC's own
+/// the model's — a plan feasible here is feasible there, and the model's own
 /// balance is this one at r = max(0, CP − P). Smooth in all four.
 fn balance_step(wp: &WPrime, b0: f64, p: f64, r: f64, tau: f64) -> BalanceStep {
     let w = wp.w_prime_j;
@@ -1067,7 +1067,7 @@ impl Nlp for PacingNlp<'_> {
     }
 
     /// The states ridden from the powers (and recovery powers) of `x`;
-    /// with branches, the balance by SPEC's step.
+    /// with branches, the balance by the model's step.
     fn corrected(&mut self, x: &[f64]) -> Option<Vec<f64>> {
         let trial = self.unpack(x);
         let point = if self.smooth { self.ridden(&trial.powers_w, trial.recovery_w) } else { self.consistent_point(&trial.powers_w) };
@@ -1441,9 +1441,9 @@ mod tests {
         }
     }
 
-    /// At r = max(0, CP − P) the smooth step is SPEC's, on either side of
+    /// At r = max(0, CP − P) the smooth step is the model's, on either side of
     /// CP; any larger r leaves less W′ (for b ≥ 0), so the smooth model's
-    /// feasible powers are SPEC's.
+    /// feasible powers are the model's.
     #[test]
     fn the_smooth_step_is_the_skiba_step_or_less() {
         let wp = WPrime { cp_w: 280.0, w_prime_j: 18_000.0 };

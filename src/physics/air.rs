@@ -1,4 +1,4 @@
-//! Air density from weather conditions (SPEC §2): moist air as an ideal-gas
+//! Air density from weather conditions (docs/model.md): moist air as an ideal-gas
 //! mixture of dry air and water vapour, Buck (1981) saturation pressure and
 //! the ICAO standard atmosphere for pressure from altitude.
 
@@ -8,7 +8,7 @@ pub const R_DRY_AIR: f64 = 287.058;
 pub const R_WATER_VAPOUR: f64 = 461.495;
 /// Sea-level pressure of the ICAO standard atmosphere, Pa.
 pub const ICAO_SEA_LEVEL_PA: f64 = 101_325.0;
-/// Air density used when nothing else is known (SPEC §2 default), kg/m³.
+/// Air density used when nothing else is known (documented default), kg/m³.
 pub const DEFAULT_AIR_DENSITY_KG_M3: f64 = 1.225;
 
 /// Pressure (Pa) at `altitude_m` in the ICAO standard atmosphere

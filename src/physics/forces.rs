@@ -1,4 +1,4 @@
-//! Force terms of SPEC §2 and the distance-domain equation of motion
+//! Force terms of docs/model.md and the distance-domain equation of motion
 //! m_eff · v · dv/ds = η·P/v − F_aero − F_roll − F_grav − F_bearing − F_brake.
 
 use super::rider::{DragModel, Rider};
@@ -37,7 +37,7 @@ impl RoadConditions {
     }
 }
 
-/// The resistive forces (N) at one speed, each term of SPEC §2 separately.
+/// The resistive forces (N) at one speed, each term of docs/model.md separately.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ForceBreakdown {
     pub aero_n: f64,
@@ -173,7 +173,7 @@ impl ForceModel {
 mod tests {
     use super::*;
 
-    /// Martin et al. (1998), worked example quoted in SPEC §2.
+    /// Martin et al. (1998), worked example quoted in docs/model.md.
     #[test]
     fn martin_1998_worked_example_needs_213_w() {
         let mut rider = Rider::with_defaults(90.0, 0.2565 + 0.0044);

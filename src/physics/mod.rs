@@ -1,4 +1,4 @@
-//! The rider–bicycle–environment model of SPEC §2 (Martin et al. 1998 form).
+//! The rider–bicycle–environment model of docs/model.md (Martin et al. 1998 form).
 //!
 //! Everything here is a plain function of numbers already validated at the
 //! request boundary: no I/O, no allocation on the hot path.
@@ -20,7 +20,7 @@ pub struct Environment {
 }
 
 impl Default for Environment {
-    /// Still air at the SPEC §2 default density.
+    /// Still air at the documented default density.
     fn default() -> Self {
         Self { air_density_kg_m3: air::DEFAULT_AIR_DENSITY_KG_M3, wind: Wind::calm() }
     }

@@ -1,4 +1,4 @@
-//! Rider and bicycle parameters (SPEC §2 defaults).
+//! Rider and bicycle parameters (documented defaults).
 
 /// Default drivetrain efficiency (crank → rear wheel).
 pub const DEFAULT_DRIVETRAIN_EFFICIENCY: f64 = 0.976;
@@ -82,7 +82,7 @@ pub struct Rider {
     /// Both wheels' moment of inertia, kg·m².
     pub wheel_inertia_kg_m2: f64,
     pub wheel_radius_m: f64,
-    /// Whether the wheel-bearing friction term of SPEC §2 is included.
+    /// Whether the wheel-bearing friction term of docs/model.md is included.
     pub bearing_losses: bool,
     /// Largest lean angle in a corner, degrees (sets corner speed limits).
     pub max_lean_deg: f64,
@@ -91,7 +91,7 @@ pub struct Rider {
 }
 
 impl Rider {
-    /// A rider with the SPEC §2 defaults for everything but mass and CdA.
+    /// A rider with the documented defaults for everything but mass and CdA.
     pub fn with_defaults(mass_kg: f64, cda_m2: f64) -> Self {
         Self {
             mass_kg,

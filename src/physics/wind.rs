@@ -1,4 +1,4 @@
-//! Wind: constant or piecewise along the course distance (SPEC §2).
+//! Wind: constant or piecewise along the course distance (docs/model.md).
 //! Directions are where the wind comes FROM, degrees clockwise from north.
 
 /// One stretch of wind, holding from `start_m` until the next piece starts.

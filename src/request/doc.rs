@@ -1,53 +1,74 @@
-//! Serde shapes of the request document (SPEC §7). Plain data: every check
-//! beyond JSON types lives in `validate`.
+//! Serde shapes of the request document. Plain data: every check beyond
+//! JSON types lives in `validate`. Their doc comments are the API document's
+//! field descriptions (`openapi/openapi.json` is generated from them).
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// One plan request: rider, course, weather, limits, options, and either a
 /// power plan to evaluate or (by default) a strategy to compute.
-#[derive(Debug, Clone, Deserialize, Serialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlanRequest {
+    /// The rider and the bicycle.
     pub rider: RiderDoc,
+    /// The road: exactly one of its forms.
     pub course: CourseDoc,
+    /// Air and wind (default: 1.225 kg/m³, no wind).
     #[serde(default)]
     pub environment: EnvironmentDoc,
+    /// What the rider can sustain; required unless `power` is given (then
+    /// each limit only adds a check to the plan).
     pub limits: Option<LimitsDoc>,
     #[serde(default)]
     pub options: OptionsDoc,
+    /// A power plan to evaluate instead of a strategy to compute.
     pub power: Option<PowerDoc>,
 }
 
-#[derive(Debug, Clone, Deserialize, Serialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RiderDoc {
-    /// Rider + bicycle mass.
+    /// Rider + bicycle mass, kg.
     pub mass_kg: f64,
+    /// Drag area, m² (give this or `cda_yaw_table`).
     pub cda_m2: Option<f64>,
-    /// CdA against yaw; replaces `cda_m2`.
+    /// CdA against yaw angle, linearly interpolated; replaces `cda_m2`.
     pub cda_yaw_table: Option<Vec<YawPointDoc>>,
+    /// Rolling-resistance coefficient (default 0.004).
     pub crr: Option<f64>,
+    /// Share of crank power reaching the rear wheel (default 0.976).
     pub drivetrain_efficiency: Option<f64>,
+    /// Moment of inertia of both wheels, kg·m² (default 0.14).
     pub wheel_inertia_kg_m2: Option<f64>,
+    /// Wheel radius, m (default 0.311).
     pub wheel_radius_m: Option<f64>,
+    /// Whether wheel-bearing friction is modelled (default true).
     pub bearing_losses: Option<bool>,
+    /// Steepest lean in a bend, degrees (default 40): sets corner speeds.
     pub max_lean_deg: Option<f64>,
+    /// Hardest braking before a bend, m/s² (default 4).
     pub max_brake_mps2: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct YawPointDoc {
+    /// Yaw angle of the apparent wind, degrees.
     pub yaw_deg: f64,
+    /// Drag area at that yaw, m².
     pub cda_m2: f64,
 }
 
 /// Exactly one of the course forms, plus processing options for GPS tracks.
-#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CourseDoc {
+    /// Straight pieces of given length and grade, taken as given.
     pub segments: Option<Vec<SegmentDoc>>,
+    /// Elevation by distance, taken as given.
     pub profile: Option<Vec<ProfilePointDoc>>,
+    /// Track points by position (resampled and smoothed like a GPS file).
     pub points: Option<Vec<PointDoc>>,
     /// A GPX document, as a string.
     pub gpx: Option<String>,
@@ -62,73 +83,97 @@ pub struct CourseDoc {
     pub smoothing_sigma_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentDoc {
     pub length_m: f64,
+    /// Rise over run (0.05 is 5 %).
     pub grade: f64,
+    /// Direction of travel, degrees clockwise from north (turns the wind).
     pub heading_deg: Option<f64>,
+    /// This segment's rolling-resistance coefficient (default: the rider's).
     pub crr: Option<f64>,
     /// Radius of the bend at the segment's end.
     pub corner_radius_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ProfilePointDoc {
+    /// Distance from the start, m (increasing).
     pub distance_m: f64,
     pub elevation_m: f64,
+    /// Direction of travel from this point, degrees clockwise from north.
     pub heading_deg: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PointDoc {
+    /// Latitude, degrees.
     pub lat: f64,
+    /// Longitude, degrees.
     pub lon: f64,
+    /// Elevation, m.
     pub ele_m: f64,
 }
 
-#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EnvironmentDoc {
+    /// Air density, kg/m³; or give the conditions below (default 1.225).
     pub air_density_kg_m3: Option<f64>,
+    /// Air temperature, °C (for the density; default 15).
     pub temperature_c: Option<f64>,
     /// Station (not sea-level) pressure.
     pub pressure_hpa: Option<f64>,
+    /// Relative humidity, % (for the density; default 0).
     pub relative_humidity_pct: Option<f64>,
     /// Altitude for the ICAO pressure when `pressure_hpa` is absent
     /// (default: the course's mean elevation).
     pub altitude_m: Option<f64>,
+    /// Constant wind speed, m/s.
     pub wind_speed_mps: Option<f64>,
+    /// Where the constant wind blows from, degrees clockwise from north.
     pub wind_from_deg: Option<f64>,
+    /// Wind changing along the course; replaces the constant wind.
     pub wind_by_distance: Option<Vec<WindPieceDoc>>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct WindPieceDoc {
+    /// Where this wind begins, m from the start.
     pub start_m: f64,
     pub wind_speed_mps: f64,
     pub wind_from_deg: f64,
 }
 
-#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LimitsDoc {
+    /// Time-weighted mean power over the ride at most this, W.
     pub mean_power_w: Option<f64>,
+    /// Total work at most this, J.
     pub work_j: Option<f64>,
+    /// Normalized power at most this, W.
     pub normalized_power_w: Option<f64>,
+    /// Every cue's target at most this, W.
     pub max_power_w: Option<f64>,
+    /// Every cue's target at least this, W (default 0).
     pub min_power_w: Option<f64>,
+    /// Every 30 s rolling mean of power at most this, W.
     pub peak_30s_w: Option<f64>,
+    /// Critical power, W (with `w_prime_j`: the W′ balance never below 0).
     pub cp_w: Option<f64>,
+    /// Work capacity above critical power, J.
     pub w_prime_j: Option<f64>,
+    /// Largest change of target from one cue interval to the next, W.
     pub max_step_w: Option<f64>,
 }
 
-/// The strategies of SPEC §4.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+/// How the powers are chosen: the optimum, a held speed, or one power.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum StrategyName {
     Optimal,
@@ -136,13 +181,15 @@ pub enum StrategyName {
     Constant,
 }
 
-#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OptionsDoc {
+    /// Length of a cue interval, m (default 80; the last may be shorter).
     pub cue_interval_m: Option<f64>,
     /// Speed at the start line; 0 is a standing start (default: the steady
     /// flat-road speed at the plan's mean power).
     pub start_speed_mps: Option<f64>,
+    /// Default `optimal`; not with `power`.
     pub strategy: Option<StrategyName>,
     /// Longest integration step, m (default and maximum 10).
     pub max_step_m: Option<f64>,
@@ -151,10 +198,12 @@ pub struct OptionsDoc {
 }
 
 /// Exactly one way of giving the power to evaluate.
-#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PowerDoc {
+    /// One power for the whole course, W.
     pub constant_w: Option<f64>,
+    /// One power per cue interval, W.
     pub per_interval_w: Option<Vec<f64>>,
     /// [distance_m, power_w] pairs; each power holds from its distance on.
     pub by_distance_w: Option<Vec<[f64; 2]>>,

@@ -1,4 +1,4 @@
-//! The request document of SPEC §7, as the CLI and the HTTP API receive it.
+//! The request document of docs/model.md, as the CLI and the HTTP API receive it.
 //!
 //! [`parse`] turns JSON text into a [`PlanRequest`] (unknown fields refused),
 //! and [`PlanRequest::into_problem`] validates every number and builds the

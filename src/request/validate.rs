@@ -9,7 +9,7 @@ use crate::physics::rider::*;
 use crate::physics::{DragModel, Environment, Rider, Wind, WindPiece, air};
 use crate::sim::{PowerProfile, WPrime};
 
-/// Default cue interval, m (SPEC §4).
+/// Default cue interval, m (docs/model.md).
 pub const DEFAULT_CUE_INTERVAL_M: f64 = 80.0;
 /// Longest course accepted, m.
 pub const MAX_COURSE_M: f64 = 1_000_000.0;
@@ -32,11 +32,11 @@ pub struct Problem {
 pub enum Task {
     /// Evaluate a given power plan.
     Evaluate(PowerProfile),
-    /// Compute a plan by one of the strategies of SPEC §4.
+    /// Compute a plan by one of the strategies of docs/model.md.
     Strategy(StrategyName),
 }
 
-/// The rider's limits (SPEC §4), all checked positive and consistent.
+/// The rider's limits (docs/model.md), all checked positive and consistent.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Limits {
     pub mean_power_w: Option<f64>,

@@ -156,26 +156,30 @@ async fn connection(
         per_request.busy.fetch_add(1, Ordering::AcqRel);
         let answer = router.clone().oneshot(request.map(axum::body::Body::new));
         let tracked = per_request.clone();
-        async move {
+        // Boxed, so that the connection is `Unpin` and can be polled without
+        // shutting its socket (see `linger`).
+        Box::pin(async move {
             let response = answer.await;
             tracked.idle_since_ms.store(elapsed_ms(started), Ordering::Release);
             tracked.busy.fetch_sub(1, Ordering::AcqRel);
             response
-        }
+        })
     });
     let mut builder = hyper::server::conn::http1::Builder::new();
     builder.timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout);
-    let conn = builder.serve_connection(TokioIo::new(stream), service);
-    tokio::pin!(conn);
+    let mut conn = builder.serve_connection(TokioIo::new(stream), service);
     let made_room = tracked.close.notified();
     tokio::pin!(made_room);
     let stopping = async move {
         let _ = stop.wait_for(|stopping| *stopping).await;
     };
     tokio::select! {
-        result = conn.as_mut() => {
-            if let Err(e) = result {
-                tracing::debug!(error = %e, "connection ended");
+        result = std::future::poll_fn(|cx| conn.poll_without_shutdown(cx)) => {
+            match result {
+                // The answer is out; the client may still be sending a body
+                // the server refused (413): let it see the answer.
+                Ok(()) => linger(conn.into_parts().io.into_inner()).await,
+                Err(e) => tracing::debug!(error = %e, "connection ended"),
             }
         }
         () = &mut made_room => {
@@ -183,12 +187,40 @@ async fn connection(
         }
         () = stopping => {
             // Finish the request in progress, take no other.
-            conn.as_mut().graceful_shutdown();
-            let _ = conn.as_mut().await;
+            std::pin::Pin::new(&mut conn).graceful_shutdown();
+            let _ = std::future::poll_fn(|cx| conn.poll_without_shutdown(cx)).await;
         }
     }
     if let Ok(mut open) = registry.open.lock() {
         open.remove(&id);
     }
     registry.ended.notify_waiters();
+}
+
+/// How long, and for how many bytes, a closing connection still reads what
+/// its client sends.
+const LINGER: Duration = Duration::from_secs(2);
+const LINGER_BYTES: usize = 32 << 20;
+
+/// Closes a connection the way a client can read its last answer: sends
+/// the end of the stream, then reads and drops what the client still sends
+/// for a bounded time. Closing a socket with unread data resets it, and a
+/// reset can destroy an answer the client has not read yet (a 413 to a
+/// client still uploading).
+async fn linger(mut stream: tokio::net::TcpStream) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    if stream.shutdown().await.is_err() {
+        return;
+    }
+    let mut buffer = vec![0u8; 64 << 10];
+    let mut read = 0;
+    let _ = tokio::time::timeout(LINGER, async {
+        while read < LINGER_BYTES {
+            match stream.read(&mut buffer).await {
+                Ok(0) | Err(_) => break,
+                Ok(n) => read += n,
+            }
+        }
+    })
+    .await;
 }

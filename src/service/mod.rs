@@ -10,6 +10,7 @@ pub mod error;
 pub mod metrics;
 pub mod planning;
 mod routes;
+pub mod schema;
 pub mod store;
 pub mod workers;
 
@@ -19,7 +20,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{Notify, watch};
 
-pub use routes::{BODY_LIMIT_BYTES, OPENAPI_JSON};
+pub use routes::{BODY_LIMIT_BYTES, OPENAPI_JSON, name_problem};
 
 /// How the service runs.
 #[derive(Debug, Clone)]

@@ -91,6 +91,16 @@ pub struct KeyRecord {
     pub created_at: String,
 }
 
+/// A key with the account that holds it (the operator's view).
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct AccountKey {
+    pub account_id: i64,
+    pub account_name: String,
+    pub id: i64,
+    pub name: String,
+    pub created_at: String,
+}
+
 /// A stored course with its source format and summary.
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct CourseRecord {
@@ -242,6 +252,29 @@ impl Store {
         };
         tx.commit().await?;
         Ok(outcome)
+    }
+
+    /// Every key of every account, for the operator: account id and name,
+    /// then the key, oldest account first.
+    pub async fn all_keys(&self) -> Result<Vec<AccountKey>, sqlx::Error> {
+        sqlx::query_as(
+            "SELECT a.id AS account_id, a.name AS account_name, k.id, k.name, k.created_at \
+             FROM api_keys k JOIN accounts a ON a.id = k.account_id ORDER BY a.id, k.created_at, k.id",
+        )
+        .fetch_all(&self.pool)
+        .await
+    }
+
+    /// Whether an account exists.
+    pub async fn account_exists(&self, account: i64) -> Result<bool, sqlx::Error> {
+        let found: Option<i64> =
+            sqlx::query_scalar("SELECT id FROM accounts WHERE id = ?").bind(account).fetch_optional(&self.pool).await?;
+        Ok(found.is_some())
+    }
+
+    /// The account holding the key with this id.
+    pub async fn account_of_key_id(&self, id: i64) -> Result<Option<i64>, sqlx::Error> {
+        sqlx::query_scalar("SELECT account_id FROM api_keys WHERE id = ?").bind(id).fetch_optional(&self.pool).await
     }
 
     /// The account a key hash belongs to.

@@ -11,7 +11,7 @@ use crate::course::Course;
 use crate::physics::{Environment, ForceModel, Rider, RoadConditions};
 use thiserror::Error;
 
-/// Speed at which the rider is taken to have stalled (SPEC §2).
+/// Speed at which the rider is taken to have stalled (docs/model.md).
 pub const STALL_SPEED_MPS: f64 = 0.5;
 /// Below this start speed the first metres are integrated in time.
 const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
@@ -46,14 +46,14 @@ pub(crate) fn corner_exit_u(arrival_u: f64, limit_u: f64, width_u: f64) -> (f64,
 /// Integration controls.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimOptions {
-    /// Longest step in distance, m (SPEC §2: at most 10 m).
+    /// Longest step in distance, m (docs/model.md: at most 10 m).
     pub max_step_m: f64,
     /// Longest step in riding time, s (about 0.5 s).
     pub max_step_s: f64,
     /// Ground speed at the start line, m/s (0 = standing start).
     pub start_speed_mps: f64,
     /// Width of the corner blend ([`corner_exit_u`]), as u = v²/2 (m²/s²);
-    /// 0 is SPEC's hard min(arrival, limit).
+    /// 0 is the model's hard min(arrival, limit).
     pub corner_blend_u: f64,
 }
 

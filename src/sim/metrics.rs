@@ -1,4 +1,4 @@
-//! The figures of SPEC §4–5 computed from a ride's steps, exactly for the
+//! The figures of docs/model.md computed from a ride's steps, exactly for the
 //! piecewise-constant power P(t) the steps describe:
 //! mean and normalized power, max and max-30-s power, work, mean speed,
 //! speed RMSE and the W′ balance (Skiba differential model).
@@ -211,17 +211,23 @@ fn gauss_legendre_5(a: f64, b: f64, f: impl Fn(f64) -> f64) -> f64 {
     half * NODES.iter().zip(WEIGHTS).map(|(x, w)| w * f(mid + half * x)).sum::<f64>()
 }
 
-/// The plan's summary figures (SPEC §5).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// The plan's summary figures.
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RideMetrics {
+    /// Finishing time, s.
     pub time_s: f64,
     pub distance_m: f64,
     /// Time-weighted mean power, W.
     pub mean_power_w: f64,
+    /// Normalized power: the 4th-power mean of the 30 s rolling mean, W.
     pub normalized_power_w: f64,
+    /// Highest power held over any step, W.
     pub max_power_w: f64,
+    /// Highest 30 s rolling mean of power, W.
     pub max_30s_power_w: f64,
+    /// Work done at the cranks, J.
     pub work_j: f64,
+    /// Distance over time, m/s.
     pub mean_speed_mps: f64,
     /// Time-weighted RMS deviation of speed about the mean speed, m/s.
     pub speed_rmse_mps: f64,

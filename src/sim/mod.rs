@@ -1,4 +1,4 @@
-//! Forward simulation of a power plan over a course (SPEC §2): integrates
+//! Forward simulation of a power plan over a course (docs/model.md): integrates
 //! the distance-domain equation of motion and reports every step, from which
 //! [`metrics`] derives the plan's figures.
 

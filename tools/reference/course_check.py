@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent check of velopace's course pipeline (SPEC §3), written from the
+"""Independent check of velopace's course pipeline (docs/model.md), written from the
 README's description only: great-circle distance of the raw points, raw
 ascent, and the ascent after resampling into n = round(D/10) equal steps and
 Gaussian smoothing (sigma 50 m, truncated at 3 sigma, renormalised at the

@@ -1,29 +1,29 @@
 #!/usr/bin/env python3
-"""The pacing problem of SPEC §4 solved by a general-purpose NLP solver
-(IPOPT, through CasADi's automatic differentiation), written from SPEC.md,
+"""The pacing problem of docs/model.md solved by a general-purpose NLP solver
+(IPOPT, through CasADi's automatic differentiation), written from docs/model.md,
 not from velopace's Rust code — the oracle for velopace's optimiser.
 
-Discretisation: one power per cue interval (SPEC §4); within each interval
-the distance-domain equation of SPEC §2 is integrated by classical RK4 on
+Discretisation: one power per cue interval (docs/model.md); within each interval
+the distance-domain equation of docs/model.md is integrated by classical RK4 on
 u = v²/2 (with time as a second state) in fixed steps of at most 2.5 m, never
 across a change of gradient or wind. Multiple shooting: the speed at every
 cue boundary is a variable tied by an equality constraint (with an NP or
 peak-30 s limit the clock and the work are such states too); the finish
 time is minimised under the request's mean-power, work, NP, peak-30 s,
-power-bound and CP/W′ limits (the subset of SPEC §7 used by
+power-bound and CP/W′ limits (the subset of docs/model.md used by
 tests/data/ipopt/*.json: segments courses without corners, constant wind,
 a given start speed).
 
-W′ balance (SPEC §4, Skiba): each interval gets a recovery power
+W′ balance (docs/model.md, Skiba): each interval gets a recovery power
 r ≥ max(0, CP − P) — two smooth constraints — and its balance step is
 b' = W′ − (W′ − b)·exp(−r·τ/W′) − (P − CP + r)·τ, τ the interval's time.
-At r = max(0, CP − P) this is SPEC's step on either side of CP; for b ≥ 0
+At r = max(0, CP − P) this is the model's step on either side of CP; for b ≥ 0
 any larger r gives a lower b' (exp(−x) ≥ 1 − x) and b' grows with b, so
-every feasible point here has SPEC's balance ≥ 0 too, and SPEC's optimum
+every feasible point here has the model's balance ≥ 0 too, and the model's optimum
 is feasible here: the optimal times agree, without the kink at CP.
 b' ≥ 0 at every cue boundary (the balance is monotone within an interval).
 
-NP and peak 30 s (SPEC §4). With either limit the clock t_k and the work
+NP and peak 30 s (docs/model.md). With either limit the clock t_k and the work
 E_k (kJ) at every cue boundary become shooting states too (t_0 = E_0 = 0,
 t_K = T is the objective). P(t) is P_k on [t_k, t_(k+1)], so the cumulative
 work E(t) is piecewise linear and Pbar30(t) = (E(t) − E(t − 30))/30 (from
@@ -37,7 +37,7 @@ rational and log) function of the variables — IPOPT sees no kinks — and
 where the assigned t_i + 30 has strayed outside its interval during the
 iterations the formulas are simply the smooth continuation of the pieces; at
 the final solve the layout is the solution's own, so its constraints are
-exactly SPEC's there (the script prints how close any t_i + 30 comes to a
+exactly the model's there (the script prints how close any t_i + 30 comes to a
 cue boundary; there the layout would be ambiguous).
 - NP: on a piece [a, b] where t − 30 lies in interval m, Pbar30 is affine
   and ∫ y⁴ = (b − a)(y_a⁴ + y_a³y_b + y_a²y_b² + y_a y_b³ + y_b⁴)/5, exactly.

@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""An independent implementation of SPEC §2 (written from SPEC.md, not from
+"""An independent implementation of docs/model.md (written from docs/model.md, not from
 velopace's Rust code), used to check velopace's finishing times.
 
 Method, deliberately different from velopace's: classical RK4 in TIME with a
 fixed 5 ms step on (s, v); gradient, heading, wind and power are looked up at
 each stage's position/time; bends are honoured by clamping v to the braking
 envelope min_c sqrt(v_c² + 2·a·(s_c − s)) after every step; the finish time is
-interpolated linearly in the last step. It reads the subset of the SPEC §7
+interpolated linearly in the last step. It reads the subset of the docs/model.md
 request used by tests/data/reference/*.json (segments courses).
 
 Usage: python3 reference_model.py REQUEST.json...   -> prints "name time_s"

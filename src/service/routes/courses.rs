@@ -1,4 +1,4 @@
-//! `/v1/courses`: a course document of SPEC §7 as JSON, or a GPX, TCX or
+//! `/v1/courses`: a course document of docs/model.md as JSON, or a GPX, TCX or
 //! FIT file as the raw body. Files are kept as the track points read from
 //! them, so a stored course is always a course document.
 

@@ -202,15 +202,20 @@ impl<S: Send + Sync> FromRequestParts<S> for Id {
 /// A stored name: 1 to 200 characters of text, not all blank, with no
 /// control characters (NUL, line breaks…) and no bidirectional overrides
 /// or isolates, which would let a name reorder what is shown around it.
-fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
+/// The reason when `name` is not one.
+pub fn name_problem(name: &str) -> Option<String> {
     let bidi = |c: char| matches!(c, '\u{061C}' | '\u{200E}' | '\u{200F}' | '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}');
     if name.trim().is_empty() || name.chars().count() > NAME_MAX_CHARS {
-        Err(ApiError::invalid(pointer, format!("must be 1 to {NAME_MAX_CHARS} characters, not all blank")))
+        Some(format!("must be 1 to {NAME_MAX_CHARS} characters, not all blank"))
     } else if name.chars().any(|c| c.is_control() || bidi(c)) {
-        Err(ApiError::invalid(pointer, "must be plain text: no control characters or bidirectional overrides"))
+        Some("must be plain text: no control characters or bidirectional overrides".into())
     } else {
-        Ok(())
+        None
     }
+}
+
+fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
+    name_problem(name).map_or(Ok(()), |reason| Err(ApiError::invalid(pointer, reason)))
 }
 
 /// A JSON document of the API, errors naming the field.

@@ -1,4 +1,4 @@
-//! `/v1/riders`: the rider documents of SPEC §7, stored under a name.
+//! `/v1/riders`: the rider documents of docs/model.md, stored under a name.
 
 use super::{Id, PageQuery, check_name, document, json_body, page_of, paginate, query_of};
 use crate::request::{LimitsDoc, RiderDoc};
@@ -15,7 +15,7 @@ use axum::response::IntoResponse;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-/// A rider as clients send it: the rider document of SPEC §7 and, if the
+/// A rider as clients send it: the rider document of docs/model.md and, if the
 /// coach wants, default limits (CP, W′, mean power…) that plans naming
 /// this rider use wherever they set no limit of their own.
 #[derive(Deserialize)]
