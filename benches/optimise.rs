@@ -6,7 +6,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
-use velopace::request::{Problem, parse};
+use velopace::problem::Problem;
+use velopace::request::parse;
 use velopace::strategy::plan;
 
 fn problem(rider: &str, course: &str, environment: &str, limits: &str) -> Problem {

@@ -8,7 +8,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::Path;
-use velopace::request::{Problem, parse};
+use velopace::problem::Problem;
+use velopace::request::parse;
 use velopace::strategy::plan;
 
 const WINDY: &str = r#"{"temperature_c": 20, "wind_speed_mps": 3, "wind_from_deg": 250}"#;

@@ -1,15 +1,18 @@
 //! velopace: optimal pacing for road time trials.
 //!
 //! The crate is a pure core (no I/O, no async) — [`course`], [`physics`],
-//! [`sim`] — wrapped by the request and plan documents (docs/model.md)
-//! ([`request`], [`plan`]) that the CLI and the HTTP shell ([`service`]:
-//! storage, workers, HTTP) speak.
-//! Data flows one way: request → course + rider → simulation → plan → JSON.
+//! [`sim`], the [`problem`] built from them, the [`strategy`] and
+//! [`optimize`] that solve it — between the request document ([`request`],
+//! read and checked into a problem) and the [`plan`] document, which the
+//! CLI and the HTTP shell ([`service`]: storage, workers, HTTP) speak.
+//! Data flows one way: request → problem → strategy and optimiser → plan →
+//! JSON (docs/model.md says what each computes).
 
 pub mod course;
 pub mod optimize;
 pub mod physics;
 pub mod plan;
+pub mod problem;
 pub mod request;
 pub mod service;
 pub mod sim;

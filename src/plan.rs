@@ -4,7 +4,7 @@
 
 use crate::course::CourseSummary;
 use crate::optimize::SolverReport;
-use crate::request::{Limits, Problem};
+use crate::problem::{Limits, Problem};
 use crate::sim::{PowerTrace, Ride, RideMetrics};
 use schemars::JsonSchema;
 use serde::Serialize;

@@ -5,7 +5,7 @@ use crate::optimize::pacing::Row;
 use crate::optimize::{OptimiseError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimise};
 use crate::physics::{ForceModel, RoadConditions};
 use crate::plan::{Baseline, Plan};
-use crate::request::{Limits, Problem, StrategyName, Task};
+use crate::problem::{Limits, Problem, StrategyName, Task};
 use crate::sim::{PowerProfile, PowerTrace, Ride, Shooter, SimError, SimOptions, road_pieces, simulate};
 use thiserror::Error;
 

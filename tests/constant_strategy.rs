@@ -1,7 +1,8 @@
 //! The `constant` strategy: the largest constant power each kind of limit
 //! allows, and clear errors where the limits admit none.
 
-use velopace::request::{Problem, parse};
+use velopace::problem::Problem;
+use velopace::request::parse;
 use velopace::strategy::{PlanError, constant_power_w, plan};
 
 fn problem(limits: &str) -> Problem {

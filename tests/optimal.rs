@@ -3,7 +3,8 @@
 
 use velopace::optimize::pacing::SPEED_FLOOR_MPS;
 use velopace::plan::Plan;
-use velopace::request::{Problem, parse};
+use velopace::problem::Problem;
+use velopace::request::parse;
 use velopace::sim::{PowerProfile, PowerTrace, RideMetrics};
 use velopace::strategy::{evaluate, plan};
 

@@ -8,7 +8,8 @@
 
 use std::path::Path;
 use velopace::plan::Plan;
-use velopace::request::{Problem, parse};
+use velopace::problem::Problem;
+use velopace::request::parse;
 use velopace::sim::{PowerProfile, PowerTrace, RideMetrics, SimOptions, simulate};
 use velopace::strategy::{evaluate, plan};
 

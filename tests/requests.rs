@@ -2,7 +2,7 @@
 
 use velopace::request::{RequestError, parse};
 
-fn build(doc: &str) -> Result<velopace::request::Problem, RequestError> {
+fn build(doc: &str) -> Result<velopace::problem::Problem, RequestError> {
     parse(doc)?.into_problem(&|name| Err(format!("no file {name}")))
 }
 

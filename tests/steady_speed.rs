@@ -1,7 +1,8 @@
 //! The `steady_speed` baseline of docs/model.md: hold a target speed with power
 //! clipped to the bounds, the target chosen so the limits are met exactly.
 
-use velopace::request::{Problem, parse};
+use velopace::problem::Problem;
+use velopace::request::parse;
 use velopace::strategy::{constant_power_w, plan};
 
 fn problem(course: &str, limits: &str, strategy: &str) -> Problem {

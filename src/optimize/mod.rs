@@ -9,7 +9,7 @@ pub mod pacing;
 pub mod qp;
 pub mod sqp;
 
-use crate::request::Limits;
+use crate::problem::Limits;
 use crate::sim::{Shooter, SimError};
 use pacing::{Kink, PacingNlp, Row};
 use serde::Serialize;

@@ -13,7 +13,7 @@
 use super::np::interval_integral;
 use super::qp::Triplets;
 use super::sqp::{Derivatives, Nlp, Values};
-use crate::request::Limits;
+use crate::problem::Limits;
 use crate::sim::metrics::WINDOW_S;
 use crate::sim::{IntervalMap, Shooter, SimError, WPrime};
 

@@ -2,6 +2,7 @@
 //! JSON types lives in `validate`. Their doc comments are the API document's
 //! field descriptions (`openapi/openapi.json` is generated from them).
 
+pub use crate::problem::StrategyName;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -170,15 +171,6 @@ pub struct LimitsDoc {
     pub w_prime_j: Option<f64>,
     /// Largest change of target from one cue interval to the next, W.
     pub max_step_w: Option<f64>,
-}
-
-/// How the powers are chosen: the optimum, a held speed, or one power.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum StrategyName {
-    Optimal,
-    SteadySpeed,
-    Constant,
 }
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, JsonSchema)]

@@ -2,13 +2,13 @@
 //!
 //! [`parse`] turns JSON text into a [`PlanRequest`] (unknown fields refused),
 //! and [`PlanRequest::into_problem`] validates every number and builds the
-//! core types. Every error names the offending field by JSON pointer.
+//! core's [`Problem`](crate::problem::Problem). Every error names the offending field by JSON pointer.
 
 mod doc;
 mod validate;
 
 pub use doc::*;
-pub use validate::{Limits, PlanOptions, Problem, Task, no_files};
+pub use validate::no_files;
 
 use thiserror::Error;
 

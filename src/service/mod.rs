@@ -3,9 +3,11 @@
 //! (the document in `openapi/`), stored in SQLite, with the engine run on a
 //! bounded worker pool.
 
+pub mod accounts;
 pub mod auth;
 pub mod batches;
 pub mod connections;
+mod course_records;
 pub mod error;
 pub mod metrics;
 pub mod planning;
@@ -20,6 +22,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{Notify, watch};
 
+pub use accounts::create_account;
 pub use routes::{BODY_LIMIT_BYTES, OPENAPI_JSON, name_problem};
 
 /// How the service runs.
@@ -74,26 +77,6 @@ impl std::ops::Deref for App {
     fn deref(&self) -> &Inner {
         &self.0
     }
-}
-
-/// The bundled example courses, imported for every new account.
-const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
-    ("research-10km", "json", include_str!("../../courses/research-10km.json")),
-    ("flat-40km-out-and-back", "json", include_str!("../../courses/flat-40km-out-and-back.json")),
-    ("porec-70.3-bike", "gpx", include_str!("../../courses/porec-70.3-bike.gpx")),
-];
-
-/// Makes an account with one key and the bundled example courses; the key
-/// (to show once) and the courses' (name, id).
-pub async fn create_account(store: &store::Store, name: &str) -> Result<(String, Vec<(String, String)>), String> {
-    let key = auth::new_key();
-    let account = store.create_account_with_key(name, &auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
-    let mut courses = Vec::new();
-    for (course, source, text) in BUNDLED_COURSES {
-        let id = routes::import_bundled(store, account, course, source, text).await.map_err(|e| format!("bundled course {course}: {e}"))?;
-        courses.push((course.to_owned(), id));
-    }
-    Ok((key, courses))
 }
 
 /// A running service: its state, router and batch runner.

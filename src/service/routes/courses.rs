@@ -7,10 +7,11 @@ use crate::course::formats::FileFormat;
 use crate::course::{Course, CourseError};
 use crate::request::{CourseDoc, PointDoc};
 use crate::service::App;
-use crate::service::auth::{Account, new_id};
+use crate::service::auth::Account;
+use crate::service::course_records::{prepare_course, store_course};
 use crate::service::error::ApiError;
-use crate::service::planning::{check_course_size, on_worker};
-use crate::service::store::{After, CourseRecord, Store};
+use crate::service::planning::on_worker;
+use crate::service::store::{After, CourseRecord};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -39,27 +40,6 @@ pub struct FileQuery {
 /// The query of an upload, or 422 saying what is wrong with it.
 fn upload_query(query: Result<FileQuery, QueryRejection>) -> Result<FileQuery, ApiError> {
     query.map_err(|e| ApiError::invalid("", format!("query: {}", e.body_text())))
-}
-
-/// A validated course, ready to store: the document and its summary.
-/// CPU-bound (the whole course is built), so run on a worker.
-pub fn prepare_course(name: &str, source: &str, doc: &CourseDoc) -> Result<CourseRecord, ApiError> {
-    check_course_size(doc, "/course")?;
-    let course = doc.to_course("/course")?;
-    Ok(CourseRecord {
-        id: new_id("c"),
-        name: name.to_owned(),
-        source: source.to_owned(),
-        course_json: serde_json::to_string(doc).map_err(|e| ApiError::Internal(e.to_string()))?,
-        summary_json: serde_json::to_string(course.summary()).map_err(|e| ApiError::Internal(e.to_string()))?,
-        created_at: String::new(),
-    })
-}
-
-/// Stores a prepared course; its id.
-pub async fn store_course(store: &Store, account: i64, record: &CourseRecord) -> Result<String, ApiError> {
-    store.insert_course(account, record).await?;
-    Ok(record.id.clone())
 }
 
 /// Whether a JSON body is a `{"name", "course"}` wrapper (else a bare course document).

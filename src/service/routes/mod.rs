@@ -12,7 +12,6 @@ mod riders;
 use super::App;
 use super::error::ApiError;
 use super::metrics::track;
-use super::store::Store;
 use super::store::{After, Page};
 use axum::Router;
 use axum::body::Bytes;
@@ -222,16 +221,6 @@ fn check_name(name: &str, pointer: &str) -> Result<(), ApiError> {
 fn document<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let text = std::str::from_utf8(bytes).map_err(|_| ApiError::invalid("", "the body is not UTF-8 text"))?;
     Ok(crate::request::parse_document(text)?)
-}
-
-/// Stores a bundled course for a new account; its id.
-pub async fn import_bundled(store: &Store, account: i64, name: &str, source: &str, text: &str) -> Result<String, String> {
-    let doc = match source {
-        "gpx" => crate::request::CourseDoc { gpx: Some(text.to_owned()), ..Default::default() },
-        _ => serde_json::from_str(text).map_err(|e| e.to_string())?,
-    };
-    let record = courses::prepare_course(name, source, &doc).map_err(|e| e.to_string())?;
-    courses::store_course(store, account, &record).await.map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

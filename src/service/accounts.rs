@@ -1,0 +1,36 @@
+//! Accounts: each made with one API key and the bundled example courses.
+
+use crate::request::CourseDoc;
+use crate::service::auth;
+use crate::service::course_records::{prepare_course, store_course};
+use crate::service::store::Store;
+
+/// The bundled example courses, imported for every new account.
+const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
+    ("research-10km", "json", include_str!("../../courses/research-10km.json")),
+    ("flat-40km-out-and-back", "json", include_str!("../../courses/flat-40km-out-and-back.json")),
+    ("porec-70.3-bike", "gpx", include_str!("../../courses/porec-70.3-bike.gpx")),
+];
+
+/// Makes an account with one key and the bundled example courses; the key
+/// (to show once) and the courses' (name, id).
+pub async fn create_account(store: &Store, name: &str) -> Result<(String, Vec<(String, String)>), String> {
+    let key = auth::new_key();
+    let account = store.create_account_with_key(name, &auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
+    let mut courses = Vec::new();
+    for (course, source, text) in BUNDLED_COURSES {
+        let id = import_bundled(store, account, course, source, text).await.map_err(|e| format!("bundled course {course}: {e}"))?;
+        courses.push((course.to_owned(), id));
+    }
+    Ok((key, courses))
+}
+
+/// Stores a bundled course for a new account; its id.
+async fn import_bundled(store: &Store, account: i64, name: &str, source: &str, text: &str) -> Result<String, String> {
+    let doc = match source {
+        "gpx" => CourseDoc { gpx: Some(text.to_owned()), ..Default::default() },
+        _ => serde_json::from_str(text).map_err(|e| e.to_string())?,
+    };
+    let record = prepare_course(name, source, &doc).map_err(|e| e.to_string())?;
+    store_course(store, account, &record).await.map_err(|e| e.to_string())
+}
