@@ -255,7 +255,7 @@ async fn serve(
     limits: velopace::service::connections::ConnectionLimits,
 ) -> Result<(), String> {
     init_logging();
-    let service = velopace::service::Service::start(config).await?;
+    let service = velopace::service::Service::start(config).await.map_err(|e| e.to_string())?;
     if let Some((key, courses)) = &service.first_key {
         println!("api key: {key}");
         for (name, id) in courses {

@@ -7,7 +7,7 @@ use crate::optimize::SolverReport;
 use crate::problem::{Limits, Problem};
 use crate::sim::{PowerTrace, Ride, RideMetrics};
 use schemars::JsonSchema;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Cue targets are rounded to this many watts.
 pub const CUE_ROUNDING_W: f64 = 5.0;
@@ -95,7 +95,7 @@ pub struct Interval {
 
 /// What the rider hears and sees: consecutive intervals whose targets round
 /// to the same 5 W, merged.
-#[derive(Debug, Clone, Serialize, JsonSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Cue {
     /// Where the cue's target begins, m.
     pub start_m: f64,

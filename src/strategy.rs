@@ -3,7 +3,7 @@
 
 use crate::optimize::pacing::Row;
 use crate::optimize::{OptimiseError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimise};
-use crate::physics::{ForceModel, RoadConditions};
+use crate::physics::{ForceModel, RoadConditions, WindVector};
 use crate::plan::{Baseline, Plan};
 use crate::problem::{Limits, Problem, StrategyName, Task};
 use crate::sim::{PowerProfile, PowerTrace, Ride, Shooter, SimError, SimOptions, road_pieces, simulate};
@@ -396,9 +396,9 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
             let (start_m, end_m) = problem.options.interval_bounds_m(interval, problem.course.distance_m());
             let limit = match row {
                 Row::MeanPower => "mean_power_w",
-                Row::Work => "work_j",
+                Row::WorkLimit => "work_j",
                 Row::MinPower(_) => "min_power_w",
-                Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::Energy(_) | Row::SpeedFloor(_) => "max_power_w",
+                Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::WorkLink(_) | Row::SpeedFloor(_) => "max_power_w",
                 Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
                 Row::Balance(_) | Row::BalanceFloor(_) | Row::RecoveryFloor(_) | Row::RecoveryCover(_) | Row::Branch(_) => "w_prime_j",
                 Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",
@@ -416,7 +416,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
 /// rolling-start speed ("critical speed") of docs/model.md.
 pub fn flat_steady_speed_mps(problem: &Problem, power_w: f64) -> f64 {
     let model = ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3);
-    model.steady_speed_mps(power_w, &RoadConditions::new(0.0, problem.rider.crr, None, 0.0, 0.0))
+    model.steady_speed_mps(power_w, &RoadConditions::new(0.0, problem.rider.crr, None, WindVector::CALM))
 }
 
 /// The integration controls of a request: its step bound, 0.5 s of riding at most.
@@ -1072,7 +1072,7 @@ mod tests {
         let p = problem(r#"{"segments": [{"length_m": 1000, "grade": 0.0}]}"#, r#"{"mean_power_w": 250}"#);
         let planner = SteadyPlanner::new(&p);
         for (grade, wind) in [(0.0, 0.0), (0.06, 0.0), (-0.04, 0.0), (0.0, 6.0)] {
-            let road = RoadConditions::new(grade, 0.004, Some(0.0), wind, 0.0);
+            let road = RoadConditions::new(grade, 0.004, Some(0.0), WindVector { speed_mps: wind, from_deg: 0.0 });
             for power in [50.0, 250.0, 600.0] {
                 let exact = planner.model.steady_speed_mps(power, &road);
                 let quick = planner.quick_steady_speed_mps(power, &road, 25.0);

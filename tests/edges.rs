@@ -405,5 +405,5 @@ async fn cors_is_off_by_default_and_answers_the_configured_origins() {
     // An origin with a path is refused at start.
     let dir = common::temp_dir("edges-cors-bad");
     let bad = Service::start(Config { cors_origins: vec!["https://app.example.com/x".into()], ..Config::new(dir.join("v.db")) }).await;
-    assert!(bad.err().is_some_and(|e| e.contains("--cors-origin")));
+    assert!(bad.err().is_some_and(|e| matches!(&e, velopace::service::StartError::Setting(m) if m.contains("--cors-origin"))));
 }

@@ -165,3 +165,106 @@ async fn every_request_example_gets_the_documented_answer() {
     assert!(sent >= 7, "{sent} request examples");
     service.shutdown().await;
 }
+
+/// Every numeric member of the request document that the schema bounds:
+/// its pointer (array members at index 0), minimum, maximum and exclusive
+/// minimum.
+type Bounded = (String, Option<f64>, Option<f64>, Option<f64>);
+
+fn bounded_members(doc: &Value, schema: &Value, at: &str, out: &mut Vec<Bounded>) {
+    if let Some(target) = schema.get("$ref").and_then(Value::as_str).and_then(|r| doc.pointer(&r[1..])) {
+        return bounded_members(doc, target, at, out);
+    }
+    for alternative in schema.get("anyOf").and_then(Value::as_array).into_iter().flatten() {
+        bounded_members(doc, alternative, at, out);
+    }
+    for (name, member) in schema.get("properties").and_then(Value::as_object).into_iter().flatten() {
+        bounded_members(doc, member, &format!("{at}/{name}"), out);
+    }
+    if let Some(items) = schema.get("items") {
+        bounded_members(doc, items, &format!("{at}/0"), out);
+    }
+    let bound = |key: &str| schema.get(key).and_then(Value::as_f64);
+    let (min, max, above) = (bound("minimum"), bound("maximum"), bound("exclusiveMinimum"));
+    if min.is_some() || max.is_some() || above.is_some() {
+        out.push((at.to_owned(), min, max, above));
+    }
+}
+
+/// Where validation refuses `request`, if it does: pointer and message.
+fn refusal(request: &Value) -> Option<(String, String)> {
+    let parsed = velopace::request::parse(&request.to_string()).map_err(|e| (e.pointer.clone(), e.message.clone()));
+    let problem = parsed.and_then(|r| r.into_problem(&velopace::request::no_files).map_err(|e| (e.pointer, e.message)));
+    problem.err()
+}
+
+/// The document's bounds are the validator's: each bounded member at its
+/// bound is not refused for its range, and just past it is refused, naming
+/// the member (or, for a track point's position, the point).
+#[test]
+fn the_schema_bounds_are_the_validators() {
+    let doc = document();
+    let mut members = Vec::new();
+    bounded_members(&doc, &json!({"$ref": "#/components/schemas/PlanRequest"}), "", &mut members);
+    assert!(members.len() >= 40, "{} bounded members", members.len());
+    let segments = json!([{"length_m": 1000, "grade": 0.01, "heading_deg": 90, "crr": 0.004, "corner_radius_m": 20},
+                          {"length_m": 1000, "grade": 0, "heading_deg": 90}]);
+    let bases = [
+        json!({"rider": {"mass_kg": 75, "cda_m2": 0.25, "crr": 0.004, "drivetrain_efficiency": 0.97, "wheel_inertia_kg_m2": 0.1,
+                         "wheel_radius_m": 0.3, "max_lean_deg": 40, "max_brake_mps2": 4},
+               "course": {"segments": segments},
+               "environment": {"air_density_kg_m3": 1.2, "wind_speed_mps": 2, "wind_from_deg": 90},
+               "limits": {"mean_power_w": 250, "max_power_w": 400, "min_power_w": 0, "peak_30s_w": 500, "cp_w": 260, "w_prime_j": 20000,
+                          "max_step_w": 200, "work_j": 1e6, "normalized_power_w": 300},
+               "options": {"cue_interval_m": 100, "start_speed_mps": 8, "max_step_m": 10, "strategy": "constant"}}),
+        json!({"rider": {"mass_kg": 75, "cda_yaw_table": [{"yaw_deg": 0, "cda_m2": 0.25}, {"yaw_deg": 20, "cda_m2": 0.22}]},
+               "course": {"profile": [{"distance_m": 0, "elevation_m": 100, "heading_deg": 0}, {"distance_m": 1000, "elevation_m": 110}]},
+               "environment": {"temperature_c": 20, "pressure_hpa": 1000, "relative_humidity_pct": 50,
+                               "wind_by_distance": [{"start_m": 0, "wind_speed_mps": 2, "wind_from_deg": 90}]},
+               "power": {"constant_w": 250}}),
+        json!({"rider": {"mass_kg": 75, "cda_m2": 0.25},
+               "course": {"points": [{"lat": 45, "lon": 13, "ele_m": 100}, {"lat": 45.01, "lon": 13, "ele_m": 105}],
+                          "resample_m": 10, "smoothing_sigma_m": 50},
+               "environment": {"temperature_c": 15, "altitude_m": 200},
+               "limits": {"mean_power_w": 250}}),
+        json!({"rider": {"mass_kg": 75, "cda_m2": 0.25}, "course": {"segments": segments},
+               "options": {"cue_interval_m": 1000}, "power": {"per_interval_w": [250, 250]}}),
+    ];
+    for base in &bases {
+        assert_eq!(refusal(base), None, "a base request is valid: {base}");
+    }
+    let mut broken = Vec::new();
+    for (pointer, min, max, above) in &members {
+        let Some(base) = bases.iter().find(|b| b.pointer(pointer).is_some()) else {
+            broken.push(format!("{pointer}: no base request holds it"));
+            continue;
+        };
+        let parent = &pointer[..pointer.rfind('/').unwrap()];
+        let with = |value: f64| {
+            let mut request = base.clone();
+            *request.pointer_mut(pointer).unwrap() = json!(value);
+            refusal(&request)
+        };
+        let names_it = |refused: &Option<(String, String)>| refused.as_ref().is_some_and(|(p, _)| p == pointer || p == parent);
+        let range_refusal = |refused: &Option<(String, String)>| refused.as_ref().is_some_and(|(p, m)| p == pointer && m.contains("(got "));
+        let step = |b: f64| 1e-6 * b.abs().max(1.0);
+        for (bound, past) in [(min, min.map(|b| b - step(b))), (max, max.map(|b| b + step(b)))] {
+            let (Some(bound), Some(past)) = (bound, past) else { continue };
+            if range_refusal(&with(*bound)) {
+                broken.push(format!("{pointer}: {bound} is in the document's range but refused"));
+            }
+            if !names_it(&with(past)) {
+                broken.push(format!("{pointer}: {past} is past the document's bound {bound} but not refused there"));
+            }
+        }
+        if let Some(above) = above {
+            if !names_it(&with(*above)) {
+                broken.push(format!("{pointer}: {above} is excluded by the document but not refused there"));
+            }
+            if range_refusal(&with(above + step(*above))) {
+                broken.push(format!("{pointer}: just above {above} is in the document's range but refused"));
+            }
+        }
+    }
+    assert!(broken.is_empty(), "{}", broken.join("\n"));
+}

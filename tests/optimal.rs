@@ -253,10 +253,9 @@ fn the_answer_does_not_depend_on_the_warm_start() {
     }
 }
 
-/// W′ limits on their own and tight: both used to end with the SQP stalled
-/// short of its tolerance (branch rows pinned by the augmentation, steps
-/// cut by the Maratos effect). Each converges, empties W′ and beats both
-/// baselines.
+/// W′ limits on their own and tight, where branch rows pinned by the
+/// augmentation and steps cut by the Maratos effect can stall an SQP short
+/// of its tolerance: each converges, empties W′ and beats both baselines.
 #[test]
 fn w_prime_alone_and_tight_w_prime_converge() {
     for limits in [
@@ -320,12 +319,11 @@ fn a_step_limit_holds_between_neighbouring_cues() {
 }
 
 /// The 40 km CP/W′ benchmark plan ends its branch rounds with intervals
-/// still pressing across CP; the smooth probe finds less than 10⁻⁶ of the
-/// time to gain there, so the branch optimum stands. It must hold every
-/// limit, and no feasible ±2 W change of one interval may beat it by more
-/// than that 10⁻⁶.
+/// still pressing across CP, and the smooth polish goes on from there to a
+/// faster optimum. It must hold every limit, and no feasible ±2 W change of
+/// one interval may beat it by more than 10⁻⁶ of the time.
 #[test]
-fn a_declined_w_prime_polish_leaves_a_plan_no_single_change_beats() {
+fn the_polished_w_prime_plan_is_one_no_single_change_beats() {
     let doc = format!(
         r#"{{"rider": {{"mass_kg": 78, "cda_m2": 0.24}}, "course": {}, "environment": {{"air_density_kg_m3": 1.2, "wind_speed_mps": 3, "wind_from_deg": 30}},
             "limits": {{"mean_power_w": 300, "max_power_w": 400, "peak_30s_w": 340, "cp_w": 290, "w_prime_j": 20000}},
@@ -351,7 +349,7 @@ fn a_declined_w_prime_polish_leaves_a_plan_no_single_change_beats() {
 /// The 40 km plan with NP and CP/W′ limits: its branch optimum still has
 /// intervals pressing across CP, and the smooth polish fails there, so the
 /// branch answer stands (the fallback of `optimize::optimise` when the
-/// polish fails; IPOPT has no NP limit to check it by). It must
+/// polish fails). It must
 /// converge, hold every limit, beat both baselines, and no feasible ±2 W
 /// change of one interval may beat it by more than 10⁻⁶ of the time.
 #[test]

@@ -427,8 +427,8 @@ async fn a_batch_survives_a_restart() {
 }
 
 /// A coach's first real course: the bundled Poreč GPS course under a mean
-/// power limit in a wind, which used to answer 500, plans over HTTP with a
-/// converged solver and every limit kept.
+/// power limit in a wind plans over HTTP with a converged solver and every
+/// limit kept.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_real_gps_course_plans_over_http() {
     let (_db, service, key, router) = fresh("real-road", 1, 2, 120).await;

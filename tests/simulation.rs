@@ -2,7 +2,7 @@
 
 use velopace::G_MPS2;
 use velopace::course::{Course, SegmentSpec};
-use velopace::physics::{Environment, ForceModel, Rider, RoadConditions, Wind};
+use velopace::physics::{Environment, ForceModel, Rider, RoadConditions, Wind, WindVector};
 use velopace::sim::{CORNER_BLEND_U, PowerProfile, SimError, SimOptions, simulate};
 
 fn seg(length_m: f64, grade: f64, heading_deg: f64) -> SegmentSpec {
@@ -26,7 +26,7 @@ fn steady_speed_on_a_flat_road_holds_exactly() {
     let r = rider();
     let env = Environment::default();
     let model = ForceModel::new(&r, env.air_density_kg_m3);
-    let v = model.steady_speed_mps(300.0, &RoadConditions::new(0.0, r.crr, None, 0.0, 0.0));
+    let v = model.steady_speed_mps(300.0, &RoadConditions::new(0.0, r.crr, None, WindVector::CALM));
     let flat = course(&[seg(5000.0, 0.0, 0.0)]);
     let ride = simulate(&flat, &r, &env, &PowerProfile::constant(300.0), &[], &SimOptions::with_start_speed(v)).unwrap();
     assert!((ride.time_s() - 5000.0 / v).abs() < 1e-6, "{} vs {}", ride.time_s(), 5000.0 / v);
@@ -38,7 +38,7 @@ fn a_coasting_descent_tends_to_its_terminal_speed() {
     let r = rider();
     let env = Environment::default();
     let model = ForceModel::new(&r, env.air_density_kg_m3);
-    let road = RoadConditions::new(-0.06, r.crr, Some(0.0), 0.0, 0.0);
+    let road = RoadConditions::new(-0.06, r.crr, Some(0.0), WindVector::CALM);
     // Terminal speed: gravity down the slope balances drag, rolling and bearings.
     let terminal = {
         let (mut lo, mut hi) = (0.0, 50.0);
@@ -110,7 +110,7 @@ fn headwind_slows_and_tailwind_speeds_the_rider() {
     assert!((cross - calm).abs() < 1e-9);
     // Steady state into the wind: η·P = v·(½ρCdA(v+w)² + Crr·m·g + 0.091 + 0.0087 v).
     let model = ForceModel::new(&r, 1.225);
-    let v_head = model.steady_speed_mps(250.0, &RoadConditions::new(0.0, r.crr, Some(0.0), 4.0, 0.0));
+    let v_head = model.steady_speed_mps(250.0, &RoadConditions::new(0.0, r.crr, Some(0.0), WindVector { speed_mps: 4.0, from_deg: 0.0 }));
     let residual =
         0.976 * 250.0 - v_head * (0.5 * 1.225 * 0.258 * (v_head + 4.0).powi(2) + 0.004 * 80.0 * G_MPS2 + 0.091 + 0.0087 * v_head);
     assert!(residual.abs() < 1e-6);

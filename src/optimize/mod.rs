@@ -29,11 +29,9 @@ const MAX_FLIPS: u8 = 2;
 /// SQP iterations of the smooth model that probe a branch optimum whose
 /// intervals still press across CP; the polish goes on only if, by then, the
 /// finish time has improved by more than `POLISH_GAIN` of itself (or the
-/// iterate is not yet within `POLISH_FEASIBLE` of feasible). One tells the
-/// cases apart as clearly as two, three and six did: 1·10⁻⁵ s gained on the
-/// 40 km W′ benchmark plan (340 times under its threshold of 3.4·10⁻³ s),
-/// 0.66 s on the rolling W′ problem of `tests/ipopt.rs` (650 times over
-/// its 1·10⁻³ s).
+/// iterate is not yet within `POLISH_FEASIBLE` of feasible). One iteration
+/// tells the cases apart: on the rolling W′ problem of `tests/ipopt.rs` it
+/// gains 0.66 s, 650 times its threshold of 1·10⁻³ s.
 const POLISH_PROBE: usize = 1;
 const POLISH_GAIN: f64 = 1e-6;
 const POLISH_FEASIBLE: f64 = 1e-4;
@@ -483,7 +481,7 @@ fn row_interval(row: Row) -> usize {
     match row {
         Row::Speed(i)
         | Row::Clock(i)
-        | Row::Energy(i)
+        | Row::WorkLink(i)
         | Row::Balance(i)
         | Row::MinPower(i)
         | Row::MaxPower(i)
@@ -496,6 +494,6 @@ fn row_interval(row: Row) -> usize {
         | Row::RecoveryCover(i)
         | Row::Branch(i) => i,
         Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
-        Row::MeanPower | Row::Work | Row::NormalizedPower => 0,
+        Row::MeanPower | Row::WorkLimit | Row::NormalizedPower => 0,
     }
 }

@@ -57,11 +57,13 @@ pub enum Row {
     /// Time at boundary k + 1 is the time at k plus interval k's duration.
     Clock(usize),
     /// Work at boundary k + 1 is the work at k plus interval k's.
-    Energy(usize),
+    WorkLink(usize),
     /// W′ balance at boundary k + 1 follows from interval k.
     Balance(usize),
+    /// The time-weighted mean power at most `mean_power_w`.
     MeanPower,
-    Work,
+    /// The total work at most `work_j`.
+    WorkLimit,
     MinPower(usize),
     MaxPower(usize),
     /// Interval k's lowest speed (at a change of gradient or its end) is at
@@ -216,7 +218,7 @@ pub struct Point {
     /// W′ balance at boundaries 0..=K (empty without CP/W′).
     pub balances_j: Vec<f64>,
     /// ∫ Pbar30⁴ dt up to boundaries 0..=K, W⁴·s (empty without an NP limit).
-    pub np_j: Vec<f64>,
+    pub np_integral_w4s: Vec<f64>,
     /// Each interval's recovery power, W (empty without CP/W′).
     pub recovery_w: Vec<f64>,
 }
@@ -244,7 +246,7 @@ impl Point {
             times_s,
             work_j,
             balances_j: Vec::new(),
-            np_j: Vec::new(),
+            np_integral_w4s: Vec::new(),
             recovery_w: Vec::new(),
         }
     }
@@ -271,7 +273,7 @@ impl<'a> PacingNlp<'a> {
         let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Speed).collect();
         rows.extend((0..k).map(Row::Clock));
         if has_work {
-            rows.extend((0..k).map(Row::Energy));
+            rows.extend((0..k).map(Row::WorkLink));
         }
         if limits.w_prime.is_some() {
             rows.extend((0..k).map(Row::Balance));
@@ -284,7 +286,7 @@ impl<'a> PacingNlp<'a> {
             rows.push(Row::MeanPower);
         }
         if limits.work_j.is_some() {
-            rows.push(Row::Work);
+            rows.push(Row::WorkLimit);
         }
         rows.extend((0..k).map(Row::MinPower));
         if limits.max_power_w.is_some() {
@@ -538,7 +540,7 @@ impl<'a> PacingNlp<'a> {
             x.extend(point.recovery_w.iter().map(|r| r / POWER_SCALE_W));
         }
         if self.limits.normalized_power_w.is_some() {
-            x.extend(point.np_j[1..].iter().map(|q| q / self.np_scale()));
+            x.extend(point.np_integral_w4s[1..].iter().map(|q| q / self.np_scale()));
         }
         x
     }
@@ -576,8 +578,9 @@ impl<'a> PacingNlp<'a> {
             }
             None => (Vec::new(), Vec::new()),
         };
-        let np_j = if self.limits.normalized_power_w.is_some() { with_start(0.0, &x[at..at + k], self.np_scale()) } else { Vec::new() };
-        Point { powers_w, speeds_mps, times_s, work_j, balances_j, np_j, recovery_w }
+        let np_integral_w4s =
+            if self.limits.normalized_power_w.is_some() { with_start(0.0, &x[at..at + k], self.np_scale()) } else { Vec::new() };
+        Point { powers_w, speeds_mps, times_s, work_j, balances_j, np_integral_w4s, recovery_w }
     }
 
     /// The consistent point for `powers_w`: every state by riding the
@@ -606,13 +609,14 @@ impl<'a> PacingNlp<'a> {
                 balances_j.push(balance_step(wp, balances_j[i], p, recovery_w[i], tau).value);
             }
         }
-        let mut point = Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j, np_j: Vec::new(), recovery_w };
+        let mut point =
+            Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j, np_integral_w4s: Vec::new(), recovery_w };
         if self.limits.normalized_power_w.is_some() {
-            let mut np_j = vec![0.0];
+            let mut np_integral_w4s = vec![0.0];
             for i in 0..k {
-                np_j.push(np_j[i] + interval_integral(&point, i).value);
+                np_integral_w4s.push(np_integral_w4s[i] + interval_integral(&point, i).value);
             }
-            point.np_j = np_j;
+            point.np_integral_w4s = np_integral_w4s;
         }
         if !self.has_work {
             point.work_j.clear();
@@ -625,7 +629,7 @@ impl<'a> PacingNlp<'a> {
         match row {
             Row::NpStep(_) | Row::NormalizedPower => self.np_scale(),
             Row::Speed(_) | Row::Clock(_) | Row::SpeedFloor(_) => 1.0,
-            Row::Energy(_) | Row::Work => WORK_SCALE_J,
+            Row::WorkLink(_) | Row::WorkLimit => WORK_SCALE_J,
             Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
             Row::MeanPower => 1.0,
             Row::MinPower(_)
@@ -667,7 +671,7 @@ impl<'a> PacingNlp<'a> {
                     .d(Power(i), m.d_duration[1])
                     .d(Speed(i), m.d_duration[0])
             }
-            Row::Energy(i) => {
+            Row::WorkLink(i) => {
                 let (m, p) = (&maps[i], pt.powers_w[i]);
                 RowTerms::new(pt.work_j[i] + p * m.duration_s - pt.work_j[i + 1])
                     .d(Work(i), 1.0)
@@ -707,7 +711,7 @@ impl<'a> PacingNlp<'a> {
                 let m = l.mean_power_w.unwrap_or(0.0);
                 RowTerms::new((pt.work_j[k] - m * pt.times_s[k]) / m).d(Work(k), 1.0 / m).d(Time(k), -1.0)
             }
-            Row::Work => RowTerms::new(pt.work_j[k] - l.work_j.unwrap_or(0.0)).d(Work(k), 1.0),
+            Row::WorkLimit => RowTerms::new(pt.work_j[k] - l.work_j.unwrap_or(0.0)).d(Work(k), 1.0),
             Row::MinPower(i) => RowTerms::new(l.min_power_w - pt.powers_w[i]).d(Power(i), -1.0),
             Row::MaxPower(i) => RowTerms::new(pt.powers_w[i] - l.max_power_w.unwrap_or(0.0)).d(Power(i), 1.0),
             Row::StepUp(i) | Row::StepDown(i) => {
@@ -719,7 +723,8 @@ impl<'a> PacingNlp<'a> {
             Row::BalanceFloor(n) => RowTerms::new(-pt.balances_j[n]).d(Balance(n), -1.0),
             Row::NpStep(i) => {
                 let inc = interval_integral(pt, i);
-                let mut terms = RowTerms::new(pt.np_j[i] + inc.value - pt.np_j[i + 1]).d(Var::Np(i), 1.0).d(Var::Np(i + 1), -1.0);
+                let mut terms =
+                    RowTerms::new(pt.np_integral_w4s[i] + inc.value - pt.np_integral_w4s[i + 1]).d(Var::Np(i), 1.0).d(Var::Np(i + 1), -1.0);
                 terms.first.extend(inc.grad);
                 // Ordered contributions to a symmetric Hessian: each off-diagonal pair comes twice.
                 terms.second.extend(inc.hess.into_iter().map(|(a, b, v)| (a, b, if a == b { v } else { 0.5 * v })));
@@ -739,7 +744,7 @@ impl<'a> PacingNlp<'a> {
             }
             Row::NormalizedPower => {
                 let n4 = self.np_scale();
-                RowTerms::new(pt.np_j[k] - n4 * pt.times_s[k]).d(Var::Np(k), 1.0).d(Time(k), -n4)
+                RowTerms::new(pt.np_integral_w4s[k] - n4 * pt.times_s[k]).d(Var::Np(k), 1.0).d(Time(k), -n4)
             }
             Row::PeakFrom(n) | Row::PeakTo(n) => {
                 let limit = l.peak_30s_w.unwrap_or(0.0);
@@ -1044,7 +1049,7 @@ impl Nlp for PacingNlp<'_> {
     }
 
     fn local_row(&self, row: usize) -> bool {
-        !matches!(self.rows[row], Row::MeanPower | Row::Work | Row::NormalizedPower)
+        !matches!(self.rows[row], Row::MeanPower | Row::WorkLimit | Row::NormalizedPower)
     }
 
     /// Speed floors bind rarely, and an interval's lowest speed moves a lot
@@ -1122,7 +1127,7 @@ impl Nlp for PacingNlp<'_> {
     /// The exact Hessian of the Lagrangian: per interval, the second
     /// derivatives of end speed and duration (forward differences of the
     /// exact first derivatives) weighted by the multipliers of the Speed,
-    /// Clock and Energy rows, plus the rows' explicit bilinear terms.
+    /// Clock and work-link rows, plus the rows' explicit bilinear terms.
     fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
         let k = self.intervals;
         let pt = self.unpack(x);
@@ -1132,7 +1137,7 @@ impl Nlp for PacingNlp<'_> {
                 Row::Speed(i) => z_speed[i] = multipliers[r],
                 Row::SpeedFloor(i) => z_floor[i] = multipliers[r],
                 Row::Clock(i) => z_clock[i] = multipliers[r],
-                Row::Energy(i) => z_energy[i] = multipliers[r] / WORK_SCALE_J,
+                Row::WorkLink(i) => z_energy[i] = multipliers[r] / WORK_SCALE_J,
                 _ => {}
             }
         }
@@ -1148,7 +1153,7 @@ impl Nlp for PacingNlp<'_> {
                     c
                 }
             };
-            // Weight on ∇²τ: Clock plus Energy (P·τ); Energy adds P–τ cross terms.
+            // Weight on ∇²τ: Clock plus WorkLink (P·τ); WorkLink adds P–τ cross terms.
             let w_tau = z_clock[i] + z_energy[i] * p;
             let mut block = [0.0; 3];
             for (n, b) in block.iter_mut().enumerate() {

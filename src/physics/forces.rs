@@ -21,15 +21,28 @@ pub struct RoadConditions {
     pub crosswind_mps: f64,
 }
 
+/// A wind at one place: its speed and where it blows from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WindVector {
+    pub speed_mps: f64,
+    /// Degrees clockwise from north, where the wind comes from.
+    pub from_deg: f64,
+}
+
+impl WindVector {
+    /// No wind.
+    pub const CALM: Self = Self { speed_mps: 0.0, from_deg: 0.0 };
+}
+
 impl RoadConditions {
-    /// Conditions for `grade` (fraction) with wind `wind_speed_mps` from
-    /// `wind_from_deg`, riding towards `heading_deg` (no heading: wind ignored).
-    pub fn new(grade: f64, crr: f64, heading_deg: Option<f64>, wind_speed_mps: f64, wind_from_deg: f64) -> Self {
+    /// Conditions for `grade` (fraction) and rolling resistance `crr`, in
+    /// `wind`, riding towards `heading_deg` (no heading: wind ignored).
+    pub fn new(grade: f64, crr: f64, heading_deg: Option<f64>, wind: WindVector) -> Self {
         let slope = grade.atan();
         let (headwind_mps, crosswind_mps) = match heading_deg {
-            Some(heading) if wind_speed_mps != 0.0 => {
-                let rel = (wind_from_deg - heading).to_radians();
-                (wind_speed_mps * rel.cos(), wind_speed_mps * rel.sin())
+            Some(heading) if wind.speed_mps != 0.0 => {
+                let rel = (wind.from_deg - heading).to_radians();
+                (wind.speed_mps * rel.cos(), wind.speed_mps * rel.sin())
             }
             _ => (0.0, 0.0),
         };
@@ -179,7 +192,7 @@ mod tests {
         let mut rider = Rider::with_defaults(90.0, 0.2565 + 0.0044);
         rider.crr = 0.0032;
         let model = ForceModel::new(&rider, 1.2234);
-        let road = RoadConditions::new(0.003, rider.crr, Some(340.0), 2.94, 310.0);
+        let road = RoadConditions::new(0.003, rider.crr, Some(340.0), WindVector { speed_mps: 2.94, from_deg: 310.0 });
         let v = 8.36;
         let f = model.resistance(v, &road);
         let kinetic_w = 0.5 * rider.effective_mass_kg() * (8.45_f64.powi(2) - 8.28_f64.powi(2)) / 56.42;
@@ -198,7 +211,7 @@ mod tests {
     fn steady_flat_speed_is_the_root_of_the_power_cubic() {
         let rider = Rider::with_defaults(80.0, 0.258);
         let model = ForceModel::new(&rider, 1.225);
-        let road = RoadConditions::new(0.0, rider.crr, None, 0.0, 0.0);
+        let road = RoadConditions::new(0.0, rider.crr, None, WindVector::CALM);
         let v = model.steady_speed_mps(289.0, &road);
         // Closed form (Cardano) for a·v³ + b·v² + c·v + d = 0 with one real root.
         let (a, b, c, d) = (0.5 * 1.225 * 0.258, 0.0087, 0.004 * 80.0 * G_MPS2 + 0.091, -0.976 * 289.0);
@@ -211,9 +224,9 @@ mod tests {
     #[test]
     fn headwind_raises_and_tailwind_lowers_aero_drag() {
         let model = ForceModel::new(&Rider::with_defaults(80.0, 0.25), 1.225);
-        let calm = RoadConditions::new(0.0, 0.004, Some(0.0), 0.0, 0.0);
-        let head = RoadConditions::new(0.0, 0.004, Some(0.0), 3.0, 0.0);
-        let tail = RoadConditions::new(0.0, 0.004, Some(0.0), 3.0, 180.0);
+        let calm = RoadConditions::new(0.0, 0.004, Some(0.0), WindVector::CALM);
+        let head = RoadConditions::new(0.0, 0.004, Some(0.0), WindVector { speed_mps: 3.0, from_deg: 0.0 });
+        let tail = RoadConditions::new(0.0, 0.004, Some(0.0), WindVector { speed_mps: 3.0, from_deg: 180.0 });
         let a = |r| model.resistance(10.0, &r).aero_n;
         assert!(a(head) > a(calm) && a(calm) > a(tail));
         assert!((a(head) - 0.5 * 1.225 * 0.25 * 169.0).abs() < 1e-9);
@@ -222,7 +235,7 @@ mod tests {
     #[test]
     fn tailwind_faster_than_rider_pushes() {
         let model = ForceModel::new(&Rider::with_defaults(80.0, 0.25), 1.225);
-        let tail = RoadConditions::new(0.0, 0.004, Some(0.0), 8.0, 180.0);
+        let tail = RoadConditions::new(0.0, 0.004, Some(0.0), WindVector { speed_mps: 8.0, from_deg: 180.0 });
         assert!(model.resistance(5.0, &tail).aero_n < 0.0);
     }
 
@@ -240,7 +253,7 @@ mod tests {
         let mut rider = Rider::with_defaults(78.0, 0.25);
         rider.drag = DragModel::YawTable { points: vec![(0.0, 0.25), (10.0, 0.235), (20.0, 0.23)] };
         let model = ForceModel::new(&rider, 1.2);
-        let road = RoadConditions::new(0.03, 0.004, Some(90.0), 4.0, 130.0);
+        let road = RoadConditions::new(0.03, 0.004, Some(90.0), WindVector { speed_mps: 4.0, from_deg: 130.0 });
         for &(p, v) in &[(280.0, 9.0), (150.0, 4.5), (0.0, 15.0), (300.0, 0.8)] {
             let (f, dv, dp) = model.kinetic_slope_derivs(p, v, &road);
             assert!((f - model.kinetic_slope(p, v, &road)).abs() < 1e-12);

@@ -8,7 +8,7 @@ pub mod forces;
 pub mod rider;
 pub mod wind;
 
-pub use forces::{ForceBreakdown, ForceModel, RoadConditions};
+pub use forces::{ForceBreakdown, ForceModel, RoadConditions, WindVector};
 pub use rider::{DragModel, Rider};
 pub use wind::{Wind, WindPiece};
 

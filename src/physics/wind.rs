@@ -9,6 +9,13 @@ pub struct WindPiece {
     pub from_deg: f64,
 }
 
+impl WindPiece {
+    /// The wind this piece blows.
+    pub fn vector(&self) -> super::WindVector {
+        super::WindVector { speed_mps: self.speed_mps, from_deg: self.from_deg }
+    }
+}
+
 /// The wind field along the course. Pieces are sorted by `start_m`, the first
 /// starting at 0 (the request layer guarantees it).
 #[derive(Debug, Clone, PartialEq, Default)]

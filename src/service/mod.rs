@@ -89,13 +89,31 @@ pub struct Service {
     runner: tokio::task::JoinHandle<()>,
 }
 
+/// Why the service could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// A setting is not one the service can run with (the message names it).
+    #[error("{0}")]
+    Setting(String),
+    /// The database could not be opened, checked or migrated.
+    #[error("cannot open {path}: {source}")]
+    Database { path: String, source: sqlx::Error },
+    /// The first account could not be made.
+    #[error("cannot make the first account: {0}")]
+    FirstAccount(String),
+}
+
 impl Service {
     /// Opens the database, starts the workers and the batch runner.
-    pub async fn start(config: Config) -> Result<Self, String> {
-        routes::check_cors_origins(&config.cors_origins)?;
-        let store = store::Store::open(&config.database).await.map_err(|e| format!("cannot open {}: {e}", config.database.display()))?;
-        let first_key =
-            if store.key_count().await.map_err(|e| e.to_string())? == 0 { Some(create_account(&store, "default").await?) } else { None };
+    pub async fn start(config: Config) -> Result<Self, StartError> {
+        routes::check_cors_origins(&config.cors_origins).map_err(StartError::Setting)?;
+        let database = |source| StartError::Database { path: config.database.display().to_string(), source };
+        let store = store::Store::open(&config.database).await.map_err(database)?;
+        let first_key = if store.key_count().await.map_err(database)? == 0 {
+            Some(create_account(&store, "default").await.map_err(StartError::FirstAccount)?)
+        } else {
+            None
+        };
         let app = App(Arc::new(Inner {
             store,
             pool: workers::Pool::new(config.workers, config.queue),

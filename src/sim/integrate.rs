@@ -264,7 +264,7 @@ pub fn road_pieces(course: &Course, rider: &Rider, env: &Environment, extra_cuts
         }
         let sec = &sections[si];
         let wind = env.wind.at(start_m);
-        let road = RoadConditions::new(sec.grade, sec.crr.unwrap_or(rider.crr), sec.heading_deg, wind.speed_mps, wind.from_deg);
+        let road = RoadConditions::new(sec.grade, sec.crr.unwrap_or(rider.crr), sec.heading_deg, wind.vector());
         pieces.push(RoadPiece { start_m, end_m, section: si, road });
         start_m = end_m;
     }

@@ -12,6 +12,7 @@ base_url, key = sys.argv[2], sys.argv[3]
 from velopace_client import AuthenticatedClient  # noqa: E402
 from velopace_client.api.default import (  # noqa: E402
     get_v1_courses,
+    post_v1_courses,
     get_v1_plans,
     get_v1_plans_id,
     get_v1_plans_id_cues,
@@ -19,6 +20,9 @@ from velopace_client.api.default import (  # noqa: E402
     post_v1_riders,
 )
 from velopace_client.models import (  # noqa: E402
+    Course,
+    CourseBody,
+    PointDoc,
     CueSchedule,
     LimitsDoc,
     OptionsDoc,
@@ -54,6 +58,19 @@ courses = get_v1_courses.sync(client=client)
 research = next(c for c in courses.courses if c.name == "research-10km")
 assert research.summary.distance_m == 10000.0, research.summary
 
+# A course uploaded from track points (positions and elevations, as a GPS
+# file holds them): 2 km north from 45° N, climbing 20 m.
+points = [PointDoc(lat=45.0 + i * 0.0009, lon=13.0, ele_m=100.0 + 0.2 * i) for i in range(21)]
+uploaded = post_v1_courses.sync(client=client, body=CourseBody(name="Uploaded", course=CourseDoc(points=points)))
+assert isinstance(uploaded, Course), uploaded
+assert abs(uploaded.summary.distance_m - 2001.5) < 5, uploaded.summary
+hilly = post_v1_plans.sync(
+    client=client,
+    body=PlanRequestBody(rider_id=rider.id, course=StoredCourse(course_id=uploaded.id), options=OptionsDoc(include_profile=False)),
+)
+assert isinstance(hilly, Plan) and hilly.solver.converged, hilly
+assert len(hilly.intervals) == 26, len(hilly.intervals)
+
 made = post_v1_plans.sync_detailed(
     client=client,
     body=PlanRequestBody(rider_id=rider.id, course=StoredCourse(course_id=research.id), options=OptionsDoc(include_profile=False)),
@@ -75,7 +92,9 @@ assert stored.rider_id == rider.id and stored.course_id == research.id
 assert stored.predicted_time_s == plan.predicted_time_s
 
 listed = get_v1_plans.sync(client=client, rider_id=rider.id)
-assert isinstance(listed, PlanList) and [p.id for p in listed.plans] == [plan_id], listed
+assert isinstance(listed, PlanList) and len(listed.plans) == 2, listed
+on_research = get_v1_plans.sync(client=client, rider_id=rider.id, course_id=research.id)
+assert [p.id for p in on_research.plans] == [plan_id], on_research
 
 cues = get_v1_plans_id_cues.sync(client=client, id=plan_id)
 assert isinstance(cues, CueSchedule) and cues.cues, cues

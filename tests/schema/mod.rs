@@ -2,7 +2,7 @@
 //! (2020-12, as OpenAPI 3.1 reads it): `$ref` within the document, `allOf`,
 //! `anyOf`, `oneOf`, `type`, `enum`, `const`, `properties`, `required`,
 //! `additionalProperties`, `items`, `prefixItems`, item counts, numeric
-//! bounds and string lengths. Any other keyword is a test failure, so that
+//! bounds (inclusive and exclusive minimum) and string lengths. Any other keyword is a test failure, so that
 //! a schema never passes by a keyword this check does not read.
 
 use serde_json::Value;
@@ -24,6 +24,7 @@ const READ: &[&str] = &[
     "maxItems",
     "minimum",
     "maximum",
+    "exclusiveMinimum",
     "minLength",
     "maxLength",
     "format",
@@ -137,6 +138,9 @@ fn check(doc: &Value, schema: &Value, value: &Value, at: &str, out: &mut Vec<Str
             let x = number.as_f64().unwrap_or(f64::NAN);
             if object.get("minimum").and_then(Value::as_f64).is_some_and(|min| x < min) {
                 out.push(format!("{at}: {x} is below the minimum"));
+            }
+            if object.get("exclusiveMinimum").and_then(Value::as_f64).is_some_and(|min| x <= min) {
+                out.push(format!("{at}: {x} is not above the exclusive minimum"));
             }
             if object.get("maximum").and_then(Value::as_f64).is_some_and(|max| x > max) {
                 out.push(format!("{at}: {x} is above the maximum"));

@@ -3,6 +3,7 @@
 //! plain text lines for a speech engine.
 
 use super::{Id, document, json_body, page_of, paginate, query_of};
+use crate::plan::Cue;
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
@@ -13,7 +14,7 @@ use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::fmt::Write;
 
@@ -131,20 +132,17 @@ pub struct CueQuery {
     format: Option<String>,
 }
 
-/// One cue of the schedule.
-#[derive(Deserialize)]
-struct Cue {
-    start_m: f64,
-    end_m: f64,
-    announce_at_m: f64,
-    target_w: f64,
-    expected_elapsed_s: f64,
-    text: String,
-}
-
+/// The cues of a stored plan document.
 #[derive(Deserialize)]
 struct Cues {
     cues: Vec<Cue>,
+}
+
+/// The JSON cue schedule.
+#[derive(Serialize)]
+struct CueSchedule<'a> {
+    plan_id: &'a str,
+    cues: &'a [Cue],
 }
 
 /// The cue schedule: `?format=json|csv|text`, else by the Accept header (JSON by default).
@@ -166,16 +164,7 @@ pub async fn cues(
         None => "json".into(),
     };
     match format.as_str() {
-        "json" => {
-            let cues: Vec<Value> = cues
-                .iter()
-                .map(|c| {
-                    json!({"announce_at_m": c.announce_at_m, "start_m": c.start_m, "end_m": c.end_m, "target_w": c.target_w,
-                           "expected_elapsed_s": c.expected_elapsed_s, "text": c.text})
-                })
-                .collect();
-            Ok(axum::Json(json!({"plan_id": id, "cues": cues})).into_response())
-        }
+        "json" => Ok(axum::Json(CueSchedule { plan_id: &id, cues: &cues }).into_response()),
         "csv" => {
             let mut out = String::from("announce_at_m,start_m,end_m,target_w,expected_elapsed_s,text\n");
             for c in &cues {
