@@ -319,10 +319,7 @@ async fn keys(command: KeysCommand) -> Result<(), String> {
             }
         }),
         KeysCommand::Add { account, name, .. } => match store.account_exists(account).await.map_err(db) {
-            Ok(true) => {
-                let key = velopace::service::auth::new_key();
-                store.insert_key(account, &name, &velopace::service::auth::key_hash(&key)).await.map_err(db).map(|_| println!("{key}"))
-            }
+            Ok(true) => velopace::service::accounts::add_key(&store, account, &name).await.map_err(db).map(|(key, _)| println!("{key}")),
             Ok(false) => Err(format!("no account {account} (see `velopace keys list`)")),
             Err(e) => Err(e),
         },

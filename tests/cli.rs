@@ -30,6 +30,16 @@ fn refusal(out: &Output) -> String {
     err
 }
 
+/// The path of a database file that does not exist yet, in a directory of
+/// its own for the test `name`.
+fn fresh_database(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("velopace-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("velopace.db");
+    let _ = std::fs::remove_file(&db);
+    db
+}
+
 const RIDER: &str = r#""rider": {"mass_kg": 80, "cda_m2": 0.258}"#;
 const SEGMENTS: &str = r#""course": {"segments": [{"length_m": 2000, "grade": 0.02, "heading_deg": 0}]}"#;
 
@@ -162,10 +172,7 @@ fn help_documents_the_request() {
 #[test]
 fn serve_prints_a_working_key_and_keys_create_adds_one() {
     use std::io::{BufRead, BufReader, Read};
-    let dir = std::env::temp_dir().join(format!("velopace-cli-serve-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let db = dir.join("velopace.db");
-    let _ = std::fs::remove_file(&db);
+    let db = fresh_database("serve");
     let mut child = Command::new(env!("CARGO_BIN_EXE_velopace"))
         .args(["serve", "--addr", "127.0.0.1:0", "--database", db.to_str().unwrap()])
         .stdout(Stdio::piped())
@@ -207,10 +214,7 @@ fn serve_prints_a_working_key_and_keys_create_adds_one() {
 /// one to an account, revoke one, and refuse to revoke an account's last.
 #[test]
 fn keys_are_listed_added_and_revoked_but_never_the_last() {
-    let dir = std::env::temp_dir().join(format!("velopace-cli-keys-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let db = dir.join("velopace.db");
-    let _ = std::fs::remove_file(&db);
+    let db = fresh_database("keys");
     let db = db.to_str().unwrap();
     let ok = |args: &[&str]| {
         let out = velopace(args, "");

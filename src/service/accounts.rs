@@ -3,7 +3,7 @@
 use crate::request::CourseDoc;
 use crate::service::auth;
 use crate::service::course_records::{prepare_course, store_course};
-use crate::service::store::Store;
+use crate::service::store::{KeyRecord, Store};
 
 /// The bundled example courses, imported for every new account.
 const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
@@ -23,6 +23,14 @@ pub async fn create_account(store: &Store, name: &str) -> Result<(String, Vec<(S
         courses.push((course.to_owned(), id));
     }
     Ok((key, courses))
+}
+
+/// Adds a new key named `name` to an account: the key itself (to show
+/// once; only its hash is stored) and its record.
+pub async fn add_key(store: &Store, account: i64, name: &str) -> Result<(String, KeyRecord), sqlx::Error> {
+    let key = auth::new_key();
+    let record = store.insert_key(account, name, &auth::key_hash(&key)).await?;
+    Ok((key, record))
 }
 
 /// Stores a bundled course for a new account; its id.

@@ -4,7 +4,8 @@
 
 use super::{Id, check_name, document, json_body};
 use crate::service::App;
-use crate::service::auth::{Account, key_hash, new_key};
+use crate::service::accounts::add_key;
+use crate::service::auth::Account;
 use crate::service::error::ApiError;
 use crate::service::store::{KeyRecord, KeyRevocation};
 use axum::Json;
@@ -40,8 +41,7 @@ pub async fn create(
 ) -> Result<impl IntoResponse, ApiError> {
     let body: KeyBody = document(&json_body(&headers, bytes)?)?;
     check_name(&body.name, "/name")?;
-    let key = new_key();
-    let stored = app.store.insert_key(account.0, &body.name, &key_hash(&key)).await?;
+    let (key, stored) = add_key(&app.store, account.0, &body.name).await?;
     let mut out = view(&stored);
     out["key"] = json!(key);
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/keys/{}", stored.id))], Json(out)))
