@@ -170,12 +170,12 @@ struct BranchState {
 
 /// The speed the rider starts the first interval at.
 #[derive(Clone, Copy)]
-pub enum StartSpeed<'a> {
+pub enum StartSpeed {
     /// This speed throughout.
     Fixed(f64),
-    /// From `initial`, following the plan: `at_mean` gives the start speed
-    /// for a mean power (the model's default start, the flat steady speed at
-    /// the plan's own mean power, is a fixed point). With CP/W′ the start
+    /// From `initial`, following the plan to the model's default start, the
+    /// flat steady speed at the plan's own mean power (a fixed point;
+    /// [`Shooter::flat_steady_speed_mps`]). With CP/W′ the start
     /// moves to it at the end of each early (loose) W′ branch round and,
     /// from the first on, along every accepted step of the branch rounds
     /// (a smooth polish keeps the start it is given), so that the caller
@@ -184,13 +184,13 @@ pub enum StartSpeed<'a> {
     /// power, is usually the fixed point already (a binding mean-power
     /// limit), and following the iterates' means there, which wander off
     /// and back, costs the research and 30 s plans an SQP iteration.
-    Settling { initial: f64, at_mean: &'a dyn Fn(f64) -> f64 },
+    Settling { initial: f64 },
 }
 
-impl StartSpeed<'_> {
+impl StartSpeed {
     fn initial(&self) -> f64 {
         match *self {
-            StartSpeed::Fixed(v) | StartSpeed::Settling { initial: v, .. } => v,
+            StartSpeed::Fixed(v) | StartSpeed::Settling { initial: v } => v,
         }
     }
 }
@@ -237,7 +237,7 @@ pub enum OptimiseError {
 /// that still has intervals pressing across CP when their flips run out may
 /// not be an optimum of the model's problem, and is polished by the smooth model
 /// ([`Kink::Smooth`]) from there — kept only if that converges.
-pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
+pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
     let start_speed_mps = start_speed.initial();
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {
@@ -288,11 +288,11 @@ pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed<'a>, limits: &
         // it, kink optima aside: flip them, each at most `MAX_FLIPS` times.
         let pressing = nlp.pressing_branches(&outcome.x, &outcome.constraints, &outcome.multipliers, BRANCH_ACTIVE, BRANCH_MULTIPLIER);
         let flippable: Vec<(usize, usize)> = pressing.iter().copied().filter(|&(i, _)| flips[i] < MAX_FLIPS).collect();
-        if let (true, StartSpeed::Settling { at_mean, .. }) = (loose, start_speed) {
+        if let (true, StartSpeed::Settling { .. }) = (loose, start_speed) {
             // A loose round's answer is near enough to move a settling start
             // to its fixed point; later rounds follow it step by step.
-            nlp.set_start_speed(at_mean(nlp.unpack(&outcome.x).mean_power_w()));
-            nlp.settle_start(at_mean);
+            nlp.set_start_speed(shooter.flat_steady_speed_mps(nlp.unpack(&outcome.x).mean_power_w()));
+            nlp.settle_start();
         }
         // 30 s windows whose ends have moved into other intervals: run again
         // with them read where they lie now.

@@ -183,7 +183,7 @@ pub struct PacingNlp<'a> {
     /// Multipliers to start the SQP from (a resumed or re-run solve).
     warm_multipliers: Option<Vec<f64>>,
     /// The start speed for a mean power, while the start speed follows the plan.
-    settle: Option<&'a dyn Fn(f64) -> f64>,
+    settle: bool,
     /// The stand-in Hessian's interval blocks and floors at the last
     /// [`Nlp::hessian`] (the rows' part is added only when
     /// [`Nlp::stand_in`] is asked for).
@@ -329,7 +329,7 @@ impl<'a> PacingNlp<'a> {
             smooth,
             branches: Vec::new(),
             warm_multipliers: None,
-            settle: None,
+            settle: false,
             stand_in: Triplets::default(),
             blocks: Triplets::default(),
             rows_psd: None,
@@ -350,11 +350,11 @@ impl<'a> PacingNlp<'a> {
         self.start_speed_mps
     }
 
-    /// From now on, moves the start speed to `at_mean(mean power)` of every
+    /// From now on, moves the start speed to the flat steady speed at the mean power of every
     /// point the SQP accepts ([`Nlp::refresh`]), so that it converges with
     /// the plan to the fixed point it depends on.
-    pub fn settle_start(&mut self, at_mean: &'a dyn Fn(f64) -> f64) {
-        self.settle = Some(at_mean);
+    pub fn settle_start(&mut self) {
+        self.settle = true;
     }
 
     /// How this NLP models the W′ kink.
@@ -1041,8 +1041,10 @@ impl Nlp for PacingNlp<'_> {
     /// then miss the new start by a little, which the next step's equality
     /// rows take up.
     fn refresh(&mut self, x: &[f64]) {
-        let Some(at_mean) = self.settle else { return };
-        let start = at_mean(self.unpack(x).mean_power_w());
+        if !self.settle {
+            return;
+        }
+        let start = self.shooter.flat_steady_speed_mps(self.unpack(x).mean_power_w());
         if start.is_finite() && (start - self.start_speed_mps).abs() >= SETTLE_STEP_MPS {
             self.set_start_speed(start);
         }

@@ -156,6 +156,13 @@ impl ForceModel {
         (self.resistance(v_mps, road).total_n() * v_mps + kinetic_power_w) / self.efficiency
     }
 
+    /// Steady speed (m/s) at `power_w` on a flat, windless road with rolling
+    /// resistance `crr` — the default rolling-start speed ("critical
+    /// speed") of docs/model.md.
+    pub fn flat_steady_speed_mps(&self, power_w: f64, crr: f64) -> f64 {
+        self.steady_speed_mps(power_w, &RoadConditions::new(0.0, crr, None, WindVector::CALM))
+    }
+
     /// Steady ground speed (m/s) at crank power `power_w` in `road`: the root
     /// of η·P/max(v,1) = F(v). Zero when the power cannot overcome the
     /// resistance at standstill (e.g. a climb too steep).

@@ -28,6 +28,7 @@ pub struct IntervalMap {
 #[derive(Debug, Clone)]
 pub struct Shooter {
     model: ForceModel,
+    crr: f64,
     brake_mps2: f64,
     options: SimOptions,
     spans: Vec<Span>,
@@ -49,7 +50,13 @@ impl Shooter {
             }
         }
         first_span.push(spans.len());
-        Self { model, brake_mps2: rider.max_brake_mps2, options: *options, spans, first_span }
+        Self { model, crr: rider.crr, brake_mps2: rider.max_brake_mps2, options: *options, spans, first_span }
+    }
+
+    /// The rider's steady speed at `power_w` on a flat, windless road: the
+    /// default start speed of a plan whose mean power that is.
+    pub fn flat_steady_speed_mps(&self, power_w: f64) -> f64 {
+        self.model.flat_steady_speed_mps(power_w, self.crr)
     }
 
     /// Number of intervals.
