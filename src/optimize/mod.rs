@@ -4,7 +4,6 @@
 
 pub mod cancel;
 pub mod convexify;
-pub mod np;
 pub mod pacing;
 pub mod qp;
 pub mod sqp;

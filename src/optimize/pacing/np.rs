@@ -8,100 +8,12 @@
 //! In the first 30 s, Pbar30(t) = W(t)/t, integrated by 5-point
 //! Gauss–Legendre on pieces of at most 1 s (as the plan's figures are).
 
-use super::pacing::{Point, Var};
+use super::terms::Terms;
+use super::{Point, Var};
 use crate::sim::metrics::WINDOW_S;
 
-/// A function of the NLP variables near a point: its value, gradient and
-/// Hessian. `hess` lists ordered contributions (i, j, v) to H_ij; the list
-/// is kept symmetric (every (i, j) with i ≠ j has its (j, i)).
-#[derive(Debug, Clone, Default)]
-pub struct Sparse2 {
-    pub value: f64,
-    pub grad: Vec<(Var, f64)>,
-    pub hess: Vec<(Var, Var, f64)>,
-}
-
-impl Sparse2 {
-    pub fn constant(value: f64) -> Self {
-        Self { value, ..Self::default() }
-    }
-
-    /// A state of the NLP (the fixed start states are dropped later, where
-    /// variables become columns).
-    pub fn var(var: Var, value: f64) -> Self {
-        Self { value, grad: vec![(var, 1.0)], hess: Vec::new() }
-    }
-
-    fn scaled(mut self, c: f64) -> Self {
-        self.value *= c;
-        self.grad.iter_mut().for_each(|g| g.1 *= c);
-        self.hess.iter_mut().for_each(|h| h.2 *= c);
-        self
-    }
-
-    fn plus(mut self, other: &Self, sign: f64) -> Self {
-        self.value += sign * other.value;
-        self.grad.extend(other.grad.iter().map(|&(v, g)| (v, sign * g)));
-        self.hess.extend(other.hess.iter().map(|&(a, b, h)| (a, b, sign * h)));
-        self
-    }
-
-    pub fn sum(self, other: &Self) -> Self {
-        self.plus(other, 1.0)
-    }
-
-    pub fn difference(self, other: &Self) -> Self {
-        self.plus(other, -1.0)
-    }
-
-    /// f(u₁, …, u_N) from its value, gradient and Hessian in the u's (chain rule).
-    pub fn compose<const N: usize>(u: [&Self; N], value: f64, grad: [f64; N], hess: [[f64; N]; N]) -> Self {
-        let mut out = Self::constant(value);
-        for k in 0..N {
-            out.grad.extend(u[k].grad.iter().map(|&(v, g)| (v, grad[k] * g)));
-            out.hess.extend(u[k].hess.iter().map(|&(a, b, h)| (a, b, grad[k] * h)));
-            for l in 0..N {
-                if hess[k][l] == 0.0 {
-                    continue;
-                }
-                for &(a, ga) in &u[k].grad {
-                    for &(b, gb) in &u[l].grad {
-                        out.hess.push((a, b, hess[k][l] * ga * gb));
-                    }
-                }
-            }
-        }
-        out
-    }
-
-    /// The same function with repeated gradient and Hessian entries summed.
-    pub fn compact(mut self) -> Self {
-        self.grad.sort_unstable_by_key(|e| e.0);
-        self.grad.dedup_by(|later, kept| {
-            let same = later.0 == kept.0;
-            if same {
-                kept.1 += later.1;
-            }
-            same
-        });
-        self.hess.sort_unstable_by_key(|e| (e.0, e.1));
-        self.hess.dedup_by(|later, kept| {
-            let same = later.0 == kept.0 && later.1 == kept.1;
-            if same {
-                kept.2 += later.2;
-            }
-            same
-        });
-        self
-    }
-
-    pub fn mul(&self, other: &Self) -> Self {
-        Self::compose([self, other], self.value * other.value, [other.value, self.value], [[0.0, 1.0], [1.0, 0.0]])
-    }
-}
-
 /// ∫ over one piece where Pbar runs linearly from y₀ to y₁ over length L.
-fn linear_piece(y0: &Sparse2, y1: &Sparse2, length: &Sparse2) -> Sparse2 {
+fn linear_piece(y0: &Terms, y1: &Terms, length: &Terms) -> Terms {
     let (a, b, l) = (y0.value, y1.value, length.value);
     let q = (a.powi(4) + a.powi(3) * b + a * a * b * b + a * b.powi(3) + b.powi(4)) / 5.0;
     let qa = (4.0 * a.powi(3) + 3.0 * a * a * b + 2.0 * a * b * b + b.powi(3)) / 5.0;
@@ -109,7 +21,7 @@ fn linear_piece(y0: &Sparse2, y1: &Sparse2, length: &Sparse2) -> Sparse2 {
     let qaa = (12.0 * a * a + 6.0 * a * b + 2.0 * b * b) / 5.0;
     let qab = (3.0 * a * a + 4.0 * a * b + 3.0 * b * b) / 5.0;
     let qbb = (2.0 * a * a + 6.0 * a * b + 12.0 * b * b) / 5.0;
-    Sparse2::compose([y0, y1, length], l * q, [l * qa, l * qb, q], [[l * qaa, l * qab, qa], [l * qab, l * qbb, qb], [qa, qb, 0.0]])
+    Terms::compose([y0, y1, length], l * q, [l * qa, l * qb, q], [[l * qaa, l * qab, qa], [l * qab, l * qbb, qb], [qa, qb, 0.0]])
 }
 
 /// The boundary states of the point as functions.
@@ -118,41 +30,41 @@ struct States<'a> {
 }
 
 impl States<'_> {
-    fn t(&self, n: usize) -> Sparse2 {
-        Sparse2::var(Var::Time(n), self.pt.times_s[n])
+    fn t(&self, n: usize) -> Terms {
+        Terms::var(Var::Time(n), self.pt.times_s[n])
     }
-    fn e(&self, n: usize) -> Sparse2 {
-        Sparse2::var(Var::Work(n), self.pt.work_j[n])
+    fn e(&self, n: usize) -> Terms {
+        Terms::var(Var::Work(n), self.pt.work_j[n])
     }
-    fn p(&self, n: usize) -> Sparse2 {
-        Sparse2::var(Var::Power(n), self.pt.powers_w[n])
+    fn p(&self, n: usize) -> Terms {
+        Terms::var(Var::Power(n), self.pt.powers_w[n])
     }
     /// Work done by time `s` (a function of the states) within interval j.
-    fn work_in(&self, j: usize, s: &Sparse2) -> Sparse2 {
+    fn work_in(&self, j: usize, s: &Terms) -> Terms {
         self.e(j).sum(&self.p(j).mul(&s.clone().difference(&self.t(j))))
     }
 }
 
 /// ∫ over [t_i, t_{i+1}] of Pbar30(t)⁴ dt.
-pub fn interval_integral(pt: &Point, i: usize) -> Sparse2 {
+pub(super) fn interval_integral(pt: &Point, i: usize) -> Terms {
     let st = States { pt };
     let (t0, t1) = (pt.times_s[i], pt.times_s[i + 1]);
-    let mut total = Sparse2::constant(0.0);
+    let mut total = Terms::new(0.0);
     // The first 30 s: Pbar = W(t)/t, in the local variables (e_i, P_i, t_i, b).
     if t0 < WINDOW_S {
-        let end = if t1 <= WINDOW_S { st.t(i + 1) } else { Sparse2::constant(WINDOW_S) };
+        let end = if t1 <= WINDOW_S { st.t(i + 1) } else { Terms::new(WINDOW_S) };
         let head = head_integral(pt.work_j[i], pt.powers_w[i], t0, end.value);
         let (e, p, t) = (st.e(i), st.p(i), st.t(i));
-        total = total.sum(&Sparse2::compose([&e, &p, &t, &end], head.v, head.g, head.h));
+        total = total.sum(&Terms::compose([&e, &p, &t, &end], head.v, head.g, head.h));
     }
     // Full windows: pieces between the knots t_j + 30 inside [max(t_i, 30), t_{i+1}].
     if t1 > WINDOW_S {
-        let mut cuts: Vec<(f64, Sparse2)> = vec![if t0 >= WINDOW_S { (t0, st.t(i)) } else { (WINDOW_S, Sparse2::constant(WINDOW_S)) }];
+        let mut cuts: Vec<(f64, Terms)> = vec![if t0 >= WINDOW_S { (t0, st.t(i)) } else { (WINDOW_S, Terms::new(WINDOW_S)) }];
         // Knots t_j + 30 inside the piece come from the boundaries 30 s back.
         for j in pt.times_s.partition_point(|&t| t + WINDOW_S <= cuts[0].0)..=i {
             let knot = pt.times_s[j] + WINDOW_S;
             if knot > cuts[0].0 && knot < t1 {
-                cuts.push((knot, st.t(j).sum(&Sparse2::constant(WINDOW_S))));
+                cuts.push((knot, st.t(j).sum(&Terms::new(WINDOW_S))));
             }
         }
         cuts.push((t1, st.t(i + 1)));
@@ -165,8 +77,8 @@ pub fn interval_integral(pt: &Point, i: usize) -> Sparse2 {
             // The interval j that t − 30 lies in across this piece.
             let lag_mid = 0.5 * (av + bv) - WINDOW_S;
             let j = (pt.times_s.partition_point(|&x| x <= lag_mid) - 1).min(i);
-            let pbar = |s: &Sparse2| {
-                let lagged = s.clone().difference(&Sparse2::constant(WINDOW_S));
+            let pbar = |s: &Terms| {
+                let lagged = s.clone().difference(&Terms::new(WINDOW_S));
                 st.work_in(i, s).difference(&st.work_in(j, &lagged)).scaled(1.0 / WINDOW_S)
             };
             let (y0, y1, length) = (pbar(a).compact(), pbar(b).compact(), b.clone().difference(a).compact());
@@ -294,8 +206,6 @@ mod tests {
         let tau = [7.0, 9.0, 6.0, 8.5, 12.0, 5.0, 14.0];
         let p = [300.0, 250.0, 400.0, 200.0, 350.0, 280.0, 310.0];
         let base = Point::of_trace(&tau, &p);
-        let dense = |s: &Sparse2, var: Var| s.grad.iter().filter(|g| g.0 == var).map(|g| g.1).sum::<f64>();
-        let hess = |s: &Sparse2, a: Var, b: Var| s.hess.iter().filter(|h| h.0 == a && h.1 == b).map(|h| h.2).sum::<f64>();
         for i in [0, 3, 4, 6] {
             let f = interval_integral(&base, i);
             // The start states t₀ = e₀ = 0 are fixed, not variables.
@@ -311,11 +221,11 @@ mod tests {
                 let up = interval_integral(&base.nudged(a, h), i);
                 let down = interval_integral(&base.nudged(a, -h), i);
                 let fd = (up.value - down.value) / (2.0 * h);
-                let g = dense(&f, a);
+                let g = f.first_partial(a);
                 assert!((g - fd).abs() < 1e-6 * (1.0 + fd.abs()), "interval {i} ∂/∂{a:?}: {g} vs {fd}");
                 for &b in &vars {
-                    let fd2 = (dense(&up, b) - dense(&down, b)) / (2.0 * h);
-                    let h2 = hess(&f, a, b);
+                    let fd2 = (up.first_partial(b) - down.first_partial(b)) / (2.0 * h);
+                    let h2 = f.second_partial(a, b);
                     // Differences of gradients near 1e10 carry rounding of about 1e-16·|∇|/h.
                     let noise = 1e-14 * f.grad.iter().fold(0.0_f64, |m, g| m.max(g.1.abs())) / h;
                     assert!((h2 - fd2).abs() < 1e-4 * (1.0 + fd2.abs()) + noise, "interval {i} ∂²/∂{a:?}∂{b:?}: {h2} vs {fd2}");
