@@ -44,6 +44,12 @@ pub struct Limits {
 }
 
 impl Limits {
+    /// Whether a limit reads the work done (mean, work, 30 s and normalized
+    /// power do), so that the pacing NLP carries work states.
+    pub fn needs_work_states(&self) -> bool {
+        self.mean_power_w.is_some() || self.work_j.is_some() || self.peak_30s_w.is_some() || self.normalized_power_w.is_some()
+    }
+
     /// The floor and the ceiling on every cue's power, W (∞ without a max).
     pub fn power_bounds_w(&self) -> (f64, f64) {
         (self.min_power_w, self.max_power_w.unwrap_or(f64::INFINITY))

@@ -444,7 +444,7 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
         sqp::Status::Inconsistent => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
             let row = nlp.rows()[worst];
-            Err(OptimiseError::Infeasible { row, interval: row_interval(row), unfinished: Box::new(unfinished(nlp, &outcome, report)) })
+            Err(OptimiseError::Infeasible { row, interval: row.interval(), unfinished: Box::new(unfinished(nlp, &outcome, report)) })
         }
         sqp::Status::Cancelled => Err(OptimiseError::Cancelled),
         _ => Err(OptimiseError::NotConverged(Box::new(unfinished(nlp, &outcome, report)))),
@@ -473,26 +473,4 @@ fn unfinished(nlp: &PacingNlp<'_>, outcome: &sqp::Outcome, report: SolverReport)
     let mut candidates_w: Vec<Vec<f64>> = outcome.best_feasible.iter().map(|x| nlp.unpack(x).powers_w).collect();
     candidates_w.push(nlp.unpack(&outcome.x).powers_w);
     Unfinished { report, candidates_w }
-}
-
-/// The interval a constraint row is about (0 for whole-ride rows).
-fn row_interval(row: Row) -> usize {
-    match row {
-        Row::Speed(i)
-        | Row::Clock(i)
-        | Row::WorkLink(i)
-        | Row::Balance(i)
-        | Row::MinPower(i)
-        | Row::MaxPower(i)
-        | Row::SpeedFloor(i)
-        | Row::StepUp(i)
-        | Row::StepDown(i)
-        | Row::PeakFrom(i)
-        | Row::NpStep(i)
-        | Row::RecoveryFloor(i)
-        | Row::RecoveryCover(i)
-        | Row::Branch(i) => i,
-        Row::BalanceFloor(i) | Row::PeakTo(i) => i.saturating_sub(1),
-        Row::MeanPower | Row::WorkLimit | Row::NormalizedPower => 0,
-    }
 }

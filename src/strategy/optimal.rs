@@ -6,7 +6,6 @@ use super::baselines::Baselines;
 use super::constant::power_ceiling_w;
 use super::evaluate::{evaluate, flat_steady_speed_mps, sim_options, simulate_from};
 use super::steady_speed::steady_speed_powers;
-use crate::optimize::pacing::Row;
 use crate::optimize::{OptimiseError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimise};
 use crate::plan::Plan;
 use crate::problem::Problem;
@@ -284,16 +283,7 @@ fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
         OptimiseError::Cancelled => PlanError::Cancelled,
         OptimiseError::Infeasible { row, interval, .. } => {
             let (start_m, end_m) = problem.options.interval_bounds_m(interval, problem.course.distance_m());
-            let limit = match row {
-                Row::MeanPower => "mean_power_w",
-                Row::WorkLimit => "work_j",
-                Row::MinPower(_) => "min_power_w",
-                Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::WorkLink(_) | Row::SpeedFloor(_) => "max_power_w",
-                Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
-                Row::Balance(_) | Row::BalanceFloor(_) | Row::RecoveryFloor(_) | Row::RecoveryCover(_) | Row::Branch(_) => "w_prime_j",
-                Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",
-                Row::NpStep(_) | Row::NormalizedPower => "normalized_power_w",
-            };
+            let limit = row.limit_field();
             PlanError::Infeasible {
                 limit,
                 message: format!("cannot be met together with the other limits (first broken at {start_m:.0}–{end_m:.0} m)"),

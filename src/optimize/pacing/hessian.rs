@@ -4,7 +4,6 @@
 
 use super::{POWER_SCALE_W, PacingNlp, Row, Var, WORK_SCALE_J};
 use crate::optimize::qp::Triplets;
-use crate::optimize::sqp::Nlp;
 use crate::sim::IntervalMap;
 
 /// Smallest curvature kept in the positive-definite stand-in Hessian.
@@ -69,7 +68,7 @@ impl PacingNlp<'_> {
             block[2] += 2.0 * z_energy[i] * base.d_duration[1];
             let (vv, vp, pp) = (block[0], block[1] * POWER_SCALE_W, block[2] * POWER_SCALE_W * POWER_SCALE_W);
             let pc = i;
-            let Some(vc) = self.col(Var::Speed(i)) else {
+            let Some(vc) = self.layout.col(Var::Speed(i)) else {
                 blocks.push(pc, pc, pp);
                 convex.push(pc, pc, pp.max(MIN_CURVATURE));
                 continue;
@@ -83,7 +82,7 @@ impl PacingNlp<'_> {
         }
         // The time, work and balance states enter only linearly or bilinearly:
         // a small floor keeps the stand-in definite.
-        for c in 2 * k - 1..self.dimension() {
+        for c in self.layout.first_state_col()..self.layout.dimension() {
             convex.push(c, c, MIN_CURVATURE);
         }
         // A recovery power whose balance no floor downstream presses on is
@@ -91,7 +90,7 @@ impl PacingNlp<'_> {
         // that drift (a proximal term; it leaves the NLP's answer alone).
         if self.smooth {
             for i in 0..k {
-                if let Some(c) = self.col(Var::Recovery(i)) {
+                if let Some(c) = self.layout.col(Var::Recovery(i)) {
                     blocks.push(c, c, MIN_CURVATURE);
                 }
             }
@@ -217,6 +216,7 @@ mod lagrangian_tests {
     use super::super::Kink;
     use super::*;
     use crate::course::{Course, SegmentSpec};
+    use crate::optimize::sqp::Nlp;
     use crate::physics::{Rider, Wind};
     use crate::problem::Limits;
     use crate::sim::SimOptions;
@@ -269,7 +269,7 @@ mod lagrangian_tests {
         }
         // The proximal floor on the recovery powers is the model's own (see `hessian`).
         for i in 0..nlp.intervals {
-            if let Some(c) = nlp.col(Var::Recovery(i)) {
+            if let Some(c) = nlp.layout.col(Var::Recovery(i)) {
                 exact[c * n + c] -= MIN_CURVATURE;
             }
         }

@@ -11,7 +11,9 @@
 //! its two ends — so the Jacobian and the Hessian are sparse and banded.
 
 mod hessian;
+mod layout;
 mod np;
+mod rows;
 mod terms;
 mod windows;
 mod wprime;
@@ -21,9 +23,11 @@ use super::sqp::{Derivatives, Nlp, Values};
 use crate::problem::Limits;
 use crate::sim::{IntervalMap, Shooter, SimError};
 use hessian::Curvature;
+use layout::{Block, Layout, with_start};
+pub use layout::{Point, Var};
 use np::interval_integral;
-use terms::Terms;
-use windows::{window_from_in, window_to_in};
+pub use rows::Row;
+use rows::rows_for;
 use wprime::balance_step;
 pub use wprime::{Branch, Kink};
 
@@ -54,65 +58,6 @@ const WORK_SCALE_J: f64 = 300.0;
 /// binding W′ floor by ~10⁻⁷ J.
 const SETTLE_STEP_MPS: f64 = 1e-8;
 
-/// Which limit or link a constraint row stands for, and where (interval or boundary index).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Row {
-    /// Speed at boundary k + 1 is the end speed of interval k.
-    Speed(usize),
-    /// Time at boundary k + 1 is the time at k plus interval k's duration.
-    Clock(usize),
-    /// Work at boundary k + 1 is the work at k plus interval k's.
-    WorkLink(usize),
-    /// W′ balance at boundary k + 1 follows from interval k.
-    Balance(usize),
-    /// The time-weighted mean power at most `mean_power_w`.
-    MeanPower,
-    /// The total work at most `work_j`.
-    WorkLimit,
-    MinPower(usize),
-    MaxPower(usize),
-    /// Interval k's lowest speed (at a change of gradient or its end) is at
-    /// least its floor ([`SPEED_FLOOR_MPS`]).
-    SpeedFloor(usize),
-    StepUp(usize),
-    StepDown(usize),
-    /// W′ balance at boundary k ≥ 0.
-    BalanceFloor(usize),
-    /// The 30 s window that starts at boundary k.
-    PeakFrom(usize),
-    /// The 30 s window that ends at boundary k.
-    PeakTo(usize),
-    /// The NP integral at boundary k + 1 is that at k plus interval k's.
-    NpStep(usize),
-    NormalizedPower,
-    /// Interval k's recovery power is ≥ 0 ([`Kink::Smooth`]).
-    RecoveryFloor(usize),
-    /// Interval k's recovery power is ≥ CP − P_k ([`Kink::Smooth`]).
-    RecoveryCover(usize),
-    /// Interval k's power stays on the side of CP its W′ branch models
-    /// ([`Kink::Branches`]).
-    Branch(usize),
-}
-
-/// Which state a variable is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Var {
-    Power(usize),
-    Speed(usize),
-    Time(usize),
-    Work(usize),
-    Balance(usize),
-    /// ∫ Pbar30⁴ dt up to a boundary (normalized power).
-    Np(usize),
-    /// Interval k's recovery power r ≥ max(0, CP − P) ([`Kink::Smooth`];
-    /// with branches r is 0 or CP − P by the branch), in the smooth form
-    /// of the Skiba step (see [`balance_step`]): W′ recovers at the rate of
-    /// r and falls at the rate of P − CP + r. With r = max(0, CP − P) that is
-    /// the model's step; any larger r only lowers the balance, so the
-    /// constraint set in the powers is exactly the model's, without its kink.
-    Recovery(usize),
-}
-
 /// The pacing NLP for one problem and one start speed.
 pub struct PacingNlp<'a> {
     shooter: &'a Shooter,
@@ -121,8 +66,8 @@ pub struct PacingNlp<'a> {
     limits: Limits,
     rows: Vec<Row>,
     n_eq: usize,
-    /// Whether work states exist (needed by mean, work and 30 s limits).
-    has_work: bool,
+    /// Where each variable sits in the vector.
+    layout: Layout,
     /// Interval maps at the last point whose derivatives were taken.
     maps: Vec<IntervalMap>,
     /// Explicit second partials of the rows at that point: (row, a, b, value), scaled.
@@ -151,7 +96,7 @@ pub struct PacingNlp<'a> {
     rows_psd: Option<Triplets>,
     /// Per boundary, the intervals its 30 s windows are read in (see
     /// [`PacingNlp::relayout`]; empty: where they lie at each point).
-    layout: Vec<(usize, usize)>,
+    window_intervals: Vec<(usize, usize)>,
     /// Whether the windows are read where they lie at each point, for good.
     windows_free: bool,
     /// Each interval's [`Row::SpeedFloor`], m/s.
@@ -160,113 +105,12 @@ pub struct PacingNlp<'a> {
     fit_floors: bool,
 }
 
-/// A point of the NLP in physical units; index k is boundary k (0 = start).
-#[derive(Debug, Clone)]
-pub struct Point {
-    pub powers_w: Vec<f64>,
-    /// Speeds at boundaries 0..K−1.
-    pub speeds_mps: Vec<f64>,
-    /// Elapsed times at boundaries 0..=K.
-    pub times_s: Vec<f64>,
-    /// Work done by boundaries 0..=K (empty when not tracked).
-    pub work_j: Vec<f64>,
-    /// W′ balance at boundaries 0..=K (empty without CP/W′).
-    pub balances_j: Vec<f64>,
-    /// ∫ Pbar30⁴ dt up to boundaries 0..=K, W⁴·s (empty without an NP limit).
-    pub np_integral_w4s: Vec<f64>,
-    /// Each interval's recovery power, W (empty without CP/W′).
-    pub recovery_w: Vec<f64>,
-}
-
-impl Point {
-    /// Time-weighted mean power of the ride, W: Σ P_k·τ_k / t_K.
-    pub fn mean_power_w(&self) -> f64 {
-        let work_j: f64 = self.powers_w.iter().zip(self.times_s.windows(2)).map(|(p, t)| p * (t[1] - t[0])).sum();
-        work_j / self.times_s[self.times_s.len() - 1]
-    }
-}
-
-#[cfg(test)]
-impl Point {
-    /// The boundary times and work of intervals lasting `tau` s at `p` W (tests).
-    pub(crate) fn of_trace(tau: &[f64], p: &[f64]) -> Self {
-        let (mut times_s, mut work_j) = (vec![0.0], vec![0.0]);
-        for (t, w) in tau.iter().zip(p) {
-            times_s.push(times_s[times_s.len() - 1] + t);
-            work_j.push(work_j[work_j.len() - 1] + t * w);
-        }
-        Point {
-            powers_w: p.to_vec(),
-            speeds_mps: vec![10.0; p.len()],
-            times_s,
-            work_j,
-            balances_j: Vec::new(),
-            np_integral_w4s: Vec::new(),
-            recovery_w: Vec::new(),
-        }
-    }
-
-    /// This point with one power, time or work state moved by `d` (tests).
-    pub(crate) fn nudged(&self, var: Var, d: f64) -> Self {
-        let mut q = self.clone();
-        match var {
-            Var::Power(n) => q.powers_w[n] += d,
-            Var::Time(n) => q.times_s[n] += d,
-            Var::Work(n) => q.work_j[n] += d,
-            other => unreachable!("{other:?} is not nudged in tests"),
-        }
-        q
-    }
-}
-
 impl<'a> PacingNlp<'a> {
     pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits, kink: Kink) -> Self {
         let k = shooter.interval_count();
         let smooth = kink == Kink::Smooth && limits.w_prime.is_some();
-        let has_work =
-            limits.mean_power_w.is_some() || limits.work_j.is_some() || limits.peak_30s_w.is_some() || limits.normalized_power_w.is_some();
-        let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Speed).collect();
-        rows.extend((0..k).map(Row::Clock));
-        if has_work {
-            rows.extend((0..k).map(Row::WorkLink));
-        }
-        if limits.w_prime.is_some() {
-            rows.extend((0..k).map(Row::Balance));
-        }
-        if limits.normalized_power_w.is_some() {
-            rows.extend((0..k).map(Row::NpStep));
-        }
-        let n_eq = rows.len();
-        if limits.mean_power_w.is_some() {
-            rows.push(Row::MeanPower);
-        }
-        if limits.work_j.is_some() {
-            rows.push(Row::WorkLimit);
-        }
-        rows.extend((0..k).map(Row::MinPower));
-        if limits.max_power_w.is_some() {
-            rows.extend((0..k).map(Row::MaxPower));
-        }
-        rows.extend((0..k).map(Row::SpeedFloor));
-        if limits.max_step_w.is_some() {
-            rows.extend((1..k).flat_map(|i| [Row::StepUp(i), Row::StepDown(i)]));
-        }
-        if limits.w_prime.is_some() {
-            rows.extend((1..=k).map(Row::BalanceFloor));
-            if smooth {
-                rows.extend((0..k).map(Row::RecoveryFloor));
-                rows.extend((0..k).map(Row::RecoveryCover));
-            } else {
-                rows.extend((0..k).map(Row::Branch));
-            }
-        }
-        if limits.peak_30s_w.is_some() {
-            rows.extend((0..k).map(Row::PeakFrom));
-            rows.extend((1..=k).map(Row::PeakTo));
-        }
-        if limits.normalized_power_w.is_some() {
-            rows.push(Row::NormalizedPower);
-        }
+        let layout = Layout::new(k, limits.needs_work_states(), limits.w_prime.is_some(), smooth, limits.normalized_power_w);
+        let (rows, n_eq) = rows_for(k, &limits, smooth);
         Self {
             shooter,
             intervals: k,
@@ -274,7 +118,7 @@ impl<'a> PacingNlp<'a> {
             limits,
             rows,
             n_eq,
-            has_work,
+            layout,
             maps: Vec::new(),
             second: Vec::new(),
             last: None,
@@ -288,7 +132,7 @@ impl<'a> PacingNlp<'a> {
             stand_in: Triplets::default(),
             blocks: Triplets::default(),
             rows_psd: None,
-            layout: Vec::new(),
+            window_intervals: Vec::new(),
             windows_free: false,
         }
     }
@@ -344,87 +188,25 @@ impl<'a> PacingNlp<'a> {
         self.last = None;
     }
 
-    /// Column of a variable; `None` for the fixed start states (boundary 0).
-    fn col(&self, var: Var) -> Option<usize> {
-        let k = self.intervals;
-        let work_base = 2 * k - 1 + k;
-        let balance_base = work_base + if self.has_work { k } else { 0 };
-        let recovery_base = balance_base + if self.limits.w_prime.is_some() { k } else { 0 };
-        let np_base = recovery_base + if self.smooth { k } else { 0 };
-        match var {
-            Var::Power(i) => Some(i),
-            Var::Recovery(i) => self.smooth.then_some(recovery_base + i),
-            Var::Speed(0) | Var::Time(0) | Var::Work(0) | Var::Balance(0) | Var::Np(0) => None,
-            Var::Speed(n) => Some(k + n - 1),
-            Var::Time(n) => Some(2 * k - 1 + n - 1),
-            Var::Work(n) => Some(work_base + n - 1),
-            Var::Balance(n) => Some(balance_base + n - 1),
-            Var::Np(n) => Some(np_base + n - 1),
-        }
-    }
-
-    /// Physical units of one scaled variable.
-    fn unit(&self, var: Var) -> f64 {
-        match var {
-            Var::Power(_) | Var::Recovery(_) => POWER_SCALE_W,
-            Var::Speed(_) | Var::Time(_) => 1.0,
-            Var::Work(_) => WORK_SCALE_J,
-            Var::Balance(_) => BALANCE_SCALE_J,
-            Var::Np(_) => self.np_scale(),
-        }
-    }
-
-    /// The NP integral is in units of N⁴·s (N the NP limit), so it reads in seconds.
-    fn np_scale(&self) -> f64 {
-        self.limits.normalized_power_w.map_or(1.0, |n| n.powi(4))
-    }
-
     /// The variable vector of a point.
     pub fn pack(&self, point: &Point) -> Vec<f64> {
-        let mut x: Vec<f64> = point.powers_w.iter().map(|p| p / POWER_SCALE_W).collect();
-        x.extend_from_slice(&point.speeds_mps[1..]);
-        x.extend_from_slice(&point.times_s[1..]);
-        if self.has_work {
-            x.extend(point.work_j[1..].iter().map(|w| w / WORK_SCALE_J));
-        }
-        if self.limits.w_prime.is_some() {
-            x.extend(point.balances_j[1..].iter().map(|b| b / BALANCE_SCALE_J));
-        }
-        if self.smooth {
-            x.extend(point.recovery_w.iter().map(|r| r / POWER_SCALE_W));
-        }
-        if self.limits.normalized_power_w.is_some() {
-            x.extend(point.np_integral_w4s[1..].iter().map(|q| q / self.np_scale()));
-        }
-        x
+        self.layout.pack(point)
     }
 
-    /// The point of a variable vector.
+    /// The point of a variable vector: the start states are fixed (the
+    /// start speed, 0 s, 0 J, a full W′, 0), and with W′ branches the
+    /// recovery powers follow from each interval's branch.
     pub fn unpack(&self, x: &[f64]) -> Point {
-        let k = self.intervals;
-        let with_start = |first: f64, slice: &[f64], unit: f64| {
-            let mut v = vec![first];
-            v.extend(slice.iter().map(|s| s * unit));
-            v
-        };
-        let mut at = 2 * k - 1;
-        let speeds_mps = with_start(self.start_speed_mps, &x[k..at], 1.0);
-        let times_s = with_start(0.0, &x[at..at + k], 1.0);
-        at += k;
-        let work_j = if self.has_work {
-            at += k;
-            with_start(0.0, &x[at - k..at], WORK_SCALE_J)
-        } else {
-            Vec::new()
-        };
-        let powers_w: Vec<f64> = x[..k].iter().map(|p| p * POWER_SCALE_W).collect();
+        let l = &self.layout;
+        let powers_w: Vec<f64> = l.states(x, Block::Power).iter().map(|p| p * POWER_SCALE_W).collect();
+        let speeds_mps = with_start(self.start_speed_mps, l.states(x, Block::Speed), 1.0);
+        let times_s = with_start(0.0, l.states(x, Block::Time), 1.0);
+        let work_j = if l.has(Block::Work) { with_start(0.0, l.states(x, Block::Work), WORK_SCALE_J) } else { Vec::new() };
         let (balances_j, recovery_w) = match &self.limits.w_prime {
             Some(wp) => {
-                at += k;
-                let balances = with_start(wp.w_prime_j, &x[at - k..at], BALANCE_SCALE_J);
+                let balances = with_start(wp.w_prime_j, l.states(x, Block::Balance), BALANCE_SCALE_J);
                 let recovery = if self.smooth {
-                    at += k;
-                    x[at - k..at].iter().map(|r| r * POWER_SCALE_W).collect()
+                    l.states(x, Block::Recovery).iter().map(|r| r * POWER_SCALE_W).collect()
                 } else {
                     self.branches.iter().zip(&powers_w).map(|(b, p)| if *b == Branch::Recovery { wp.cp_w - p } else { 0.0 }).collect()
                 };
@@ -432,8 +214,7 @@ impl<'a> PacingNlp<'a> {
             }
             None => (Vec::new(), Vec::new()),
         };
-        let np_integral_w4s =
-            if self.limits.normalized_power_w.is_some() { with_start(0.0, &x[at..at + k], self.np_scale()) } else { Vec::new() };
+        let np_integral_w4s = if l.has(Block::Np) { with_start(0.0, l.states(x, Block::Np), l.np_scale()) } else { Vec::new() };
         Point { powers_w, speeds_mps, times_s, work_j, balances_j, np_integral_w4s, recovery_w }
     }
 
@@ -472,120 +253,10 @@ impl<'a> PacingNlp<'a> {
             }
             point.np_integral_w4s = np_integral_w4s;
         }
-        if !self.has_work {
+        if !self.layout.has(Block::Work) {
             point.work_j.clear();
         }
         Ok(point)
-    }
-
-    /// Row scale: rows read in seconds, 100 W, m/s or kJ.
-    fn row_scale(&self, row: Row) -> f64 {
-        match row {
-            Row::NpStep(_) | Row::NormalizedPower => self.np_scale(),
-            Row::Speed(_) | Row::Clock(_) | Row::SpeedFloor(_) => 1.0,
-            Row::WorkLink(_) | Row::WorkLimit => WORK_SCALE_J,
-            Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
-            Row::MeanPower => 1.0,
-            Row::MinPower(_)
-            | Row::MaxPower(_)
-            | Row::StepUp(_)
-            | Row::StepDown(_)
-            | Row::PeakFrom(_)
-            | Row::PeakTo(_)
-            | Row::RecoveryFloor(_)
-            | Row::RecoveryCover(_)
-            | Row::Branch(_) => POWER_SCALE_W,
-        }
-    }
-
-    /// A row's terms at `point` given the interval maps.
-    fn row_terms(&self, row: Row, pt: &Point, maps: &[IntervalMap]) -> Terms {
-        use Var::{Balance, Power, Recovery, Speed, Time, Work};
-        let k = self.intervals;
-        let l = &self.limits;
-        match row {
-            Row::SpeedFloor(i) => {
-                let m = &maps[i];
-                Terms::new(self.speed_floors_mps[i] - m.lowest_speed_mps)
-                    .d(Power(i), -m.d_lowest_speed[1])
-                    .d(Speed(i), -m.d_lowest_speed[0])
-            }
-            Row::Speed(i) => {
-                let m = &maps[i];
-                Terms::new(m.end_speed_mps - pt.speeds_mps[i + 1])
-                    .d(Power(i), m.d_end_speed[1])
-                    .d(Speed(i), m.d_end_speed[0])
-                    .d(Speed(i + 1), -1.0)
-            }
-            Row::Clock(i) => {
-                let m = &maps[i];
-                Terms::new(pt.times_s[i] + m.duration_s - pt.times_s[i + 1])
-                    .d(Time(i), 1.0)
-                    .d(Time(i + 1), -1.0)
-                    .d(Power(i), m.d_duration[1])
-                    .d(Speed(i), m.d_duration[0])
-            }
-            Row::WorkLink(i) => {
-                let (m, p) = (&maps[i], pt.powers_w[i]);
-                Terms::new(pt.work_j[i] + p * m.duration_s - pt.work_j[i + 1])
-                    .d(Work(i), 1.0)
-                    .d(Work(i + 1), -1.0)
-                    .d(Power(i), m.duration_s + p * m.d_duration[1])
-                    .d(Speed(i), p * m.d_duration[0])
-            }
-            Row::Balance(i) => self.balance_row(pt, i),
-            Row::MeanPower => {
-                let m = l.mean_power_w.unwrap_or(0.0);
-                Terms::new((pt.work_j[k] - m * pt.times_s[k]) / m).d(Work(k), 1.0 / m).d(Time(k), -1.0)
-            }
-            Row::WorkLimit => Terms::new(pt.work_j[k] - l.work_j.unwrap_or(0.0)).d(Work(k), 1.0),
-            Row::MinPower(i) => Terms::new(l.min_power_w - pt.powers_w[i]).d(Power(i), -1.0),
-            Row::MaxPower(i) => Terms::new(pt.powers_w[i] - l.max_power_w.unwrap_or(0.0)).d(Power(i), 1.0),
-            Row::StepUp(i) | Row::StepDown(i) => {
-                let sign = if matches!(row, Row::StepUp(_)) { 1.0 } else { -1.0 };
-                Terms::new(sign * (pt.powers_w[i] - pt.powers_w[i - 1]) - l.max_step_w.unwrap_or(0.0))
-                    .d(Power(i), sign)
-                    .d(Power(i - 1), -sign)
-            }
-            Row::BalanceFloor(n) => Terms::new(-pt.balances_j[n]).d(Balance(n), -1.0),
-            Row::NpStep(i) => {
-                let inc = interval_integral(pt, i);
-                let mut terms =
-                    Terms::new(pt.np_integral_w4s[i] + inc.value - pt.np_integral_w4s[i + 1]).d(Var::Np(i), 1.0).d(Var::Np(i + 1), -1.0);
-                terms.grad.extend(inc.grad);
-                terms.hess.extend(inc.hess);
-                terms
-            }
-            Row::RecoveryFloor(i) => Terms::new(-pt.recovery_w[i]).d(Recovery(i), -1.0),
-            Row::Branch(i) => {
-                let cp = l.w_prime.map_or(0.0, |wp| wp.cp_w);
-                match self.branches[i] {
-                    Branch::Depletion => Terms::new(cp - pt.powers_w[i]).d(Power(i), -1.0),
-                    Branch::Recovery => Terms::new(pt.powers_w[i] - cp).d(Power(i), 1.0),
-                }
-            }
-            Row::RecoveryCover(i) => {
-                let cp = l.w_prime.map_or(0.0, |wp| wp.cp_w);
-                Terms::new(cp - pt.powers_w[i] - pt.recovery_w[i]).d(Power(i), -1.0).d(Recovery(i), -1.0)
-            }
-            Row::NormalizedPower => {
-                let n4 = self.np_scale();
-                Terms::new(pt.np_integral_w4s[k] - n4 * pt.times_s[k]).d(Var::Np(k), 1.0).d(Time(k), -n4)
-            }
-            Row::PeakFrom(n) | Row::PeakTo(n) => {
-                let limit = l.peak_30s_w.unwrap_or(0.0);
-                let (end, start) = self.layout.get(n).copied().unwrap_or_else(|| Self::window_layout(pt, n));
-                let window = if matches!(row, Row::PeakFrom(_)) { window_from_in(pt, n, end) } else { window_to_in(pt, n, start) };
-                match window {
-                    Some(mut terms) => {
-                        terms.value -= limit;
-                        terms
-                    }
-                    // A window that does not fit in the ride: covered by the one at the finish.
-                    None => Terms::new(-limit),
-                }
-            }
-        }
     }
 
     /// Values and derivatives at `x`; `None` where the rider stalls.
@@ -612,22 +283,22 @@ impl<'a> PacingNlp<'a> {
         let mut second = Vec::new();
         for (r, &row) in self.rows.iter().enumerate() {
             let terms = self.row_terms(row, &pt, &maps);
-            let scale = self.row_scale(row);
+            let scale = row.scale(self.layout.np_scale());
             constraints.push(terms.value / scale);
             for (var, partial) in terms.grad {
-                if let Some(c) = self.col(var) {
-                    jacobian.push(r, c, partial * self.unit(var) / scale);
+                if let Some(c) = self.layout.col(var) {
+                    jacobian.push(r, c, partial * self.layout.unit(var) / scale);
                 }
             }
             for (a, b, partial) in terms.hess {
-                if let (Some(ca), Some(cb)) = (self.col(a), self.col(b)) {
-                    second.push((r, ca, cb, partial * self.unit(a) * self.unit(b) / scale));
+                if let (Some(ca), Some(cb)) = (self.layout.col(a), self.layout.col(b)) {
+                    second.push((r, ca, cb, partial * self.layout.unit(a) * self.layout.unit(b) / scale));
                 }
             }
         }
         let values = Values { objective: pt.times_s[self.intervals], constraints };
         let mut gradient = vec![0.0; self.dimension()];
-        if let Some(c) = self.col(Var::Time(self.intervals)) {
+        if let Some(c) = self.layout.col(Var::Time(self.intervals)) {
             gradient[c] = 1.0;
         }
         self.maps = maps;
@@ -638,10 +309,7 @@ impl<'a> PacingNlp<'a> {
 
 impl Nlp for PacingNlp<'_> {
     fn dimension(&self) -> usize {
-        let k = self.intervals;
-        // With CP/W′: balances and recovery powers.
-        let optional = [self.has_work, self.limits.w_prime.is_some(), self.smooth, self.limits.normalized_power_w.is_some()];
-        3 * k - 1 + k * optional.iter().filter(|&&on| on).count()
+        self.layout.dimension()
     }
 
     fn equality_count(&self) -> usize {
@@ -694,7 +362,7 @@ impl Nlp for PacingNlp<'_> {
     }
 
     fn local_row(&self, row: usize) -> bool {
-        !matches!(self.rows[row], Row::MeanPower | Row::WorkLimit | Row::NormalizedPower)
+        self.rows[row].is_local()
     }
 
     /// Speed floors bind rarely, and an interval's lowest speed moves a lot
@@ -708,12 +376,7 @@ impl Nlp for PacingNlp<'_> {
     }
 
     fn var_label(&self, col: usize) -> String {
-        let k = self.intervals;
-        let vars =
-            (0..=k).flat_map(|n| [Var::Power(n), Var::Speed(n), Var::Time(n), Var::Work(n), Var::Balance(n), Var::Np(n), Var::Recovery(n)]);
-        vars.filter(|v| !matches!(v, Var::Power(n) | Var::Recovery(n) if *n == k))
-            .find(|&v| self.col(v) == Some(col))
-            .map_or_else(|| format!("x{col}"), |v| format!("{v:?}"))
+        self.layout.var_at(col).map_or_else(|| format!("x{col}"), |v| format!("{v:?}"))
     }
 
     /// The states ridden from the powers (and recovery powers) of `x`;
@@ -726,49 +389,10 @@ impl Nlp for PacingNlp<'_> {
 
     /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k, r_k.
     fn band_position(&self) -> Vec<usize> {
-        let k = self.intervals;
-        let mut key = vec![0; self.dimension()];
-        for n in 0..=k {
-            let mut vars = vec![Var::Time(n)];
-            if n < k {
-                vars.extend([Var::Power(n), Var::Speed(n)]);
-            }
-            if self.has_work {
-                vars.push(Var::Work(n));
-            }
-            if self.limits.w_prime.is_some() {
-                vars.push(Var::Balance(n));
-            }
-            if self.smooth && n < k {
-                vars.push(Var::Recovery(n));
-            }
-            if self.limits.normalized_power_w.is_some() {
-                vars.push(Var::Np(n));
-            }
-            for var in vars {
-                if let Some(c) = self.col(var) {
-                    let slot = match var {
-                        Var::Power(_) => 0,
-                        Var::Speed(_) => 1,
-                        Var::Time(_) => 2,
-                        Var::Work(_) => 3,
-                        Var::Balance(_) => 4,
-                        Var::Recovery(_) => 5,
-                        Var::Np(_) => 6,
-                    };
-                    key[c] = 7 * n + slot;
-                }
-            }
-        }
-        let mut order: Vec<usize> = (0..key.len()).collect();
-        order.sort_by_key(|&v| key[v]);
-        let mut position = vec![0; key.len()];
-        for (place, &v) in order.iter().enumerate() {
-            position[v] = place;
-        }
-        position
+        self.layout.band_position()
     }
 
+    /// The exact Hessian of the Lagrangian ([`PacingNlp::exact_hessian`]).
     fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
         self.exact_hessian(x, multipliers)
     }

@@ -25,9 +25,9 @@ impl PacingNlp<'_> {
             return false;
         }
         let pt = self.unpack(x);
-        let layout: Vec<(usize, usize)> = (0..=self.intervals).map(|n| Self::window_layout(&pt, n)).collect();
-        let changed = layout != self.layout;
-        self.layout = layout;
+        let window_intervals: Vec<(usize, usize)> = (0..=self.intervals).map(|n| Self::window_layout(&pt, n)).collect();
+        let changed = window_intervals != self.window_intervals;
+        self.window_intervals = window_intervals;
         self.last = None;
         changed
     }
@@ -37,7 +37,7 @@ impl PacingNlp<'_> {
     /// (windows that end on cue boundaries at the answer).
     pub fn free_windows(&mut self) {
         self.windows_free = true;
-        self.layout.clear();
+        self.window_intervals.clear();
         self.last = None;
     }
 }
