@@ -10,11 +10,11 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Cue targets are rounded to this many watts.
-pub const CUE_ROUNDING_W: f64 = 5.0;
+pub(crate) const CUE_ROUNDING_W: f64 = 5.0;
 /// A cue is announced this far before its start, m.
-pub const CUE_ANNOUNCE_AHEAD_M: f64 = 10.0;
+pub(crate) const CUE_ANNOUNCE_AHEAD_M: f64 = 10.0;
 /// Mean gradient beyond which a cue's road is "climbing"/"descending".
-pub const TERRAIN_GRADE: f64 = 0.02;
+pub(crate) const TERRAIN_GRADE: f64 = 0.02;
 
 /// The answer to a plan request.
 #[derive(Debug, Clone, Serialize, JsonSchema)]
@@ -31,7 +31,7 @@ pub struct Plan {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub target_speed_mps: Option<f64>,
     /// Air density the plan was computed with, kg/m³.
-    pub air_density_kg_m3: f64,
+    pub(crate) air_density_kg_m3: f64,
     /// The baseline strategies for the same rider, course and limits, and
     /// the time this plan saves on each (strategy plans only).
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -39,16 +39,16 @@ pub struct Plan {
     /// The ride's figures.
     pub summary: RideMetrics,
     /// The course as processed.
-    pub course: CourseSummary,
+    pub(crate) course: CourseSummary,
     /// Each limit of the request against what the plan does.
     pub limits: Vec<LimitCheck>,
     /// One per cue interval, exactly as ridden.
     pub intervals: Vec<Interval>,
     /// What the rider hears: intervals with the same rounded target merged.
-    pub cues: Vec<Cue>,
+    pub(crate) cues: Vec<Cue>,
     /// Columns for plotting (absent with `include_profile: false`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub profile: Option<Profile>,
+    pub(crate) profile: Option<Profile>,
     /// How the optimiser got there (optimal plans only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverReport>,
@@ -77,38 +77,38 @@ pub struct Interval {
     /// Position in the plan, from 0.
     pub index: usize,
     /// Where the interval starts, m from the start line.
-    pub start_m: f64,
+    pub(crate) start_m: f64,
     /// Where it ends, m.
-    pub end_m: f64,
+    pub(crate) end_m: f64,
     /// Time-weighted mean power over the interval (the plan's power when it is per interval), W.
     pub power_w: f64,
     /// Interval length over time taken, m/s.
     pub expected_speed_mps: f64,
     /// Elapsed time at the interval's start, s.
-    pub expected_elapsed_s: f64,
+    pub(crate) expected_elapsed_s: f64,
     /// Mean gradient of the interval's road (rise over run).
-    pub grade: f64,
+    pub(crate) grade: f64,
     /// Whether the rider brakes for a bend within the interval.
     #[serde(skip)]
-    pub braking: bool,
+    pub(crate) braking: bool,
 }
 
 /// What the rider hears and sees: consecutive intervals whose targets round
 /// to the same 5 W, merged.
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
-pub struct Cue {
+pub(crate) struct Cue {
     /// Where the cue's target begins, m.
-    pub start_m: f64,
+    pub(crate) start_m: f64,
     /// Where it ends, m.
-    pub end_m: f64,
+    pub(crate) end_m: f64,
     /// Where to announce it: 10 m before `start_m` (0 for the first).
-    pub announce_at_m: f64,
+    pub(crate) announce_at_m: f64,
     /// The target rounded to 5 W, never outside the power limits.
-    pub target_w: f64,
+    pub(crate) target_w: f64,
     /// Elapsed time at `start_m`, s.
-    pub expected_elapsed_s: f64,
+    pub(crate) expected_elapsed_s: f64,
     /// A short phrase to speak, e.g. "310 watts, climbing, for 240 metres".
-    pub text: String,
+    pub(crate) text: String,
 }
 
 /// One limit of the request and how the plan stands against it.
@@ -119,7 +119,7 @@ pub struct LimitCheck {
     #[schemars(extend("enum" = ["mean_power_w", "work_j", "normalized_power_w", "max_power_w", "min_power_w", "peak_30s_w", "max_step_w", "w_prime_balance_j"]))]
     pub limit: &'static str,
     /// The limit as requested, W or J (0 for `w_prime_balance_j`).
-    pub value: f64,
+    pub(crate) value: f64,
     /// What the plan does: its mean, work, NP, highest or lowest power,
     /// highest 30 s mean, largest step or lowest W′ balance.
     pub actual: f64,
@@ -129,18 +129,18 @@ pub struct LimitCheck {
 
 /// Columns at every integration step end (plus the start), for plotting.
 #[derive(Debug, Clone, Default, Serialize, JsonSchema)]
-pub struct Profile {
+pub(crate) struct Profile {
     /// Distance of each row, m.
-    pub distance_m: Vec<f64>,
-    pub elevation_m: Vec<f64>,
-    pub gradient: Vec<f64>,
+    pub(crate) distance_m: Vec<f64>,
+    pub(crate) elevation_m: Vec<f64>,
+    pub(crate) gradient: Vec<f64>,
     /// Power the rider holds over the step ending at each row, W.
-    pub power_w: Vec<f64>,
-    pub speed_mps: Vec<f64>,
-    pub elapsed_s: Vec<f64>,
+    pub(crate) power_w: Vec<f64>,
+    pub(crate) speed_mps: Vec<f64>,
+    pub(crate) elapsed_s: Vec<f64>,
     /// W′ balance at each row, J (with CP and W′).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub w_prime_balance_j: Option<Vec<f64>>,
+    pub(crate) w_prime_balance_j: Option<Vec<f64>>,
 }
 
 impl Plan {

@@ -17,12 +17,12 @@ pub struct Problem {
     pub environment: Environment,
     pub limits: Limits,
     pub options: PlanOptions,
-    pub task: Task,
+    pub(crate) task: Task,
 }
 
 /// What to do with the problem.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Task {
+pub(crate) enum Task {
     /// Evaluate a given power plan.
     Evaluate(PowerProfile),
     /// Compute a plan by one of the strategies of docs/model.md.
@@ -32,21 +32,21 @@ pub enum Task {
 /// The rider's limits (docs/model.md), all checked positive and consistent.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Limits {
-    pub mean_power_w: Option<f64>,
-    pub work_j: Option<f64>,
-    pub normalized_power_w: Option<f64>,
-    pub max_power_w: Option<f64>,
+    pub(crate) mean_power_w: Option<f64>,
+    pub(crate) work_j: Option<f64>,
+    pub(crate) normalized_power_w: Option<f64>,
+    pub(crate) max_power_w: Option<f64>,
     /// Lowest power of any cue (0 when not given).
-    pub min_power_w: f64,
+    pub(crate) min_power_w: f64,
     pub peak_30s_w: Option<f64>,
     pub w_prime: Option<WPrime>,
-    pub max_step_w: Option<f64>,
+    pub(crate) max_step_w: Option<f64>,
 }
 
 impl Limits {
     /// Whether a limit reads the work done (mean, work, 30 s and normalized
     /// power do), so that the pacing NLP carries work states.
-    pub fn needs_work_states(&self) -> bool {
+    pub(crate) fn needs_work_states(&self) -> bool {
         self.mean_power_w.is_some() || self.work_j.is_some() || self.peak_30s_w.is_some() || self.normalized_power_w.is_some()
     }
 
@@ -61,9 +61,9 @@ impl Limits {
 pub struct PlanOptions {
     pub cue_interval_m: f64,
     /// `None`: the steady flat-road speed at the plan's mean power.
-    pub start_speed_mps: Option<f64>,
-    pub max_step_m: f64,
-    pub include_profile: bool,
+    pub(crate) start_speed_mps: Option<f64>,
+    pub(crate) max_step_m: f64,
+    pub(crate) include_profile: bool,
 }
 
 impl PlanOptions {
@@ -73,13 +73,13 @@ impl PlanOptions {
     }
 
     /// Start and end (m) of cue interval `k` (0-based) on a course of `distance_m`.
-    pub fn interval_bounds_m(&self, k: usize, distance_m: f64) -> (f64, f64) {
+    pub(crate) fn interval_bounds_m(&self, k: usize, distance_m: f64) -> (f64, f64) {
         let end = if k + 1 == self.interval_count(distance_m) { distance_m } else { (k + 1) as f64 * self.cue_interval_m };
         (k as f64 * self.cue_interval_m, end)
     }
 
     /// The cue interval holding distance `s_m` on a course of `distance_m`.
-    pub fn interval_index(&self, s_m: f64, distance_m: f64) -> usize {
+    pub(crate) fn interval_index(&self, s_m: f64, distance_m: f64) -> usize {
         ((s_m / self.cue_interval_m) as usize).min(self.interval_count(distance_m) - 1)
     }
 
@@ -92,7 +92,7 @@ impl PlanOptions {
 /// How the powers are chosen: the optimum, a held speed, or one power.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum StrategyName {
+pub(crate) enum StrategyName {
     Optimal,
     SteadySpeed,
     Constant,

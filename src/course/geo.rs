@@ -1,7 +1,7 @@
 //! Great-circle geometry on a spherical Earth (mean radius, IUGG).
 
 /// Mean Earth radius, m (IUGG R1).
-pub const EARTH_RADIUS_M: f64 = 6_371_008.8;
+pub(crate) const EARTH_RADIUS_M: f64 = 6_371_008.8;
 
 /// Great-circle (haversine) distance between two positions, m.
 pub fn haversine_m(lat1_deg: f64, lon1_deg: f64, lat2_deg: f64, lon2_deg: f64) -> f64 {
@@ -14,7 +14,7 @@ pub fn haversine_m(lat1_deg: f64, lon1_deg: f64, lat2_deg: f64, lon2_deg: f64) -
 
 /// Initial great-circle bearing from the first position to the second,
 /// degrees clockwise from true north in [0, 360).
-pub fn initial_bearing_deg(lat1_deg: f64, lon1_deg: f64, lat2_deg: f64, lon2_deg: f64) -> f64 {
+pub(crate) fn initial_bearing_deg(lat1_deg: f64, lon1_deg: f64, lat2_deg: f64, lon2_deg: f64) -> f64 {
     let (p1, p2) = (lat1_deg.to_radians(), lat2_deg.to_radians());
     let dl = (lon2_deg - lon1_deg).to_radians();
     let y = dl.sin() * p2.cos();
@@ -23,7 +23,7 @@ pub fn initial_bearing_deg(lat1_deg: f64, lon1_deg: f64, lat2_deg: f64, lon2_deg
 }
 
 /// Signed smallest difference `to − from` between two headings, degrees in (−180, 180].
-pub fn heading_change_deg(from_deg: f64, to_deg: f64) -> f64 {
+pub(crate) fn heading_change_deg(from_deg: f64, to_deg: f64) -> f64 {
     let d = (to_deg - from_deg).rem_euclid(360.0);
     if d > 180.0 { d - 360.0 } else { d }
 }

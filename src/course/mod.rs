@@ -7,16 +7,16 @@
 
 pub mod formats;
 pub mod geo;
-pub mod summary;
-pub mod track;
+pub(crate) mod summary;
+pub(crate) mod track;
 
-pub use summary::CourseSummary;
+pub(crate) use summary::CourseSummary;
 pub use track::{TrackOptions, TrackPoint};
 
 use thiserror::Error;
 
 /// Gradients are clipped to ±30 % (docs/model.md).
-pub const MAX_ABS_GRADE: f64 = 0.30;
+pub(crate) const MAX_ABS_GRADE: f64 = 0.30;
 
 /// Most points a course may be given as: segments, profile points or
 /// track points (a day of riding recorded every second is 86 400).
@@ -44,27 +44,27 @@ pub enum CourseError {
 /// A stretch of road with constant properties.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Section {
-    pub start_m: f64,
+    pub(crate) start_m: f64,
     pub length_m: f64,
     /// Gradient as a fraction, positive uphill, within ±[`MAX_ABS_GRADE`].
     pub grade: f64,
-    pub start_elevation_m: f64,
+    pub(crate) start_elevation_m: f64,
     /// Direction of travel; `None` when the course does not say (then wind
     /// cannot be resolved and the request layer refuses wind).
-    pub heading_deg: Option<f64>,
+    pub(crate) heading_deg: Option<f64>,
     /// Rolling resistance here, overriding the rider's.
-    pub crr: Option<f64>,
+    pub(crate) crr: Option<f64>,
     /// Plan-view radius of the bend at this section's end, m.
-    pub end_corner_radius_m: Option<f64>,
+    pub(crate) end_corner_radius_m: Option<f64>,
 }
 
 impl Section {
-    pub fn end_m(&self) -> f64 {
+    pub(crate) fn end_m(&self) -> f64 {
         self.start_m + self.length_m
     }
 
     /// Elevation at distance `s_m` within the section (linear).
-    pub fn elevation_at_m(&self, s_m: f64) -> f64 {
+    pub(crate) fn elevation_at_m(&self, s_m: f64) -> f64 {
         self.start_elevation_m + self.grade * (s_m - self.start_m)
     }
 }
@@ -81,10 +81,10 @@ pub struct SegmentSpec {
 
 /// One point of a distance–elevation profile (docs/model.md JSON profile).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProfilePoint {
-    pub distance_m: f64,
-    pub elevation_m: f64,
-    pub heading_deg: Option<f64>,
+pub(crate) struct ProfilePoint {
+    pub(crate) distance_m: f64,
+    pub(crate) elevation_m: f64,
+    pub(crate) heading_deg: Option<f64>,
 }
 
 /// A course ready to ride: sections in order, plus its summary.
@@ -134,7 +134,7 @@ impl Course {
     /// A course from a distance–elevation profile, taken as given: the
     /// gradient between consecutive points is constant, a point's heading
     /// holds until the next. Distances must increase strictly.
-    pub fn from_profile(points: &[ProfilePoint]) -> Result<Self, CourseError> {
+    pub(crate) fn from_profile(points: &[ProfilePoint]) -> Result<Self, CourseError> {
         if points.len() < 2 {
             return Err(CourseError::TooFewPoints { count: points.len() });
         }
@@ -165,14 +165,14 @@ impl Course {
 
     /// The course, its summary counting `count` points whose elevation the
     /// file lacked and that were filled in from their neighbours.
-    pub fn with_filled_elevations(mut self, count: usize) -> Self {
+    pub(crate) fn with_filled_elevations(mut self, count: usize) -> Self {
         self.summary.filled_elevation_points = count;
         self
     }
 
     /// The route drawn by the course's positions (section starts, then the
     /// finish), when it was built from positions.
-    pub fn route(&self) -> Option<&[(f64, f64)]> {
+    pub(crate) fn route(&self) -> Option<&[(f64, f64)]> {
         self.route.as_deref()
     }
 
@@ -190,13 +190,13 @@ impl Course {
 
     /// Distance-weighted mean elevation, m (where air density is taken when
     /// only the weather, not the pressure, is known).
-    pub fn mean_elevation_m(&self) -> f64 {
+    pub(crate) fn mean_elevation_m(&self) -> f64 {
         let total: f64 = self.sections.iter().map(|s| s.length_m * (s.start_elevation_m + 0.5 * s.grade * s.length_m)).sum();
         total / self.distance_m()
     }
 
     /// Whether every section knows its heading (needed to resolve wind).
-    pub fn has_headings(&self) -> bool {
+    pub(crate) fn has_headings(&self) -> bool {
         self.sections.iter().all(|s| s.heading_deg.is_some())
     }
 }

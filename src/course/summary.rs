@@ -11,7 +11,7 @@ pub struct CourseSummary {
     /// Sum of rises of the processed (smoothed, resampled) profile, m.
     pub ascent_m: f64,
     /// Sum of falls of the processed profile, m.
-    pub descent_m: f64,
+    pub(crate) descent_m: f64,
     /// Steepest uphill gradient (fraction), after clipping.
     pub max_grade: f64,
     /// Steepest downhill gradient (fraction, negative), after clipping.
@@ -22,10 +22,10 @@ pub struct CourseSummary {
     pub smoothing_ascent_change_m: f64,
     /// Gaussian smoothing width used, m (absent: the profile was taken as given).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub smoothing_sigma_m: Option<f64>,
+    pub(crate) smoothing_sigma_m: Option<f64>,
     /// Sections of constant gradient, heading and rolling resistance
     /// the course is ridden in.
-    pub sections: usize,
+    pub(crate) sections: usize,
     /// Track points the file gave no elevation, filled in from their
     /// neighbours (absent when none were).
     #[serde(skip_serializing_if = "is_zero")]
@@ -36,7 +36,7 @@ pub struct CourseSummary {
 }
 
 /// Total of the positive differences of a sequence of elevations, m.
-pub fn ascent_of(elevations: impl IntoIterator<Item = f64>) -> f64 {
+pub(crate) fn ascent_of(elevations: impl IntoIterator<Item = f64>) -> f64 {
     let mut iter = elevations.into_iter();
     let Some(mut prev) = iter.next() else { return 0.0 };
     let mut total = 0.0;

@@ -6,18 +6,18 @@ use super::geo::{haversine_m, heading_change_deg, initial_bearing_deg};
 use super::{Course, CourseError, MAX_ABS_GRADE, Section, summary};
 
 /// Default resampling step, m (docs/model.md).
-pub const DEFAULT_RESAMPLE_M: f64 = 10.0;
+pub(crate) const DEFAULT_RESAMPLE_M: f64 = 10.0;
 /// Default Gaussian smoothing width (standard deviation) over distance, m.
 ///
 /// Chosen on the real tracks in `tests/data`: at 50 m the ascent of the
 /// Ardennes ride's GPS/barometric track falls from 1341 m (raw) to 1266 m,
 /// against the 1269 m its recording device reported.
-pub const DEFAULT_SMOOTHING_SIGMA_M: f64 = 50.0;
+pub(crate) const DEFAULT_SMOOTHING_SIGMA_M: f64 = 50.0;
 /// Half-width of the window over which the heading change at a node is
 /// measured for its bend radius, m.
-pub const CURVATURE_HALF_WINDOW_M: f64 = 20.0;
+pub(crate) const CURVATURE_HALF_WINDOW_M: f64 = 20.0;
 /// Bends wider than this are treated as straight road, m.
-pub const MAX_CORNER_RADIUS_M: f64 = 500.0;
+pub(crate) const MAX_CORNER_RADIUS_M: f64 = 500.0;
 
 /// A recorded or drawn position with elevation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -139,7 +139,7 @@ fn resample(points: &[TrackPoint], cumulative_m: &[f64], step_m: f64) -> Vec<Tra
 /// Gaussian kernel smoothing of equally spaced values (spacing `step_m`)
 /// with standard deviation `sigma_m`, truncated at 3σ and renormalised at
 /// the ends of the course.
-pub fn gaussian_smooth(values: &[f64], step_m: f64, sigma_m: f64) -> Vec<f64> {
+pub(crate) fn gaussian_smooth(values: &[f64], step_m: f64, sigma_m: f64) -> Vec<f64> {
     if sigma_m <= 0.0 || values.len() < 3 {
         return values.to_vec();
     }

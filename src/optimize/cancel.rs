@@ -11,7 +11,7 @@ thread_local! {
 }
 
 /// Runs `f` with `deadline` in force on this thread (restoring the previous one after).
-pub fn with_deadline<T>(deadline: Instant, f: impl FnOnce() -> T) -> T {
+pub(crate) fn with_deadline<T>(deadline: Instant, f: impl FnOnce() -> T) -> T {
     /// Puts the previous deadline back, also when `f` panics (the worker lives on).
     struct Restore(Option<Instant>);
     impl Drop for Restore {
@@ -24,7 +24,7 @@ pub fn with_deadline<T>(deadline: Instant, f: impl FnOnce() -> T) -> T {
 }
 
 /// Whether this thread's deadline has passed.
-pub fn expired() -> bool {
+pub(crate) fn expired() -> bool {
     DEADLINE.with(Cell::get).is_some_and(|d| Instant::now() >= d)
 }
 

@@ -13,9 +13,9 @@ use super::qp::Triplets;
 
 /// The augmented Hessian (upper triangle) and the ρ used.
 #[derive(Debug, Clone)]
-pub struct Augmented {
-    pub upper: Triplets,
-    pub rho: f64,
+pub(crate) struct Augmented {
+    pub(crate) upper: Triplets,
+    pub(crate) rho: f64,
 }
 
 /// Smallest Cholesky pivot accepted, relative to H's largest diagonal entry.
@@ -37,7 +37,14 @@ const RHO_LADDER: [f64; 9] = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4];
 /// factors for one ρ factors for every larger one, so the answer is a scan
 /// from 0's, found with a factorisation or two. `None` when no ρ works
 /// (the reduced Hessian itself is not positive definite).
-pub fn augment(n: usize, upper: &Triplets, jacobian: &Triplets, augmented: &[bool], position: &[usize], hint: f64) -> Option<Augmented> {
+pub(crate) fn augment(
+    n: usize,
+    upper: &Triplets,
+    jacobian: &Triplets,
+    augmented: &[bool],
+    position: &[usize],
+    hint: f64,
+) -> Option<Augmented> {
     let mut by_row: Vec<Vec<(usize, f64)>> = vec![Vec::new(); augmented.len()];
     for (r, c, v) in jacobian.entries().filter(|e| augmented[e.0]) {
         by_row[r].push((c, v));
@@ -139,7 +146,7 @@ fn cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], scale: f64)
 /// `n`×`n`, both triangles): its negative eigenvalues set to zero, the
 /// eigenvectors kept. Cyclic Jacobi rotations; meant for the few-variable
 /// curvature blocks of single constraint rows.
-pub fn psd_part(matrix: &[f64], n: usize) -> Vec<f64> {
+pub(crate) fn psd_part(matrix: &[f64], n: usize) -> Vec<f64> {
     let mut a = matrix.to_vec();
     let mut vectors = vec![0.0; n * n];
     for i in 0..n {

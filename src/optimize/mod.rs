@@ -2,11 +2,11 @@
 //! the finishing time under the rider's limits, by SQP on a
 //! multiple-shooting formulation ([`pacing`]) whose QPs clarabel solves.
 
-pub mod cancel;
-pub mod convexify;
+pub(crate) mod cancel;
+pub(crate) mod convexify;
 pub mod pacing;
-pub mod qp;
-pub mod sqp;
+pub(crate) mod qp;
+pub(crate) mod sqp;
 
 use crate::problem::Limits;
 use crate::sim::{Shooter, SimError};
@@ -15,14 +15,14 @@ use serde::Serialize;
 use thiserror::Error;
 
 /// KKT residual (scaled units: seconds, 100 W, m/s, kJ) at which the SQP stops.
-pub const KKT_TOLERANCE: f64 = 1e-7;
+pub(crate) const KKT_TOLERANCE: f64 = 1e-7;
 /// A W′ branch row counts as pressing when within this of CP (in 100 W)
 /// with a multiplier above `BRANCH_MULTIPLIER`.
 const BRANCH_ACTIVE: f64 = 1e-6;
 const BRANCH_MULTIPLIER: f64 = 1e-6;
 /// KKT residual accepted when the line search can make no further progress
 /// (the merit function's decrease is below its rounding).
-pub const KKT_ACCEPTABLE: f64 = 1e-6;
+pub(crate) const KKT_ACCEPTABLE: f64 = 1e-6;
 /// How often one interval's W′ branch may be flipped in one optimisation.
 const MAX_FLIPS: u8 = 2;
 /// SQP iterations of the smooth model that probe a branch optimum whose
@@ -43,36 +43,36 @@ const FLIP_TOLERANCE: f64 = 1e-2;
 /// every point ([`PacingNlp::free_windows`]) for a last run from there.
 const MAX_RELAYOUTS: usize = 10;
 /// Most SQP iterations before giving up.
-pub const MAX_ITERATIONS: usize = 300;
+pub(crate) const MAX_ITERATIONS: usize = 300;
 
 /// How the optimiser reached its answer (the plan's solver facts).
 #[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct SolverReport {
     /// Always "sqp": SQP over multiple shooting, QPs by clarabel.
-    pub method: &'static str,
+    pub(crate) method: &'static str,
     /// SQP iterations over every W′ branch round (and, in a plan, every
     /// start-speed round).
     pub iterations: usize,
     pub converged: bool,
     /// Why the last SQP run stopped.
-    pub termination: Termination,
+    pub(crate) termination: Termination,
     /// Clarabel's own status, when a QP stopped the run (`qp_failed`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub qp_status: Option<String>,
+    pub(crate) qp_status: Option<String>,
     /// First-order optimality measure at the answer: the largest of the
     /// Lagrangian gradient, the constraint violation and the
     /// complementarity, in scaled units (s, 100 W, m/s, kJ).
     pub kkt_residual: f64,
     /// Interior-point iterations of clarabel over all QPs.
-    pub qp_iterations: u32,
-    pub variables: usize,
-    pub constraints: usize,
+    pub(crate) qp_iterations: u32,
+    pub(crate) variables: usize,
+    pub(crate) constraints: usize,
 }
 
 /// Why the optimiser stopped, as the plan's solver facts name it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum Termination {
+pub(crate) enum Termination {
     /// A KKT point: the plan is an optimum.
     Converged,
     /// Out of SQP iterations.
@@ -110,7 +110,7 @@ impl Termination {
 
     /// In words, as a clause ("the optimiser stopped because …"), for a
     /// plan's warnings and the logs.
-    pub fn describe(self) -> &'static str {
+    pub(crate) fn describe(self) -> &'static str {
         match self {
             Self::Converged => "it converged",
             Self::IterationLimit => "it ran out of iterations",
@@ -129,8 +129,8 @@ impl Termination {
 /// trying as a plan (the fastest feasible iterate, if any, then the last).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Unfinished {
-    pub report: SolverReport,
-    pub candidates_w: Vec<Vec<f64>>,
+    pub(crate) report: SolverReport,
+    pub(crate) candidates_w: Vec<Vec<f64>>,
 }
 
 /// The optimal powers for one start speed.
@@ -138,7 +138,7 @@ pub struct Unfinished {
 pub struct Optimum {
     pub powers_w: Vec<f64>,
     /// The start speed they are optimal for (see [`StartSpeed`]).
-    pub start_speed_mps: f64,
+    pub(crate) start_speed_mps: f64,
     pub report: SolverReport,
     /// Where the SQP ended, to resume from for a nearby problem.
     pub resume: Resume,
@@ -236,7 +236,7 @@ pub enum OptimiseError {
 /// that still has intervals pressing across CP when their flips run out may
 /// not be an optimum of the model's problem, and is polished by the smooth model
 /// ([`Kink::Smooth`]) from there — kept only if that converges.
-pub fn optimise<'a>(shooter: &'a Shooter, start_speed: StartSpeed, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
+pub fn optimise(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
     let start_speed_mps = start_speed.initial();
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {

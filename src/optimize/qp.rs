@@ -6,14 +6,14 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeCone
 
 /// A sparse matrix being assembled entry by entry; repeated entries add up.
 #[derive(Debug, Clone, Default)]
-pub struct Triplets {
-    pub rows: Vec<usize>,
-    pub cols: Vec<usize>,
-    pub values: Vec<f64>,
+pub(crate) struct Triplets {
+    pub(crate) rows: Vec<usize>,
+    pub(crate) cols: Vec<usize>,
+    pub(crate) values: Vec<f64>,
 }
 
 impl Triplets {
-    pub fn push(&mut self, row: usize, col: usize, value: f64) {
+    pub(crate) fn push(&mut self, row: usize, col: usize, value: f64) {
         if value != 0.0 {
             self.rows.push(row);
             self.cols.push(col);
@@ -22,12 +22,12 @@ impl Triplets {
     }
 
     /// Every entry as (row, column, value), repeats included.
-    pub fn entries(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
+    pub(crate) fn entries(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
         self.rows.iter().zip(&self.cols).zip(&self.values).map(|((&r, &c), &v)| (r, c, v))
     }
 
     /// y += M·x for the matrix these entries describe.
-    pub fn mul_add(&self, x: &[f64], y: &mut [f64]) {
+    pub(crate) fn mul_add(&self, x: &[f64], y: &mut [f64]) {
         for (r, c, v) in self.entries() {
             y[r] += v * x[c];
         }
@@ -38,7 +38,7 @@ impl Triplets {
     /// clarabel's own `new_from_triplets` does, bit for bit). A counting sort
     /// by column, then each short column by row: a third of the cost of one
     /// sort of all the entries.
-    pub fn compressed(&self, rows: usize, cols: usize) -> CscMatrix<f64> {
+    pub(crate) fn compressed(&self, rows: usize, cols: usize) -> CscMatrix<f64> {
         let mut start = vec![0; cols + 1];
         for &c in &self.cols {
             start[c + 1] += 1;
@@ -75,7 +75,7 @@ impl Triplets {
     }
 
     /// y += Mᵀ·x.
-    pub fn mul_transpose_add(&self, x: &[f64], y: &mut [f64]) {
+    pub(crate) fn mul_transpose_add(&self, x: &[f64], y: &mut [f64]) {
         for (r, c, v) in self.entries() {
             y[c] += v * x[r];
         }
@@ -96,15 +96,15 @@ impl FromIterator<(usize, usize, f64)> for Triplets {
 /// The QP's answer: the step and the multipliers of the equality rows, then
 /// of the inequality rows (≥ 0), in the sign convention ∇f + Aᵀz = 0.
 #[derive(Debug, Clone)]
-pub struct QpSolution {
-    pub step: Vec<f64>,
-    pub multipliers: Vec<f64>,
-    pub iterations: u32,
+pub(crate) struct QpSolution {
+    pub(crate) step: Vec<f64>,
+    pub(crate) multipliers: Vec<f64>,
+    pub(crate) iterations: u32,
 }
 
 /// Why a QP gave no step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum QpFailure {
+pub(crate) enum QpFailure {
     /// The linearised constraints admit no step.
     Infeasible,
     /// Clarabel stopped for another reason (iterations, numerics).
@@ -113,7 +113,7 @@ pub enum QpFailure {
 
 /// Solves the QP. `hessian` holds the upper triangle (col ≥ row) of H;
 /// `constraints` has the `n_eq` equality rows first, then the inequalities.
-pub fn solve(
+pub(crate) fn solve(
     n: usize,
     hessian: &Triplets,
     gradient: &[f64],

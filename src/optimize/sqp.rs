@@ -12,7 +12,7 @@ use clarabel::solver::SolverStatus;
 
 /// An NLP as the SQP sees it. Constraints come equality rows first, then
 /// inequality rows (≤ 0).
-pub trait Nlp {
+pub(crate) trait Nlp {
     fn dimension(&self) -> usize;
     fn equality_count(&self) -> usize;
     fn inequality_count(&self) -> usize;
@@ -81,31 +81,31 @@ pub trait Nlp {
 
 /// Objective and constraint values.
 #[derive(Debug, Clone)]
-pub struct Values {
-    pub objective: f64,
-    pub constraints: Vec<f64>,
+pub(crate) struct Values {
+    pub(crate) objective: f64,
+    pub(crate) constraints: Vec<f64>,
 }
 
 /// First derivatives: ∇f and the constraint Jacobian.
 #[derive(Debug, Clone)]
-pub struct Derivatives {
-    pub gradient: Vec<f64>,
-    pub jacobian: Triplets,
+pub(crate) struct Derivatives {
+    pub(crate) gradient: Vec<f64>,
+    pub(crate) jacobian: Triplets,
 }
 
 /// SQP controls.
 #[derive(Debug, Clone, Copy)]
-pub struct Settings {
-    pub max_iterations: usize,
+pub(crate) struct Settings {
+    pub(crate) max_iterations: usize,
     /// Stop when the KKT residual (see [`kkt_residual`]) falls below this.
-    pub tolerance: f64,
+    pub(crate) tolerance: f64,
     /// When no step can improve the merit function any more (its decrease
     /// is lost in rounding), a residual below this still counts as converged.
-    pub acceptable_tolerance: f64,
+    pub(crate) acceptable_tolerance: f64,
     /// Whether `x0` lies near the answer (a re-run after a small change of
     /// the model or its data): the first QP then leaves out rows on their
     /// slack alone, as later ones do, instead of taking in every row.
-    pub warm_start: bool,
+    pub(crate) warm_start: bool,
 }
 
 impl Default for Settings {
@@ -116,7 +116,7 @@ impl Default for Settings {
 
 /// Why the SQP stopped: one named termination per way out of its loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Status {
+pub(crate) enum Status {
     /// The KKT residual is below the tolerance (or below the acceptable
     /// one where no step can improve the merit function any more).
     Converged,
@@ -138,24 +138,24 @@ pub enum Status {
 
 /// The SQP's answer and the facts about how it was reached.
 #[derive(Debug, Clone)]
-pub struct Outcome {
-    pub status: Status,
-    pub x: Vec<f64>,
-    pub multipliers: Vec<f64>,
+pub(crate) struct Outcome {
+    pub(crate) status: Status,
+    pub(crate) x: Vec<f64>,
+    pub(crate) multipliers: Vec<f64>,
     /// Constraint values at `x`.
-    pub constraints: Vec<f64>,
-    pub iterations: usize,
-    pub qp_iterations: u32,
-    pub kkt_residual: f64,
+    pub(crate) constraints: Vec<f64>,
+    pub(crate) iterations: usize,
+    pub(crate) qp_iterations: u32,
+    pub(crate) kkt_residual: f64,
     /// The fastest iterate that met every row to `FEASIBLE_ITERATE` (the
     /// start included), for a run that stops short of an optimum.
-    pub best_feasible: Option<Vec<f64>>,
+    pub(crate) best_feasible: Option<Vec<f64>>,
 }
 
 /// The first-order optimality measure: the largest of the Lagrangian's
 /// gradient ‖∇f + Jᵀz‖∞, the constraint violation and the complementarity
 /// max |z_i·c_i| over the inequalities, all in the NLP's own scaling.
-pub fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, multipliers: &[f64]) -> f64 {
+pub(crate) fn kkt_residual(n_eq: usize, values: &Values, derivatives: &Derivatives, multipliers: &[f64]) -> f64 {
     let stationarity = lagrangian_gradient(derivatives, multipliers).iter().fold(0.0_f64, |m, g| m.max(g.abs()));
     feasibility_violation(n_eq, &values.constraints)
         .max(stationarity)
@@ -181,13 +181,13 @@ fn lagrangian_gradient(derivatives: &Derivatives, multipliers: &[f64]) -> Vec<f6
 }
 
 /// Largest violation of any constraint.
-pub fn feasibility_violation(n_eq: usize, constraints: &[f64]) -> f64 {
+pub(crate) fn feasibility_violation(n_eq: usize, constraints: &[f64]) -> f64 {
     worst_violation(n_eq, constraints).1.max(0.0)
 }
 
 /// The row that is violated most (|c| for equalities, c for inequalities)
 /// and by how much; negative when every inequality holds with slack.
-pub fn worst_violation(n_eq: usize, constraints: &[f64]) -> (usize, f64) {
+pub(crate) fn worst_violation(n_eq: usize, constraints: &[f64]) -> (usize, f64) {
     constraints
         .iter()
         .enumerate()
@@ -246,7 +246,7 @@ const EXPAND: f64 = 0.5;
 const MAX_EXPANSION: f64 = 64.0;
 
 /// Runs the SQP from `x0`, which must lie in the model's domain.
-pub fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
+pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
     let (n, n_eq) = (nlp.dimension(), nlp.equality_count());
     let m = n_eq + nlp.inequality_count();
     let mut x = x0;

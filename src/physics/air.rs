@@ -3,23 +3,23 @@
 //! the ICAO standard atmosphere for pressure from altitude.
 
 /// Specific gas constant of dry air, J/(kg·K).
-pub const R_DRY_AIR: f64 = 287.058;
+pub(crate) const R_DRY_AIR: f64 = 287.058;
 /// Specific gas constant of water vapour, J/(kg·K).
-pub const R_WATER_VAPOUR: f64 = 461.495;
+pub(crate) const R_WATER_VAPOUR: f64 = 461.495;
 /// Sea-level pressure of the ICAO standard atmosphere, Pa.
-pub const ICAO_SEA_LEVEL_PA: f64 = 101_325.0;
+pub(crate) const ICAO_SEA_LEVEL_PA: f64 = 101_325.0;
 /// Air density used when nothing else is known (documented default), kg/m³.
-pub const DEFAULT_AIR_DENSITY_KG_M3: f64 = 1.225;
+pub(crate) const DEFAULT_AIR_DENSITY_KG_M3: f64 = 1.225;
 
 /// Pressure (Pa) at `altitude_m` in the ICAO standard atmosphere
 /// (troposphere: 15 °C at sea level, lapse rate 6.5 K/km).
-pub fn icao_pressure_pa(altitude_m: f64) -> f64 {
+pub(crate) fn icao_pressure_pa(altitude_m: f64) -> f64 {
     ICAO_SEA_LEVEL_PA * (1.0 - 2.255_77e-5 * altitude_m).powf(5.255_88)
 }
 
 /// Saturation vapour pressure over water (Pa) at `temperature_c`, Buck (1981):
 /// e_s = 611.21 · exp((18.678 − T/234.5) · T / (257.14 + T)).
-pub fn saturation_vapour_pressure_pa(temperature_c: f64) -> f64 {
+pub(crate) fn saturation_vapour_pressure_pa(temperature_c: f64) -> f64 {
     let t = temperature_c;
     611.21 * ((18.678 - t / 234.5) * (t / (257.14 + t))).exp()
 }
@@ -27,7 +27,7 @@ pub fn saturation_vapour_pressure_pa(temperature_c: f64) -> f64 {
 /// Density (kg/m³) of moist air at `temperature_c`, total `pressure_pa` and
 /// relative humidity `relative_humidity` (fraction 0–1):
 /// ρ = p_d/(R_d·T) + p_v/(R_v·T), p_v = RH·e_s(T), p_d = p − p_v.
-pub fn moist_air_density_kg_m3(temperature_c: f64, pressure_pa: f64, relative_humidity: f64) -> f64 {
+pub(crate) fn moist_air_density_kg_m3(temperature_c: f64, pressure_pa: f64, relative_humidity: f64) -> f64 {
     let kelvin = temperature_c + 273.15;
     let vapour_pa = relative_humidity * saturation_vapour_pressure_pa(temperature_c);
     let dry_pa = pressure_pa - vapour_pa;

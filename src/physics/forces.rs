@@ -5,20 +5,20 @@ use super::rider::{DragModel, Rider};
 use crate::G_MPS2;
 
 /// Below this ground speed the propulsive force is capped at η·P / (1 m/s).
-pub const LOW_SPEED_CAP_MPS: f64 = 1.0;
+pub(crate) const LOW_SPEED_CAP_MPS: f64 = 1.0;
 
 /// Road and wind at one place on the course, constant over an integration span.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoadConditions {
     /// sin(atan G), G the gradient (positive uphill).
-    pub sin_slope: f64,
+    pub(crate) sin_slope: f64,
     /// cos(atan G).
-    pub cos_slope: f64,
-    pub crr: f64,
+    pub(crate) cos_slope: f64,
+    pub(crate) crr: f64,
     /// Wind component against the rider, m/s: w·cos(θ_from − ψ_heading).
-    pub headwind_mps: f64,
+    pub(crate) headwind_mps: f64,
     /// Wind component across the rider, m/s: w·sin(θ_from − ψ_heading).
-    pub crosswind_mps: f64,
+    pub(crate) crosswind_mps: f64,
 }
 
 /// A wind at one place: its speed and where it blows from.
@@ -53,10 +53,10 @@ impl RoadConditions {
 /// The resistive forces (N) at one speed, each term of docs/model.md separately.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ForceBreakdown {
-    pub aero_n: f64,
-    pub roll_n: f64,
-    pub grav_n: f64,
-    pub bearing_n: f64,
+    pub(crate) aero_n: f64,
+    pub(crate) roll_n: f64,
+    pub(crate) grav_n: f64,
+    pub(crate) bearing_n: f64,
 }
 
 impl ForceBreakdown {
@@ -90,7 +90,7 @@ impl ForceModel {
     }
 
     /// m + I_w / r_w², kg.
-    pub fn effective_mass_kg(&self) -> f64 {
+    pub(crate) fn effective_mass_kg(&self) -> f64 {
         self.effective_mass_kg
     }
 
@@ -113,26 +113,26 @@ impl ForceModel {
 
     /// Propulsive force at the wheel, η·P / max(v, 1 m/s), N.
     #[inline]
-    pub fn propulsion_n(&self, power_w: f64, v_mps: f64) -> f64 {
+    pub(crate) fn propulsion_n(&self, power_w: f64, v_mps: f64) -> f64 {
         self.efficiency * power_w / v_mps.max(LOW_SPEED_CAP_MPS)
     }
 
     /// Net accelerating force (N) with crank power `power_w`, before braking.
     #[inline]
-    pub fn net_force_n(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> f64 {
+    pub(crate) fn net_force_n(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> f64 {
         self.propulsion_n(power_w, v_mps) - self.resistance(v_mps, road).total_n()
     }
 
     /// d(v²/2)/ds = net force / m_eff, m/s² — the distance-domain ODE.
     #[inline]
-    pub fn kinetic_slope(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> f64 {
+    pub(crate) fn kinetic_slope(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> f64 {
         self.net_force_n(power_w, v_mps, road) / self.effective_mass_kg
     }
 
     /// The distance-domain slope f = d(v²/2)/ds with its partial
     /// derivatives (f, ∂f/∂v, ∂f/∂P) — for the optimiser's exact sensitivities.
     #[inline]
-    pub fn kinetic_slope_derivs(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> (f64, f64, f64) {
+    pub(crate) fn kinetic_slope_derivs(&self, power_w: f64, v_mps: f64, road: &RoadConditions) -> (f64, f64, f64) {
         let air_mps = v_mps + road.headwind_mps;
         let (cda, d_cda_dv) = match &self.drag {
             DragModel::Constant { cda_m2 } => (*cda_m2, 0.0),
@@ -152,14 +152,14 @@ impl ForceModel {
 
     /// Crank power (W) that holds ground speed `v_mps` in `road` while
     /// changing kinetic energy at `kinetic_power_w` (W): (F·v + P_KE) / η.
-    pub fn crank_power_w(&self, v_mps: f64, road: &RoadConditions, kinetic_power_w: f64) -> f64 {
+    pub(crate) fn crank_power_w(&self, v_mps: f64, road: &RoadConditions, kinetic_power_w: f64) -> f64 {
         (self.resistance(v_mps, road).total_n() * v_mps + kinetic_power_w) / self.efficiency
     }
 
     /// Steady speed (m/s) at `power_w` on a flat, windless road with rolling
     /// resistance `crr` — the default rolling-start speed ("critical
     /// speed") of docs/model.md.
-    pub fn flat_steady_speed_mps(&self, power_w: f64, crr: f64) -> f64 {
+    pub(crate) fn flat_steady_speed_mps(&self, power_w: f64, crr: f64) -> f64 {
         self.steady_speed_mps(power_w, &RoadConditions::new(0.0, crr, None, WindVector::CALM))
     }
 

@@ -3,10 +3,10 @@
 //! Everything here is a plain function of numbers already validated at the
 //! request boundary: no I/O, no allocation on the hot path.
 
-pub mod air;
-pub mod forces;
-pub mod rider;
-pub mod wind;
+pub(crate) mod air;
+pub(crate) mod forces;
+pub(crate) mod rider;
+pub(crate) mod wind;
 
 pub use forces::{ForceBreakdown, ForceModel, RoadConditions, WindVector};
 pub use rider::{DragModel, Rider};

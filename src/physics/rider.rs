@@ -1,17 +1,17 @@
 //! Rider and bicycle parameters (documented defaults).
 
 /// Default drivetrain efficiency (crank → rear wheel).
-pub const DEFAULT_DRIVETRAIN_EFFICIENCY: f64 = 0.976;
+pub(crate) const DEFAULT_DRIVETRAIN_EFFICIENCY: f64 = 0.976;
 /// Default rolling-resistance coefficient (23 mm clincher, smooth tarmac).
-pub const DEFAULT_CRR: f64 = 0.004;
+pub(crate) const DEFAULT_CRR: f64 = 0.004;
 /// Default moment of inertia of both wheels, kg·m².
-pub const DEFAULT_WHEEL_INERTIA_KG_M2: f64 = 0.14;
+pub(crate) const DEFAULT_WHEEL_INERTIA_KG_M2: f64 = 0.14;
 /// Default wheel radius, m.
-pub const DEFAULT_WHEEL_RADIUS_M: f64 = 0.311;
+pub(crate) const DEFAULT_WHEEL_RADIUS_M: f64 = 0.311;
 /// Default largest lean angle in corners, degrees.
-pub const DEFAULT_MAX_LEAN_DEG: f64 = 40.0;
+pub(crate) const DEFAULT_MAX_LEAN_DEG: f64 = 40.0;
 /// Default largest braking deceleration before a corner, m/s².
-pub const DEFAULT_MAX_BRAKE_MPS2: f64 = 4.0;
+pub(crate) const DEFAULT_MAX_BRAKE_MPS2: f64 = 4.0;
 
 /// Aerodynamic drag area: constant, or a function of yaw angle.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,7 +25,7 @@ pub enum DragModel {
 
 impl DragModel {
     /// CdA (m²) at the given yaw angle (degrees, sign ignored).
-    pub fn cda_m2(&self, yaw_deg: f64) -> f64 {
+    pub(crate) fn cda_m2(&self, yaw_deg: f64) -> f64 {
         match self {
             DragModel::Constant { cda_m2 } => *cda_m2,
             DragModel::YawTable { points } => {
@@ -46,7 +46,7 @@ impl DragModel {
 
     /// CdA (m²) at `yaw_deg` and its slope dCdA/d(yaw_deg) (m² per degree;
     /// the slope of the piece the yaw lies in, 0 beyond the table's ends).
-    pub fn cda_and_slope(&self, yaw_deg: f64) -> (f64, f64) {
+    pub(crate) fn cda_and_slope(&self, yaw_deg: f64) -> (f64, f64) {
         match self {
             DragModel::Constant { cda_m2 } => (*cda_m2, 0.0),
             DragModel::YawTable { points } => {
@@ -62,11 +62,6 @@ impl DragModel {
             }
         }
     }
-
-    /// Whether CdA depends on yaw (then the crosswind matters too).
-    pub fn depends_on_yaw(&self) -> bool {
-        matches!(self, DragModel::YawTable { .. })
-    }
 }
 
 /// Everything about rider and machine the dynamics need. Built only from a
@@ -78,16 +73,16 @@ pub struct Rider {
     pub drag: DragModel,
     pub crr: f64,
     /// Fraction of crank power reaching the rear wheel.
-    pub drivetrain_efficiency: f64,
+    pub(crate) drivetrain_efficiency: f64,
     /// Both wheels' moment of inertia, kg·m².
-    pub wheel_inertia_kg_m2: f64,
-    pub wheel_radius_m: f64,
+    pub(crate) wheel_inertia_kg_m2: f64,
+    pub(crate) wheel_radius_m: f64,
     /// Whether the wheel-bearing friction term of docs/model.md is included.
     pub bearing_losses: bool,
     /// Largest lean angle in a corner, degrees (sets corner speed limits).
-    pub max_lean_deg: f64,
+    pub(crate) max_lean_deg: f64,
     /// Largest braking deceleration ahead of a corner, m/s².
-    pub max_brake_mps2: f64,
+    pub(crate) max_brake_mps2: f64,
 }
 
 impl Rider {

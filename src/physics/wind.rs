@@ -4,14 +4,14 @@
 /// One stretch of wind, holding from `start_m` until the next piece starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WindPiece {
-    pub start_m: f64,
-    pub speed_mps: f64,
-    pub from_deg: f64,
+    pub(crate) start_m: f64,
+    pub(crate) speed_mps: f64,
+    pub(crate) from_deg: f64,
 }
 
 impl WindPiece {
     /// The wind this piece blows.
-    pub fn vector(&self) -> super::WindVector {
+    pub(crate) fn vector(&self) -> super::WindVector {
         super::WindVector { speed_mps: self.speed_mps, from_deg: self.from_deg }
     }
 }
@@ -36,13 +36,13 @@ impl Wind {
 
     /// Piecewise wind; `pieces` must be sorted by strictly increasing `start_m`
     /// with the first at 0.
-    pub fn by_distance(pieces: Vec<WindPiece>) -> Self {
+    pub(crate) fn by_distance(pieces: Vec<WindPiece>) -> Self {
         debug_assert!(pieces.windows(2).all(|w| w[0].start_m < w[1].start_m));
         Self { pieces }
     }
 
     /// The wind holding at distance `s_m` (calm before any piece).
-    pub fn at(&self, s_m: f64) -> WindPiece {
+    pub(crate) fn at(&self, s_m: f64) -> WindPiece {
         let idx = self.pieces.partition_point(|p| p.start_m <= s_m);
         match idx {
             0 => WindPiece { start_m: 0.0, speed_mps: 0.0, from_deg: 0.0 },
@@ -51,12 +51,12 @@ impl Wind {
     }
 
     /// Distances at which the wind changes (the integrator never steps across).
-    pub fn breakpoints_m(&self) -> impl Iterator<Item = f64> + '_ {
+    pub(crate) fn breakpoints_m(&self) -> impl Iterator<Item = f64> + '_ {
         self.pieces.iter().map(|p| p.start_m)
     }
 
     /// Whether any wind blows at all.
-    pub fn is_calm(&self) -> bool {
+    pub(crate) fn is_calm(&self) -> bool {
         self.pieces.iter().all(|p| p.speed_mps == 0.0)
     }
 }

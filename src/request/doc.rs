@@ -2,7 +2,7 @@
 //! JSON types lives in `validate`. Their doc comments are the API document's
 //! field descriptions (`openapi/openapi.json` is generated from them).
 
-pub use crate::problem::StrategyName;
+pub(crate) use crate::problem::StrategyName;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -12,239 +12,239 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields)]
 pub struct PlanRequest {
     /// The rider and the bicycle.
-    pub rider: RiderDoc,
+    pub(crate) rider: RiderDoc,
     /// The road: exactly one of its forms.
-    pub course: CourseDoc,
+    pub(crate) course: CourseDoc,
     /// Air and wind (default: 1.225 kg/m³, no wind).
     #[serde(default)]
-    pub environment: EnvironmentDoc,
+    pub(crate) environment: EnvironmentDoc,
     /// What the rider can sustain; required unless `power` is given (then
     /// each limit only adds a check to the plan).
-    pub limits: Option<LimitsDoc>,
+    pub(crate) limits: Option<LimitsDoc>,
     #[serde(default)]
-    pub options: OptionsDoc,
+    pub(crate) options: OptionsDoc,
     /// A power plan to evaluate instead of a strategy to compute.
-    pub power: Option<PowerDoc>,
+    pub(crate) power: Option<PowerDoc>,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct RiderDoc {
+pub(crate) struct RiderDoc {
     /// Rider + bicycle mass, kg.
     #[schemars(range(min = 10.0, max = 500.0))]
-    pub mass_kg: f64,
+    pub(crate) mass_kg: f64,
     /// Drag area, m² (give this or `cda_yaw_table`).
     #[schemars(range(max = 2.0), extend("exclusiveMinimum" = 0.0))]
-    pub cda_m2: Option<f64>,
+    pub(crate) cda_m2: Option<f64>,
     /// CdA against yaw angle, linearly interpolated; replaces `cda_m2`.
-    pub cda_yaw_table: Option<Vec<YawPointDoc>>,
+    pub(crate) cda_yaw_table: Option<Vec<YawPointDoc>>,
     /// Rolling-resistance coefficient (default 0.004).
     #[schemars(range(min = 0.0, max = 0.1))]
-    pub crr: Option<f64>,
+    pub(crate) crr: Option<f64>,
     /// Share of crank power reaching the rear wheel (default 0.976).
     #[schemars(range(max = 1.0), extend("exclusiveMinimum" = 0.5))]
-    pub drivetrain_efficiency: Option<f64>,
+    pub(crate) drivetrain_efficiency: Option<f64>,
     /// Moment of inertia of both wheels, kg·m² (default 0.14).
     #[schemars(range(min = 0.0, max = 2.0))]
-    pub wheel_inertia_kg_m2: Option<f64>,
+    pub(crate) wheel_inertia_kg_m2: Option<f64>,
     /// Wheel radius, m (default 0.311).
     #[schemars(range(min = 0.1, max = 1.0))]
-    pub wheel_radius_m: Option<f64>,
+    pub(crate) wheel_radius_m: Option<f64>,
     /// Whether wheel-bearing friction is modelled (default true).
-    pub bearing_losses: Option<bool>,
+    pub(crate) bearing_losses: Option<bool>,
     /// Steepest lean in a bend, degrees (default 40): sets corner speeds.
     #[schemars(range(max = 60.0), extend("exclusiveMinimum" = 0.0))]
-    pub max_lean_deg: Option<f64>,
+    pub(crate) max_lean_deg: Option<f64>,
     /// Hardest braking before a bend, m/s² (default 4).
     #[schemars(range(max = 10.0), extend("exclusiveMinimum" = 0.0))]
-    pub max_brake_mps2: Option<f64>,
+    pub(crate) max_brake_mps2: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct YawPointDoc {
+pub(crate) struct YawPointDoc {
     /// Yaw angle of the apparent wind, degrees.
     #[schemars(range(min = 0.0, max = 180.0))]
-    pub yaw_deg: f64,
+    pub(crate) yaw_deg: f64,
     /// Drag area at that yaw, m².
     #[schemars(range(max = 2.0), extend("exclusiveMinimum" = 0.0))]
-    pub cda_m2: f64,
+    pub(crate) cda_m2: f64,
 }
 
 /// Exactly one of the course forms, plus processing options for GPS tracks.
 #[derive(Debug, Clone, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct CourseDoc {
+pub(crate) struct CourseDoc {
     /// Straight pieces of given length and grade, taken as given.
-    pub segments: Option<Vec<SegmentDoc>>,
+    pub(crate) segments: Option<Vec<SegmentDoc>>,
     /// Elevation by distance, taken as given.
-    pub profile: Option<Vec<ProfilePointDoc>>,
+    pub(crate) profile: Option<Vec<ProfilePointDoc>>,
     /// Track points by position (resampled and smoothed like a GPS file).
-    pub points: Option<Vec<PointDoc>>,
+    pub(crate) points: Option<Vec<PointDoc>>,
     /// A GPX document, as a string.
-    pub gpx: Option<String>,
+    pub(crate) gpx: Option<String>,
     /// A TCX document, as a string.
-    pub tcx: Option<String>,
+    pub(crate) tcx: Option<String>,
     /// A course file (.gpx, .tcx, .fit or a .json course document), relative
     /// to the request file. Command line only.
-    pub file: Option<String>,
+    pub(crate) file: Option<String>,
     /// Resampling step for GPS tracks, m (default 10).
     #[schemars(range(min = 1.0, max = 100.0))]
-    pub resample_m: Option<f64>,
+    pub(crate) resample_m: Option<f64>,
     /// Gaussian elevation smoothing σ for GPS tracks, m (default 50; 0 = off).
     #[schemars(range(min = 0.0, max = 1000.0))]
-    pub smoothing_sigma_m: Option<f64>,
+    pub(crate) smoothing_sigma_m: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct SegmentDoc {
+pub(crate) struct SegmentDoc {
     #[schemars(range(max = 1e6), extend("exclusiveMinimum" = 0.0))]
-    pub length_m: f64,
+    pub(crate) length_m: f64,
     /// Rise over run (0.05 is 5 %).
     #[schemars(range(min = -0.3, max = 0.3))]
-    pub grade: f64,
+    pub(crate) grade: f64,
     /// Direction of travel, degrees clockwise from north (turns the wind).
     #[schemars(range(min = 0.0, max = 360.0))]
-    pub heading_deg: Option<f64>,
+    pub(crate) heading_deg: Option<f64>,
     /// This segment's rolling-resistance coefficient (default: the rider's).
     #[schemars(range(min = 0.0, max = 0.1))]
-    pub crr: Option<f64>,
+    pub(crate) crr: Option<f64>,
     /// Radius of the bend at the segment's end.
     #[schemars(range(max = 1e5), extend("exclusiveMinimum" = 0.0))]
-    pub corner_radius_m: Option<f64>,
+    pub(crate) corner_radius_m: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct ProfilePointDoc {
+pub(crate) struct ProfilePointDoc {
     /// Distance from the start, m (increasing).
     #[schemars(range(min = 0.0, max = 1e6))]
-    pub distance_m: f64,
+    pub(crate) distance_m: f64,
     #[schemars(range(min = -500.0, max = 9000.0))]
-    pub elevation_m: f64,
+    pub(crate) elevation_m: f64,
     /// Direction of travel from this point, degrees clockwise from north.
     #[schemars(range(min = 0.0, max = 360.0))]
-    pub heading_deg: Option<f64>,
+    pub(crate) heading_deg: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct PointDoc {
+pub(crate) struct PointDoc {
     /// Latitude, degrees.
     #[schemars(range(min = -90.0, max = 90.0))]
-    pub lat: f64,
+    pub(crate) lat: f64,
     /// Longitude, degrees.
     #[schemars(range(min = -180.0, max = 180.0))]
-    pub lon: f64,
+    pub(crate) lon: f64,
     /// Elevation, m.
-    pub ele_m: f64,
+    pub(crate) ele_m: f64,
 }
 
 #[derive(Debug, Clone, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct EnvironmentDoc {
+pub(crate) struct EnvironmentDoc {
     /// Air density, kg/m³; or give the conditions below (default 1.225).
     #[schemars(range(max = 1.6), extend("exclusiveMinimum" = 0.3))]
-    pub air_density_kg_m3: Option<f64>,
+    pub(crate) air_density_kg_m3: Option<f64>,
     /// Air temperature, °C (for the density; default 15).
     #[schemars(range(min = -40.0, max = 50.0))]
-    pub temperature_c: Option<f64>,
+    pub(crate) temperature_c: Option<f64>,
     /// Station (not sea-level) pressure.
     #[schemars(range(min = 300.0, max = 1100.0))]
-    pub pressure_hpa: Option<f64>,
+    pub(crate) pressure_hpa: Option<f64>,
     /// Relative humidity, % (for the density; default 0).
     #[schemars(range(min = 0.0, max = 100.0))]
-    pub relative_humidity_pct: Option<f64>,
+    pub(crate) relative_humidity_pct: Option<f64>,
     /// Altitude for the ICAO pressure when `pressure_hpa` is absent
     /// (default: the course's mean elevation).
     #[schemars(range(min = -500.0, max = 9000.0))]
-    pub altitude_m: Option<f64>,
+    pub(crate) altitude_m: Option<f64>,
     /// Constant wind speed, m/s.
     #[schemars(range(min = 0.0, max = 50.0))]
-    pub wind_speed_mps: Option<f64>,
+    pub(crate) wind_speed_mps: Option<f64>,
     /// Where the constant wind blows from, degrees clockwise from north.
     #[schemars(range(min = 0.0, max = 360.0))]
-    pub wind_from_deg: Option<f64>,
+    pub(crate) wind_from_deg: Option<f64>,
     /// Wind changing along the course; replaces the constant wind.
-    pub wind_by_distance: Option<Vec<WindPieceDoc>>,
+    pub(crate) wind_by_distance: Option<Vec<WindPieceDoc>>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct WindPieceDoc {
+pub(crate) struct WindPieceDoc {
     /// Where this wind begins, m from the start.
     #[schemars(range(min = 0.0, max = 1e6))]
-    pub start_m: f64,
+    pub(crate) start_m: f64,
     #[schemars(range(min = 0.0, max = 50.0))]
-    pub wind_speed_mps: f64,
+    pub(crate) wind_speed_mps: f64,
     #[schemars(range(min = 0.0, max = 360.0))]
-    pub wind_from_deg: f64,
+    pub(crate) wind_from_deg: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct LimitsDoc {
+pub(crate) struct LimitsDoc {
     /// Time-weighted mean power over the ride at most this, W.
     #[schemars(range(max = 3000.0), extend("exclusiveMinimum" = 0.0))]
-    pub mean_power_w: Option<f64>,
+    pub(crate) mean_power_w: Option<f64>,
     /// Total work at most this, J.
     #[schemars(range(max = 1e9), extend("exclusiveMinimum" = 0.0))]
-    pub work_j: Option<f64>,
+    pub(crate) work_j: Option<f64>,
     /// Normalized power at most this, W.
     #[schemars(range(max = 3000.0), extend("exclusiveMinimum" = 0.0))]
-    pub normalized_power_w: Option<f64>,
+    pub(crate) normalized_power_w: Option<f64>,
     /// Every cue's target at most this, W.
     #[schemars(range(max = 3000.0), extend("exclusiveMinimum" = 0.0))]
-    pub max_power_w: Option<f64>,
+    pub(crate) max_power_w: Option<f64>,
     /// Every cue's target at least this, W (default 0).
     #[schemars(range(min = 0.0, max = 3000.0))]
-    pub min_power_w: Option<f64>,
+    pub(crate) min_power_w: Option<f64>,
     /// Every 30 s rolling mean of power at most this, W.
     #[schemars(range(max = 3000.0), extend("exclusiveMinimum" = 0.0))]
-    pub peak_30s_w: Option<f64>,
+    pub(crate) peak_30s_w: Option<f64>,
     /// Critical power, W (with `w_prime_j`: the W′ balance never below 0).
     #[schemars(range(max = 3000.0), extend("exclusiveMinimum" = 0.0))]
-    pub cp_w: Option<f64>,
+    pub(crate) cp_w: Option<f64>,
     /// Work capacity above critical power, J.
     #[schemars(range(max = 1e6), extend("exclusiveMinimum" = 0.0))]
-    pub w_prime_j: Option<f64>,
+    pub(crate) w_prime_j: Option<f64>,
     /// Largest change of target from one cue interval to the next, W.
     #[schemars(range(max = 3000.0), extend("exclusiveMinimum" = 0.0))]
-    pub max_step_w: Option<f64>,
+    pub(crate) max_step_w: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct OptionsDoc {
+pub(crate) struct OptionsDoc {
     /// Length of a cue interval, m (default 80; the last may be shorter).
     #[schemars(range(min = 10.0, max = 10000.0))]
-    pub cue_interval_m: Option<f64>,
+    pub(crate) cue_interval_m: Option<f64>,
     /// Speed at the start line; 0 is a standing start (default: the steady
     /// flat-road speed at the plan's mean power).
     #[schemars(range(min = 0.0, max = 30.0))]
-    pub start_speed_mps: Option<f64>,
+    pub(crate) start_speed_mps: Option<f64>,
     /// Default `optimal`; not with `power`.
-    pub strategy: Option<StrategyName>,
+    pub(crate) strategy: Option<StrategyName>,
     /// Longest integration step, m (default and maximum 10).
     #[schemars(range(max = 10.0), extend("exclusiveMinimum" = 0.01))]
-    pub max_step_m: Option<f64>,
+    pub(crate) max_step_m: Option<f64>,
     /// Whether the plan carries the per-step profile (default true).
-    pub include_profile: Option<bool>,
+    pub(crate) include_profile: Option<bool>,
 }
 
 /// Exactly one way of giving the power to evaluate.
 #[derive(Debug, Clone, Default, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-pub struct PowerDoc {
+pub(crate) struct PowerDoc {
     /// One power for the whole course, W.
     #[schemars(range(min = 0.0, max = 3000.0))]
-    pub constant_w: Option<f64>,
+    pub(crate) constant_w: Option<f64>,
     /// One power per cue interval, W.
     #[schemars(inner(range(min = 0.0, max = 3000.0)))]
-    pub per_interval_w: Option<Vec<f64>>,
+    pub(crate) per_interval_w: Option<Vec<f64>>,
     /// [distance_m, power_w] pairs; each power holds from its distance on.
-    pub by_distance_w: Option<Vec<[f64; 2]>>,
+    pub(crate) by_distance_w: Option<Vec<[f64; 2]>>,
     /// [elapsed_s, power_w] pairs; each power holds from its time on.
-    pub by_time_w: Option<Vec<[f64; 2]>>,
+    pub(crate) by_time_w: Option<Vec<[f64; 2]>>,
 }

@@ -7,7 +7,7 @@
 mod doc;
 mod validate;
 
-pub use doc::*;
+pub(crate) use doc::*;
 pub use validate::no_files;
 
 use thiserror::Error;
@@ -22,7 +22,7 @@ pub struct RequestError {
 }
 
 impl RequestError {
-    pub fn new(pointer: impl Into<String>, message: impl Into<String>) -> Self {
+    pub(crate) fn new(pointer: impl Into<String>, message: impl Into<String>) -> Self {
         Self { pointer: pointer.into(), message: message.into() }
     }
 }
@@ -34,7 +34,7 @@ pub fn parse(text: &str) -> Result<PlanRequest, RequestError> {
 }
 
 /// Parses any document of the API the same way (pointer-named errors).
-pub fn parse_document<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, RequestError> {
+pub(crate) fn parse_document<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, RequestError> {
     let mut de = serde_json::Deserializer::from_str(text);
     let document: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let pointer = pointer_of(e.path());

@@ -11,15 +11,15 @@ use crate::problem::{Limits, PlanOptions, Problem, Task};
 use crate::sim::{PowerProfile, WPrime};
 
 /// Default cue interval, m (docs/model.md).
-pub const DEFAULT_CUE_INTERVAL_M: f64 = 80.0;
+pub(crate) const DEFAULT_CUE_INTERVAL_M: f64 = 80.0;
 /// Longest course accepted, m.
-pub const MAX_COURSE_M: f64 = 1_000_000.0;
+pub(crate) const MAX_COURSE_M: f64 = 1_000_000.0;
 /// Highest power accepted anywhere in a request, W.
-pub const MAX_POWER_W: f64 = 3000.0;
+pub(crate) const MAX_POWER_W: f64 = 3000.0;
 
 /// Reads the bytes of a course file named in a request (the shell's job:
 /// the CLI reads the disk, the HTTP service refuses).
-pub type FileLoader<'a> = &'a dyn Fn(&str) -> Result<Vec<u8>, String>;
+pub(crate) type FileLoader<'a> = &'a dyn Fn(&str) -> Result<Vec<u8>, String>;
 
 /// The loader where there are no files to read (the HTTP API): `course.file` is refused.
 pub fn no_files(_: &str) -> Result<Vec<u8>, String> {
@@ -84,7 +84,7 @@ impl PlanRequest {
 
 impl RiderDoc {
     /// Validates the rider on its own (errors point under `/rider`).
-    pub fn to_rider(&self) -> Result<Rider, RequestError> {
+    pub(crate) fn to_rider(&self) -> Result<Rider, RequestError> {
         rider(self)
     }
 }
@@ -92,13 +92,13 @@ impl RiderDoc {
 impl CourseDoc {
     /// Validates and builds the course on its own, errors pointing under
     /// `base`; a `file` course is refused (files are the command line's).
-    pub fn to_course(&self, base: &str) -> Result<Course, RequestError> {
+    pub(crate) fn to_course(&self, base: &str) -> Result<Course, RequestError> {
         course(self, &no_files, base)
     }
 
     /// The member (segments, profile or points) that has more than
     /// [`MAX_POINTS`] entries, if one has: checked before any is looked at.
-    pub fn oversized_member(&self) -> Option<&'static str> {
+    pub(crate) fn oversized_member(&self) -> Option<&'static str> {
         [
             ("segments", self.segments.as_ref().map(Vec::len)),
             ("profile", self.profile.as_ref().map(Vec::len)),
@@ -333,7 +333,7 @@ fn environment(doc: &EnvironmentDoc, course: &Course) -> Result<Environment, Req
 impl LimitsDoc {
     /// Whether these limits are valid on their own, as a request's `limits`
     /// member (errors point into `/limits`).
-    pub fn check(&self) -> Result<(), RequestError> {
+    pub(crate) fn check(&self) -> Result<(), RequestError> {
         limits(Some(self)).map(|_| ())
     }
 }

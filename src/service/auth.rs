@@ -11,10 +11,10 @@ use sha2::{Digest, Sha256};
 
 /// The account a request acts for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Account(pub i64);
+pub(crate) struct Account(pub i64);
 
 /// `n` random bytes as lowercase hex.
-pub fn random_hex(n: usize) -> String {
+pub(crate) fn random_hex(n: usize) -> String {
     let mut bytes = vec![0_u8; n];
     // The OS generator failing is not something a request can recover from.
     getrandom::fill(&mut bytes).expect("the operating system's random generator");
@@ -22,7 +22,7 @@ pub fn random_hex(n: usize) -> String {
 }
 
 /// A new resource id: a kind prefix and 64 random bits.
-pub fn new_id(prefix: &str) -> String {
+pub(crate) fn new_id(prefix: &str) -> String {
     format!("{prefix}_{}", random_hex(8))
 }
 
@@ -37,7 +37,7 @@ pub fn key_hash(key: &str) -> String {
 }
 
 /// The key of an `Authorization: Bearer KEY` header.
-pub fn bearer(headers: &HeaderMap) -> Option<&str> {
+pub(crate) fn bearer(headers: &HeaderMap) -> Option<&str> {
     headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())

@@ -16,7 +16,7 @@ use tokio::sync::watch;
 const POLL: Duration = Duration::from_secs(5);
 
 /// Runs until `stop` turns true; items already started are finished first.
-pub async fn run(app: App, mut stop: watch::Receiver<bool>) {
+pub(crate) async fn run(app: App, mut stop: watch::Receiver<bool>) {
     loop {
         if *stop.borrow() {
             return;

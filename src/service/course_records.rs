@@ -10,7 +10,7 @@ use crate::service::store::{CourseRecord, Store};
 
 /// A validated course, ready to store: the document and its summary.
 /// CPU-bound (the whole course is built), so run on a worker.
-pub fn prepare_course(name: &str, source: &str, doc: &CourseDoc) -> Result<CourseRecord, ApiError> {
+pub(crate) fn prepare_course(name: &str, source: &str, doc: &CourseDoc) -> Result<CourseRecord, ApiError> {
     check_course_size(doc, "/course")?;
     let course = doc.to_course("/course")?;
     Ok(CourseRecord {
@@ -24,7 +24,7 @@ pub fn prepare_course(name: &str, source: &str, doc: &CourseDoc) -> Result<Cours
 }
 
 /// Stores a prepared course; its id.
-pub async fn store_course(store: &Store, account: i64, record: &CourseRecord) -> Result<String, ApiError> {
+pub(crate) async fn store_course(store: &Store, account: i64, record: &CourseRecord) -> Result<String, ApiError> {
     store.insert_course(account, record).await?;
     Ok(record.id.clone())
 }

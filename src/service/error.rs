@@ -11,7 +11,7 @@ use thiserror::Error;
 
 /// Why the API refused or failed a request.
 #[derive(Debug, Error)]
-pub enum ApiError {
+pub(crate) enum ApiError {
     #[error("a valid API key is required (Authorization: Bearer KEY)")]
     Unauthorized,
     /// No such resource for this account (another account's ids look the same).
@@ -64,7 +64,7 @@ fn at(pointer: &str, message: &str) -> String {
 }
 
 impl ApiError {
-    pub fn invalid(pointer: impl Into<String>, message: impl Into<String>) -> Self {
+    pub(crate) fn invalid(pointer: impl Into<String>, message: impl Into<String>) -> Self {
         Self::Invalid { pointer: pointer.into(), message: message.into() }
     }
 
@@ -106,7 +106,7 @@ impl ApiError {
     }
 
     /// The problem document (also stored for failed batch items).
-    pub fn problem(&self) -> serde_json::Value {
+    pub(crate) fn problem(&self) -> serde_json::Value {
         let status = self.status();
         let mut body = json!({
             "type": format!("/problems/{}", self.slug()),
@@ -135,7 +135,7 @@ impl From<RequestError> for ApiError {
 
 impl ApiError {
     /// Why the engine gave no plan; `time_limit_s` is the limit a cancelled plan ran past.
-    pub fn from_plan(e: PlanError, time_limit_s: u64) -> Self {
+    pub(crate) fn from_plan(e: PlanError, time_limit_s: u64) -> Self {
         match e {
             PlanError::Infeasible { limit, message } => Self::invalid(format!("/limits/{limit}"), message),
             PlanError::Unsupported { limit, message } => Self::invalid(format!("/limits/{limit}"), message),

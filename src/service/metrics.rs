@@ -28,15 +28,15 @@ struct Histogram {
 
 /// The service's counters.
 #[derive(Default)]
-pub struct Metrics {
+pub(crate) struct Metrics {
     /// (method, route, status) → count.
     requests: Mutex<BTreeMap<(String, String, u16), u64>>,
     /// (method, route) → latency histogram.
     latency: Mutex<BTreeMap<(String, String), Histogram>>,
-    pub plans_computed: AtomicU64,
-    pub plans_failed: AtomicU64,
-    pub plans_rejected_busy: AtomicU64,
-    pub plans_timed_out: AtomicU64,
+    pub(crate) plans_computed: AtomicU64,
+    pub(crate) plans_failed: AtomicU64,
+    pub(crate) plans_rejected_busy: AtomicU64,
+    pub(crate) plans_timed_out: AtomicU64,
 }
 
 impl Metrics {
@@ -57,7 +57,7 @@ impl Metrics {
     }
 
     /// The Prometheus text exposition, with the queue depth and capacity given.
-    pub fn render(&self, queued: usize, capacity: usize) -> String {
+    pub(crate) fn render(&self, queued: usize, capacity: usize) -> String {
         let mut out = String::new();
         out.push_str("# HELP velopace_http_requests_total HTTP requests answered, by route and status.\n");
         out.push_str("# TYPE velopace_http_requests_total counter\n");
@@ -128,7 +128,7 @@ fn client_request_id(value: &HeaderValue) -> Option<&str> {
 }
 
 /// Middleware: request id, log span, and the request's count and latency.
-pub async fn track(State(app): State<App>, request: Request, next: Next) -> Response {
+pub(crate) async fn track(State(app): State<App>, request: Request, next: Next) -> Response {
     let started = Instant::now();
     let method = method_label(request.method());
     let route = request.extensions().get::<MatchedPath>().map_or("unmatched", |p| p.as_str()).to_owned();

@@ -5,16 +5,16 @@
 
 pub mod accounts;
 pub mod auth;
-pub mod batches;
+pub(crate) mod batches;
 pub mod connections;
 mod course_records;
-pub mod error;
-pub mod metrics;
-pub mod planning;
+pub(crate) mod error;
+pub(crate) mod metrics;
+pub(crate) mod planning;
 mod routes;
 pub mod schema;
 pub mod store;
-pub mod workers;
+pub(crate) mod workers;
 
 use axum::Router;
 use std::path::PathBuf;
@@ -64,12 +64,12 @@ impl Config {
 pub struct App(Arc<Inner>);
 
 pub struct Inner {
-    pub store: store::Store,
-    pub pool: workers::Pool,
-    pub metrics: metrics::Metrics,
+    pub(crate) store: store::Store,
+    pub(crate) pool: workers::Pool,
+    pub(crate) metrics: metrics::Metrics,
     pub config: Config,
     /// Wakes the batch runner when a batch arrives.
-    pub batch_wake: Notify,
+    pub(crate) batch_wake: Notify,
 }
 
 impl std::ops::Deref for App {

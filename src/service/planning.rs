@@ -16,17 +16,17 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 /// Most points (segments, profile or track points) a course may have.
-pub const MAX_COURSE_POINTS: usize = crate::course::MAX_POINTS;
+pub(crate) const MAX_COURSE_POINTS: usize = crate::course::MAX_POINTS;
 /// Most cue intervals a plan may have (200 km at the default 80 m).
-pub const MAX_INTERVALS: usize = 2_500;
+pub(crate) const MAX_INTERVALS: usize = 2_500;
 /// What a client is told to wait before retrying when the queue is full, s.
-pub const RETRY_AFTER_S: u64 = 1;
+pub(crate) const RETRY_AFTER_S: u64 = 1;
 
 /// Replaces `rider_id` and `course.course_id` by the account's stored
 /// documents, so the stored request says exactly what was planned. A
 /// stored rider's default limits fill in every limit the request does not
 /// set itself.
-pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Resolved, ApiError> {
+pub(crate) async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Resolved, ApiError> {
     let Some(object) = doc.as_object_mut() else {
         return Err(ApiError::invalid("", "the request must be a JSON object"));
     };
@@ -72,7 +72,7 @@ pub async fn resolve(app: &App, account: Account, mut doc: Value) -> Result<Reso
 
 /// Validates a resolved request (its JSON text, as stored) into a problem
 /// within the size limits.
-pub fn problem_of(text: &str) -> Result<Problem, ApiError> {
+pub(crate) fn problem_of(text: &str) -> Result<Problem, ApiError> {
     let request = request::parse(text)?;
     check_course_size(&request.course, "/course")?;
     let problem = request.into_problem(&request::no_files)?;
@@ -97,7 +97,7 @@ pub fn problem_of(text: &str) -> Result<Problem, ApiError> {
 /// 422 `over-limit` for a course document of more than
 /// [`MAX_COURSE_POINTS`] segments, profile points or track points, before
 /// any of them is looked at.
-pub fn check_course_size(course: &request::CourseDoc, base: &str) -> Result<(), ApiError> {
+pub(crate) fn check_course_size(course: &request::CourseDoc, base: &str) -> Result<(), ApiError> {
     match course.oversized_member() {
         Some(name) => Err(ApiError::OverLimit {
             pointer: format!("{base}/{name}"),
@@ -124,7 +124,10 @@ fn job(text: String, limit: Duration) -> impl FnOnce() -> Planned + Send + 'stat
 /// Runs CPU-bound request work (reading a course file, validating a
 /// document) on the worker pool, under the same admission control as
 /// plans: 503 at once when the queue is full.
-pub async fn on_worker<T: Send + 'static>(app: &App, work: impl FnOnce() -> Result<T, ApiError> + Send + 'static) -> Result<T, ApiError> {
+pub(crate) async fn on_worker<T: Send + 'static>(
+    app: &App,
+    work: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
+) -> Result<T, ApiError> {
     let receiver = app.pool.try_run(work).map_err(|e| refused(app, e))?;
     receiver.await.map_err(|_| ApiError::Internal("a worker dropped its job".into()))?
 }
@@ -157,7 +160,7 @@ fn finish(app: &App, outcome: Result<String, PlanError>) -> Result<String, ApiEr
 
 /// Validates and plans a resolved request now, or refuses with 503 when
 /// the queue is full.
-pub async fn compute_now(app: &App, request_json: String) -> Result<String, ApiError> {
+pub(crate) async fn compute_now(app: &App, request_json: String) -> Result<String, ApiError> {
     let receiver = app.pool.try_run(job(request_json, app.config.plan_time_limit)).map_err(|e| refused(app, e))?;
     let outcome = receiver.await.map_err(|_| ApiError::Internal("a worker dropped its job".into()))?;
     finish(app, outcome?)
@@ -165,7 +168,7 @@ pub async fn compute_now(app: &App, request_json: String) -> Result<String, ApiE
 
 /// Validates and plans a resolved request, waiting for room in the queue
 /// (batch items).
-pub async fn compute_waiting(app: &App, request_json: String) -> Result<String, ApiError> {
+pub(crate) async fn compute_waiting(app: &App, request_json: String) -> Result<String, ApiError> {
     let outcome = app.pool.run(job(request_json, app.config.plan_time_limit)).await.map_err(|_| ApiError::Unavailable)?;
     finish(app, outcome?)
 }

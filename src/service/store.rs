@@ -20,18 +20,18 @@ pub struct Store {
 /// A stored rider: its id, name, document, default limits and creation time.
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct Record {
-    pub id: String,
+    pub(crate) id: String,
     pub name: String,
-    pub json: String,
-    pub limits_json: Option<String>,
-    pub created_at: String,
+    pub(crate) json: String,
+    pub(crate) limits_json: Option<String>,
+    pub(crate) created_at: String,
 }
 
 /// Where a page of a list starts: after this (created_at, id).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct After {
-    pub created_at: String,
-    pub id: String,
+    pub(crate) created_at: String,
+    pub(crate) id: String,
 }
 
 /// A page of a list: at most `limit` rows after `after`.
@@ -43,35 +43,35 @@ pub struct Page {
 
 /// Which of an account's plans a list shows.
 #[derive(Debug, Clone, Default)]
-pub struct PlanFilter {
-    pub rider_id: Option<String>,
-    pub course_id: Option<String>,
+pub(crate) struct PlanFilter {
+    pub(crate) rider_id: Option<String>,
+    pub(crate) course_id: Option<String>,
     /// Created at or after this time (RFC 3339, UTC).
-    pub created_from: Option<String>,
+    pub(crate) created_from: Option<String>,
     /// Created before this time.
-    pub created_before: Option<String>,
+    pub(crate) created_before: Option<String>,
 }
 
 /// A plan about to be stored, with the stored rider and course it named.
 #[derive(Debug, Clone)]
-pub struct NewPlan<'a> {
-    pub id: &'a str,
-    pub request_json: &'a str,
-    pub plan_json: &'a str,
-    pub rider_id: Option<&'a str>,
-    pub course_id: Option<&'a str>,
+pub(crate) struct NewPlan<'a> {
+    pub(crate) id: &'a str,
+    pub(crate) request_json: &'a str,
+    pub(crate) plan_json: &'a str,
+    pub(crate) rider_id: Option<&'a str>,
+    pub(crate) course_id: Option<&'a str>,
 }
 
 /// A batch as lists show it: its item counts by status.
 #[derive(Debug, Clone, sqlx::FromRow)]
-pub struct BatchRecord {
-    pub id: String,
-    pub created_at: String,
-    pub total: i64,
-    pub done: i64,
-    pub failed: i64,
-    pub cancelled: i64,
-    pub pending: i64,
+pub(crate) struct BatchRecord {
+    pub(crate) id: String,
+    pub(crate) created_at: String,
+    pub(crate) total: i64,
+    pub(crate) done: i64,
+    pub(crate) failed: i64,
+    pub(crate) cancelled: i64,
+    pub(crate) pending: i64,
 }
 
 /// What revoking a key did.
@@ -86,9 +86,9 @@ pub enum KeyRevocation {
 /// An API key as its account sees it (never the key itself).
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct KeyRecord {
-    pub id: i64,
-    pub name: String,
-    pub created_at: String,
+    pub(crate) id: i64,
+    pub(crate) name: String,
+    pub(crate) created_at: String,
 }
 
 /// A key with the account that holds it (the operator's view).
@@ -103,46 +103,46 @@ pub struct AccountKey {
 
 /// A stored course with its source format and summary.
 #[derive(Debug, Clone, sqlx::FromRow)]
-pub struct CourseRecord {
-    pub id: String,
-    pub name: String,
-    pub source: String,
-    pub course_json: String,
-    pub summary_json: String,
-    pub created_at: String,
+pub(crate) struct CourseRecord {
+    pub(crate) id: String,
+    pub(crate) name: String,
+    pub(crate) source: String,
+    pub(crate) course_json: String,
+    pub(crate) summary_json: String,
+    pub(crate) created_at: String,
 }
 
 /// A stored plan (lists leave `plan_json` empty).
 #[derive(Debug, Clone, sqlx::FromRow)]
-pub struct PlanRecord {
-    pub id: String,
-    pub plan_json: String,
-    pub created_at: String,
-    pub rider_id: Option<String>,
-    pub course_id: Option<String>,
-    pub strategy: Option<String>,
-    pub predicted_time_s: Option<f64>,
-    pub summary_json: Option<String>,
+pub(crate) struct PlanRecord {
+    pub(crate) id: String,
+    pub(crate) plan_json: String,
+    pub(crate) created_at: String,
+    pub(crate) rider_id: Option<String>,
+    pub(crate) course_id: Option<String>,
+    pub(crate) strategy: Option<String>,
+    pub(crate) predicted_time_s: Option<f64>,
+    pub(crate) summary_json: Option<String>,
 }
 
 /// One item of a batch and where it stands.
 #[derive(Debug, Clone, sqlx::FromRow)]
-pub struct ItemRecord {
-    pub position: i64,
-    pub status: String,
-    pub plan_id: Option<String>,
-    pub error_json: Option<String>,
+pub(crate) struct ItemRecord {
+    pub(crate) position: i64,
+    pub(crate) status: String,
+    pub(crate) plan_id: Option<String>,
+    pub(crate) error_json: Option<String>,
 }
 
 /// A pending batch item, with what the runner needs to work it.
 #[derive(Debug, Clone, sqlx::FromRow)]
-pub struct PendingItem {
-    pub batch_id: String,
-    pub position: i64,
-    pub account_id: i64,
-    pub request_json: String,
-    pub rider_id: Option<String>,
-    pub course_id: Option<String>,
+pub(crate) struct PendingItem {
+    pub(crate) batch_id: String,
+    pub(crate) position: i64,
+    pub(crate) account_id: i64,
+    pub(crate) request_json: String,
+    pub(crate) rider_id: Option<String>,
+    pub(crate) course_id: Option<String>,
 }
 
 /// Appends the keyset condition and order of a page: rows after `page.after`
@@ -192,11 +192,11 @@ impl Store {
     }
 
     /// Whether the database answers.
-    pub async fn ping(&self) -> bool {
+    pub(crate) async fn ping(&self) -> bool {
         sqlx::query("SELECT 1").execute(&self.pool).await.is_ok()
     }
 
-    pub async fn key_count(&self) -> Result<i64, sqlx::Error> {
+    pub(crate) async fn key_count(&self) -> Result<i64, sqlx::Error> {
         sqlx::query_scalar("SELECT COUNT(*) FROM api_keys").fetch_one(&self.pool).await
     }
 
@@ -215,7 +215,7 @@ impl Store {
     }
 
     /// The account's keys, oldest first.
-    pub async fn keys(&self, account: i64) -> Result<Vec<KeyRecord>, sqlx::Error> {
+    pub(crate) async fn keys(&self, account: i64) -> Result<Vec<KeyRecord>, sqlx::Error> {
         sqlx::query_as("SELECT id, name, created_at FROM api_keys WHERE account_id = ? ORDER BY created_at, id")
             .bind(account)
             .fetch_all(&self.pool)
@@ -223,7 +223,7 @@ impl Store {
     }
 
     /// Adds a key (by its hash) to an account.
-    pub async fn insert_key(&self, account: i64, name: &str, key_sha256: &str) -> Result<KeyRecord, sqlx::Error> {
+    pub(crate) async fn insert_key(&self, account: i64, name: &str, key_sha256: &str) -> Result<KeyRecord, sqlx::Error> {
         sqlx::query_as("INSERT INTO api_keys (account_id, name, key_sha256) VALUES (?, ?, ?) RETURNING id, name, created_at")
             .bind(account)
             .bind(name)
@@ -282,7 +282,14 @@ impl Store {
         sqlx::query_scalar("SELECT account_id FROM api_keys WHERE key_sha256 = ?").bind(key_sha256).fetch_optional(&self.pool).await
     }
 
-    pub async fn insert_rider(&self, account: i64, id: &str, name: &str, json: &str, limits_json: Option<&str>) -> Result<(), sqlx::Error> {
+    pub(crate) async fn insert_rider(
+        &self,
+        account: i64,
+        id: &str,
+        name: &str,
+        json: &str,
+        limits_json: Option<&str>,
+    ) -> Result<(), sqlx::Error> {
         sqlx::query("INSERT INTO riders (id, account_id, name, rider_json, limits_json) VALUES (?, ?, ?, ?, ?)")
             .bind(id)
             .bind(account)
@@ -294,7 +301,7 @@ impl Store {
         Ok(())
     }
 
-    pub async fn rider(&self, account: i64, id: &str) -> Result<Option<Record>, sqlx::Error> {
+    pub(crate) async fn rider(&self, account: i64, id: &str) -> Result<Option<Record>, sqlx::Error> {
         sqlx::query_as("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = ? AND id = ?")
             .bind(account)
             .bind(id)
@@ -311,7 +318,7 @@ impl Store {
     }
 
     /// Replaces a rider; false when the account has no such rider.
-    pub async fn update_rider(
+    pub(crate) async fn update_rider(
         &self,
         account: i64,
         id: &str,
@@ -333,12 +340,12 @@ impl Store {
         Ok(done.rows_affected() == 1)
     }
 
-    pub async fn delete_rider(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
+    pub(crate) async fn delete_rider(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
         let done = sqlx::query("DELETE FROM riders WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
         Ok(done.rows_affected() == 1)
     }
 
-    pub async fn insert_course(&self, account: i64, course: &CourseRecord) -> Result<(), sqlx::Error> {
+    pub(crate) async fn insert_course(&self, account: i64, course: &CourseRecord) -> Result<(), sqlx::Error> {
         sqlx::query("INSERT INTO courses (id, account_id, name, source, course_json, summary_json) VALUES (?, ?, ?, ?, ?, ?)")
             .bind(&course.id)
             .bind(account)
@@ -351,7 +358,7 @@ impl Store {
         Ok(())
     }
 
-    pub async fn course(&self, account: i64, id: &str) -> Result<Option<CourseRecord>, sqlx::Error> {
+    pub(crate) async fn course(&self, account: i64, id: &str) -> Result<Option<CourseRecord>, sqlx::Error> {
         sqlx::query_as("SELECT id, name, source, course_json, summary_json, created_at FROM courses WHERE account_id = ? AND id = ?")
             .bind(account)
             .bind(id)
@@ -360,7 +367,7 @@ impl Store {
     }
 
     /// A page of the account's courses, oldest first, without their documents.
-    pub async fn courses(&self, account: i64, page: &Page) -> Result<Vec<CourseRecord>, sqlx::Error> {
+    pub(crate) async fn courses(&self, account: i64, page: &Page) -> Result<Vec<CourseRecord>, sqlx::Error> {
         let mut query =
             QueryBuilder::new("SELECT id, name, source, '' AS course_json, summary_json, created_at FROM courses WHERE account_id = ");
         query.push_bind(account);
@@ -369,7 +376,7 @@ impl Store {
     }
 
     /// Renames a course; false when the account has no such course.
-    pub async fn rename_course(&self, account: i64, id: &str, name: &str) -> Result<bool, sqlx::Error> {
+    pub(crate) async fn rename_course(&self, account: i64, id: &str, name: &str) -> Result<bool, sqlx::Error> {
         let done = sqlx::query("UPDATE courses SET name = ? WHERE account_id = ? AND id = ?")
             .bind(name)
             .bind(account)
@@ -379,16 +386,16 @@ impl Store {
         Ok(done.rows_affected() == 1)
     }
 
-    pub async fn delete_course(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
+    pub(crate) async fn delete_course(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
         let done = sqlx::query("DELETE FROM courses WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
         Ok(done.rows_affected() == 1)
     }
 
-    pub async fn insert_plan(&self, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
+    pub(crate) async fn insert_plan(&self, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
         insert_plan(&self.pool, account, plan).await
     }
 
-    pub async fn plan(&self, account: i64, id: &str) -> Result<Option<PlanRecord>, sqlx::Error> {
+    pub(crate) async fn plan(&self, account: i64, id: &str) -> Result<Option<PlanRecord>, sqlx::Error> {
         sqlx::query_as(
             "SELECT id, plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json \
              FROM plans WHERE account_id = ? AND id = ?",
@@ -401,7 +408,7 @@ impl Store {
 
     /// A page of the account's plans that pass `filter`, newest first,
     /// without their documents.
-    pub async fn plans(&self, account: i64, filter: &PlanFilter, page: &Page) -> Result<Vec<PlanRecord>, sqlx::Error> {
+    pub(crate) async fn plans(&self, account: i64, filter: &PlanFilter, page: &Page) -> Result<Vec<PlanRecord>, sqlx::Error> {
         let mut query = QueryBuilder::new(
             "SELECT id, '' AS plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json FROM plans WHERE account_id = ",
         );
@@ -422,14 +429,14 @@ impl Store {
         query.build_query_as().fetch_all(&self.pool).await
     }
 
-    pub async fn delete_plan(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
+    pub(crate) async fn delete_plan(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
         let done = sqlx::query("DELETE FROM plans WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
         Ok(done.rows_affected() == 1)
     }
 
     /// Stores a batch and all its items, pending, in one transaction. Each
     /// item is its resolved request and the stored rider and course it named.
-    pub async fn insert_batch(&self, account: i64, id: &str, items: &[Resolved]) -> Result<(), sqlx::Error> {
+    pub(crate) async fn insert_batch(&self, account: i64, id: &str, items: &[Resolved]) -> Result<(), sqlx::Error> {
         let mut tx = self.pool.begin().await?;
         sqlx::query("INSERT INTO batches (id, account_id) VALUES (?, ?)").bind(id).bind(account).execute(&mut *tx).await?;
         for (position, item) in items.iter().enumerate() {
@@ -446,7 +453,7 @@ impl Store {
     }
 
     /// A page of the account's batches, newest first, with their counts.
-    pub async fn batches(&self, account: i64, page: &Page) -> Result<Vec<BatchRecord>, sqlx::Error> {
+    pub(crate) async fn batches(&self, account: i64, page: &Page) -> Result<Vec<BatchRecord>, sqlx::Error> {
         let mut query = QueryBuilder::new(
             "SELECT id, created_at, total, done, failed, cancelled, pending FROM (SELECT b.id, b.created_at, b.account_id, \
              COUNT(i.position) AS total, \
@@ -461,7 +468,7 @@ impl Store {
 
     /// Marks a batch's pending items cancelled (those being planned finish);
     /// `None` when the account has no such batch, else how many were cancelled.
-    pub async fn cancel_batch(&self, account: i64, id: &str) -> Result<Option<u64>, sqlx::Error> {
+    pub(crate) async fn cancel_batch(&self, account: i64, id: &str) -> Result<Option<u64>, sqlx::Error> {
         let mut tx = self.pool.begin().await?;
         let owned: Option<i64> = sqlx::query_scalar("SELECT 1 FROM batches WHERE account_id = ? AND id = ?")
             .bind(account)
@@ -480,7 +487,7 @@ impl Store {
     }
 
     /// A batch's creation time, when the account has it.
-    pub async fn batch(&self, account: i64, id: &str) -> Result<Option<String>, sqlx::Error> {
+    pub(crate) async fn batch(&self, account: i64, id: &str) -> Result<Option<String>, sqlx::Error> {
         sqlx::query_scalar("SELECT created_at FROM batches WHERE account_id = ? AND id = ?")
             .bind(account)
             .bind(id)
@@ -488,7 +495,7 @@ impl Store {
             .await
     }
 
-    pub async fn batch_items(&self, id: &str) -> Result<Vec<ItemRecord>, sqlx::Error> {
+    pub(crate) async fn batch_items(&self, id: &str) -> Result<Vec<ItemRecord>, sqlx::Error> {
         sqlx::query_as("SELECT position, status, plan_id, error_json FROM batch_items WHERE batch_id = ? ORDER BY position")
             .bind(id)
             .fetch_all(&self.pool)
@@ -496,7 +503,7 @@ impl Store {
     }
 
     /// The oldest pending items, in batch and item order.
-    pub async fn pending_items(&self, limit: usize) -> Result<Vec<PendingItem>, sqlx::Error> {
+    pub(crate) async fn pending_items(&self, limit: usize) -> Result<Vec<PendingItem>, sqlx::Error> {
         sqlx::query_as(
             "SELECT i.batch_id, i.position, b.account_id, i.request_json, i.rider_id, i.course_id \
              FROM batch_items i JOIN batches b ON b.id = i.batch_id \
@@ -509,7 +516,7 @@ impl Store {
 
     /// Stores an item's plan and marks it done, together: a restart either
     /// sees both or neither, so no item is lost or planned twice.
-    pub async fn finish_item(&self, item: &PendingItem, plan_id: &str, plan_json: &str) -> Result<(), sqlx::Error> {
+    pub(crate) async fn finish_item(&self, item: &PendingItem, plan_id: &str, plan_json: &str) -> Result<(), sqlx::Error> {
         let mut tx = self.pool.begin().await?;
         let plan = NewPlan {
             id: plan_id,
@@ -529,7 +536,7 @@ impl Store {
     }
 
     /// Records why an item has no plan.
-    pub async fn fail_item(&self, item: &PendingItem, error_json: &str) -> Result<(), sqlx::Error> {
+    pub(crate) async fn fail_item(&self, item: &PendingItem, error_json: &str) -> Result<(), sqlx::Error> {
         sqlx::query("UPDATE batch_items SET status = 'failed', error_json = ? WHERE batch_id = ? AND position = ? AND status = 'pending'")
             .bind(error_json)
             .bind(&item.batch_id)
@@ -543,10 +550,10 @@ impl Store {
 /// A plan request with the stored rider and course it named replaced by
 /// their documents (`request_json`), and their ids.
 #[derive(Debug, Clone)]
-pub struct Resolved {
-    pub request_json: String,
-    pub rider_id: Option<String>,
-    pub course_id: Option<String>,
+pub(crate) struct Resolved {
+    pub(crate) request_json: String,
+    pub(crate) rider_id: Option<String>,
+    pub(crate) course_id: Option<String>,
 }
 
 /// Inserts a plan with the facts lists show, taken from its document by

@@ -11,7 +11,7 @@ type Job = Box<dyn FnOnce() + Send>;
 
 /// Why a job was not run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Refused {
+pub(crate) enum Refused {
     /// Every worker is busy and the queue is full.
     Full,
     /// The pool has shut down.
@@ -19,7 +19,7 @@ pub enum Refused {
 }
 
 /// A fixed pool of worker threads behind a bounded queue.
-pub struct Pool {
+pub(crate) struct Pool {
     sender: Mutex<Option<mpsc::Sender<Job>>>,
     capacity: usize,
     threads: Mutex<Vec<JoinHandle<()>>>,
@@ -27,7 +27,7 @@ pub struct Pool {
 
 impl Pool {
     /// Starts `workers` threads (at least one) behind a queue of `capacity` jobs (at least one).
-    pub fn new(workers: usize, capacity: usize) -> Self {
+    pub(crate) fn new(workers: usize, capacity: usize) -> Self {
         let capacity = capacity.max(1);
         let (sender, receiver) = mpsc::channel::<Job>(capacity);
         let receiver = Arc::new(Mutex::new(receiver));
@@ -66,7 +66,7 @@ impl Pool {
     }
 
     /// Queues `f` if there is room; its result arrives on the receiver.
-    pub fn try_run<T: Send + 'static>(&self, f: impl FnOnce() -> T + Send + 'static) -> Result<oneshot::Receiver<T>, Refused> {
+    pub(crate) fn try_run<T: Send + 'static>(&self, f: impl FnOnce() -> T + Send + 'static) -> Result<oneshot::Receiver<T>, Refused> {
         let sender = self.sender().ok_or(Refused::Closed)?;
         let (tx, rx) = oneshot::channel();
         sender
@@ -81,7 +81,7 @@ impl Pool {
     }
 
     /// Queues `f`, waiting for room, and awaits its result.
-    pub async fn run<T: Send + 'static>(&self, f: impl FnOnce() -> T + Send + 'static) -> Result<T, Refused> {
+    pub(crate) async fn run<T: Send + 'static>(&self, f: impl FnOnce() -> T + Send + 'static) -> Result<T, Refused> {
         let sender = self.sender().ok_or(Refused::Closed)?;
         let (tx, rx) = oneshot::channel();
         sender
@@ -94,16 +94,16 @@ impl Pool {
     }
 
     /// Jobs waiting for a worker.
-    pub fn queued(&self) -> usize {
+    pub(crate) fn queued(&self) -> usize {
         self.sender().map_or(0, |s| self.capacity - s.capacity())
     }
 
-    pub fn capacity(&self) -> usize {
+    pub(crate) fn capacity(&self) -> usize {
         self.capacity
     }
 
     /// Stops taking jobs, lets the queued ones finish and joins the threads.
-    pub fn shutdown(&self) {
+    pub(crate) fn shutdown(&self) {
         if let Ok(mut s) = self.sender.lock() {
             s.take();
         }

@@ -12,7 +12,7 @@ use crate::physics::{Environment, ForceModel, Rider, RoadConditions};
 use thiserror::Error;
 
 /// Speed at which the rider is taken to have stalled (docs/model.md).
-pub const STALL_SPEED_MPS: f64 = 0.5;
+pub(crate) const STALL_SPEED_MPS: f64 = 0.5;
 /// Below this start speed the first metres are integrated in time.
 const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
 /// Time step of the standing-start phase, s.
@@ -84,9 +84,9 @@ pub struct Step {
     pub end_speed_mps: f64,
     pub power_w: f64,
     /// ∫ v² dt over the step (= ∫ v ds), m²/s — for the speed RMSE.
-    pub speed_sq_time: f64,
-    pub grade: f64,
-    pub end_elevation_m: f64,
+    pub(crate) speed_sq_time: f64,
+    pub(crate) grade: f64,
+    pub(crate) end_elevation_m: f64,
     /// Whether the rider was braking for a bend during this step.
     pub braking: bool,
 }
@@ -113,7 +113,7 @@ impl Ride {
     }
 
     /// Elapsed time (s) when the rider passes `s_m`, interpolated within a step.
-    pub fn elapsed_at_m(&self, s_m: f64) -> f64 {
+    pub(crate) fn elapsed_at_m(&self, s_m: f64) -> f64 {
         let idx = self.steps.partition_point(|st| st.end_m < s_m);
         match self.steps.get(idx) {
             None => self.time_s(),
@@ -234,11 +234,11 @@ pub fn simulate(
 /// A stretch of the course where road and wind are constant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoadPiece {
-    pub start_m: f64,
-    pub end_m: f64,
+    pub(crate) start_m: f64,
+    pub(crate) end_m: f64,
     /// Index of the course section the piece lies in.
-    pub section: usize,
-    pub road: RoadConditions,
+    pub(crate) section: usize,
+    pub(crate) road: RoadConditions,
 }
 
 /// Cuts the course at every section and wind change and at `extra_cuts_m`,

@@ -7,19 +7,19 @@ use super::Ride;
 use serde::Serialize;
 
 /// Rolling window of normalized and peak power, s.
-pub const WINDOW_S: f64 = 30.0;
+pub(crate) const WINDOW_S: f64 = 30.0;
 
 /// Critical power and W′ of the rider.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WPrime {
-    pub cp_w: f64,
-    pub w_prime_j: f64,
+    pub(crate) cp_w: f64,
+    pub(crate) w_prime_j: f64,
 }
 
 impl WPrime {
     /// Balance after `dt_s` at `power_w` from `balance_j`: linear depletion
     /// above CP, exact exponential recovery at or below it.
-    pub fn step(&self, balance_j: f64, power_w: f64, dt_s: f64) -> f64 {
+    pub(crate) fn step(&self, balance_j: f64, power_w: f64, dt_s: f64) -> f64 {
         if power_w > self.cp_w {
             balance_j - (power_w - self.cp_w) * dt_s
         } else {
@@ -44,7 +44,7 @@ impl PowerTrace {
     }
 
     /// From consecutive (duration_s, power_w) pieces.
-    pub fn from_pieces(pieces: impl IntoIterator<Item = (f64, f64)>) -> Self {
+    pub(crate) fn from_pieces(pieces: impl IntoIterator<Item = (f64, f64)>) -> Self {
         let (mut times_s, mut work_j, mut powers_w) = (vec![0.0], vec![0.0], Vec::new());
         let (mut t, mut w) = (0.0, 0.0);
         for (dt, p) in pieces {
@@ -60,16 +60,16 @@ impl PowerTrace {
         Self { times_s, work_j, powers_w }
     }
 
-    pub fn duration_s(&self) -> f64 {
+    pub(crate) fn duration_s(&self) -> f64 {
         self.times_s[self.times_s.len() - 1]
     }
 
-    pub fn work_j(&self) -> f64 {
+    pub(crate) fn work_j(&self) -> f64 {
         self.work_j[self.work_j.len() - 1]
     }
 
     /// Cumulative work at time `t`, J.
-    pub fn work_at(&self, t: f64) -> f64 {
+    pub(crate) fn work_at(&self, t: f64) -> f64 {
         if t <= 0.0 {
             return 0.0;
         }
@@ -91,7 +91,7 @@ impl PowerTrace {
     /// Normalized power: ((1/T)∫ Pbar30(t)⁴ dt)^¼ with the partial window over
     /// the first 30 s. Integrated exactly where Pbar30 is piecewise linear
     /// (t ≥ 30 s) and by 5-point Gauss–Legendre on ≤ 1 s pieces before.
-    pub fn normalized_power_w(&self) -> f64 {
+    pub(crate) fn normalized_power_w(&self) -> f64 {
         let total = self.duration_s();
         if total <= 0.0 {
             return 0.0;
@@ -172,7 +172,7 @@ impl PowerTrace {
 
     /// Highest mean power over any full 30 s window (the whole ride's mean
     /// when it is shorter than 30 s).
-    pub fn max_30s_power_w(&self) -> f64 {
+    pub(crate) fn max_30s_power_w(&self) -> f64 {
         let total = self.duration_s();
         if total <= WINDOW_S {
             return if total > 0.0 { self.work_j() / total } else { 0.0 };
@@ -180,12 +180,12 @@ impl PowerTrace {
         self.full_window_rolling_mean().into_iter().map(|(_, y)| y).fold(f64::NEG_INFINITY, f64::max)
     }
 
-    pub fn max_power_w(&self) -> f64 {
+    pub(crate) fn max_power_w(&self) -> f64 {
         self.powers_w.iter().copied().fold(0.0, f64::max)
     }
 
     /// W′ balance at every piece boundary (starting full), J.
-    pub fn w_prime_balance_j(&self, wp: &WPrime) -> Vec<f64> {
+    pub(crate) fn w_prime_balance_j(&self, wp: &WPrime) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.times_s.len());
         let mut balance = wp.w_prime_j;
         out.push(balance);
@@ -198,7 +198,7 @@ impl PowerTrace {
 
     /// Lowest W′ balance over the ride (at a piece boundary: within a piece
     /// of constant power the balance is monotone), J.
-    pub fn lowest_w_prime_balance_j(&self, wp: &WPrime) -> f64 {
+    pub(crate) fn lowest_w_prime_balance_j(&self, wp: &WPrime) -> f64 {
         self.w_prime_balance_j(wp).into_iter().fold(f64::INFINITY, f64::min)
     }
 }
@@ -216,21 +216,21 @@ fn gauss_legendre_5(a: f64, b: f64, f: impl Fn(f64) -> f64) -> f64 {
 pub struct RideMetrics {
     /// Finishing time, s.
     pub time_s: f64,
-    pub distance_m: f64,
+    pub(crate) distance_m: f64,
     /// Time-weighted mean power, W.
     pub mean_power_w: f64,
     /// Normalized power: the 4th-power mean of the 30 s rolling mean, W.
     pub normalized_power_w: f64,
     /// Highest power held over any step, W.
-    pub max_power_w: f64,
+    pub(crate) max_power_w: f64,
     /// Highest 30 s rolling mean of power, W.
     pub max_30s_power_w: f64,
     /// Work done at the cranks, J.
     pub work_j: f64,
     /// Distance over time, m/s.
-    pub mean_speed_mps: f64,
+    pub(crate) mean_speed_mps: f64,
     /// Time-weighted RMS deviation of speed about the mean speed, m/s.
-    pub speed_rmse_mps: f64,
+    pub(crate) speed_rmse_mps: f64,
     /// Lowest W′ balance over the ride, J (present when CP and W′ are given).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_w_prime_balance_j: Option<f64>,

@@ -2,9 +2,9 @@
 //! the distance-domain equation of motion and reports every step, from which
 //! [`metrics`] derives the plan's figures.
 
-pub mod integrate;
-pub mod metrics;
-pub mod shooting;
+pub(crate) mod integrate;
+pub(crate) mod metrics;
+pub(crate) mod shooting;
 
 pub use integrate::{CORNER_BLEND_U, Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
 pub use metrics::{PowerTrace, RideMetrics, WPrime};
@@ -34,7 +34,7 @@ impl PowerProfile {
     /// Distance-weighted mean power over `[0, distance_m]`, or the plain mean
     /// of a time profile's powers weighted by their durations up to its last
     /// start (a first guess before the ride's own timing is known).
-    pub fn nominal_mean_w(&self, distance_m: f64) -> f64 {
+    pub(crate) fn nominal_mean_w(&self, distance_m: f64) -> f64 {
         let pieces = match self {
             Self::ByDistance(p) | Self::ByTime(p) => p,
         };
@@ -48,12 +48,5 @@ impl PowerProfile {
             total += power * (stop - start).max(0.0);
         }
         if end > 0.0 { total / end } else { pieces.first().map_or(0.0, |p| p.1) }
-    }
-
-    /// Largest power anywhere in the profile.
-    pub fn max_w(&self) -> f64 {
-        match self {
-            Self::ByDistance(p) | Self::ByTime(p) => p.iter().map(|x| x.1).fold(0.0, f64::max),
-        }
     }
 }

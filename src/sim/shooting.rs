@@ -11,17 +11,17 @@ use crate::physics::{Environment, ForceModel, Rider};
 /// that changes with both. Index 0 of each pair is ∂/∂(start speed), index 1 ∂/∂(power).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IntervalMap {
-    pub end_speed_mps: f64,
-    pub duration_s: f64,
+    pub(crate) end_speed_mps: f64,
+    pub(crate) duration_s: f64,
     /// ∂(end speed)/∂(start speed) (1) and ∂(end speed)/∂P (m/s per W).
-    pub d_end_speed: [f64; 2],
+    pub(crate) d_end_speed: [f64; 2],
     /// ∂(duration)/∂(start speed) (s per m/s) and ∂(duration)/∂P (s per W).
-    pub d_duration: [f64; 2],
+    pub(crate) d_duration: [f64; 2],
     /// The lowest speed at any change of gradient, wind or bend within the
     /// interval or at its end — where a climbing rider is slowest — and its
     /// derivatives as for the end speed.
-    pub lowest_speed_mps: f64,
-    pub d_lowest_speed: [f64; 2],
+    pub(crate) lowest_speed_mps: f64,
+    pub(crate) d_lowest_speed: [f64; 2],
 }
 
 /// The course cut into cue intervals for riding one interval at a time.
@@ -55,12 +55,12 @@ impl Shooter {
 
     /// The rider's steady speed at `power_w` on a flat, windless road: the
     /// default start speed of a plan whose mean power that is.
-    pub fn flat_steady_speed_mps(&self, power_w: f64) -> f64 {
+    pub(crate) fn flat_steady_speed_mps(&self, power_w: f64) -> f64 {
         self.model.flat_steady_speed_mps(power_w, self.crr)
     }
 
     /// Number of intervals.
-    pub fn interval_count(&self) -> usize {
+    pub(crate) fn interval_count(&self) -> usize {
         self.first_span.len() - 1
     }
 
@@ -70,7 +70,7 @@ impl Shooter {
     /// its step grid; an interval with a standing-start phase (integrated in
     /// time) gets its power derivative by central differences instead, and
     /// no start-speed derivative (its start speed is never a variable).
-    pub fn ride_interval(&self, k: usize, start_speed_mps: f64, power_w: f64) -> Result<IntervalMap, SimError> {
+    pub(crate) fn ride_interval(&self, k: usize, start_speed_mps: f64, power_w: f64) -> Result<IntervalMap, SimError> {
         let (map, exact) = self.ride(k, start_speed_mps, power_w, true)?;
         if exact {
             return Ok(map);
@@ -89,14 +89,14 @@ impl Shooter {
 
     /// The braking envelope's speed where interval `k` starts: a start speed
     /// above it is capped to it (and its derivative is zero there).
-    pub fn start_cap_mps(&self, k: usize) -> f64 {
+    pub(crate) fn start_cap_mps(&self, k: usize) -> f64 {
         let first = &self.spans[self.first_span[k]];
         let integrator = Integrator::new(&self.model, self.brake_mps2, &self.options, &[]);
         (2.0 * integrator.envelope_u(first, first.start_m)).sqrt()
     }
 
     /// End speed and duration of interval `k` only, without derivatives.
-    pub fn interval_end(&self, k: usize, start_speed_mps: f64, power_w: f64) -> Result<(f64, f64), SimError> {
+    pub(crate) fn interval_end(&self, k: usize, start_speed_mps: f64, power_w: f64) -> Result<(f64, f64), SimError> {
         let (map, _) = self.ride(k, start_speed_mps, power_w, false)?;
         Ok((map.end_speed_mps, map.duration_s))
     }

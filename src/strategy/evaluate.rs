@@ -7,7 +7,7 @@ use crate::sim::{PowerProfile, PowerTrace, Ride, SimError, SimOptions, simulate}
 
 /// Steady speed (m/s) on a flat, windless road at `power_w` — the default
 /// rolling-start speed ("critical speed") of docs/model.md.
-pub fn flat_steady_speed_mps(problem: &Problem, power_w: f64) -> f64 {
+pub(crate) fn flat_steady_speed_mps(problem: &Problem, power_w: f64) -> f64 {
     ForceModel::new(&problem.rider, problem.environment.air_density_kg_m3).flat_steady_speed_mps(power_w, problem.rider.crr)
 }
 

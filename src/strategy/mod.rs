@@ -12,7 +12,6 @@ mod steady_speed;
 
 pub use constant::constant_power_w;
 pub use evaluate::{evaluate, evaluate_near};
-pub use steady_speed::{steady_speed_powers, steady_speed_profile, steady_speed_target_mps};
 
 use crate::plan::Plan;
 use crate::problem::{Problem, StrategyName, Task};

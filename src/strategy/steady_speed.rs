@@ -22,12 +22,12 @@ const STEADY_TRIAL_REFINE: f64 = 1e-6;
 /// heuristic): in every stretch of constant road and wind, the crank power
 /// that holds the target speed there, clipped to [min_power_w, max_power_w];
 /// each cue interval gets the distance-weighted mean of its stretches.
-pub fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile {
+pub(crate) fn steady_speed_profile(problem: &Problem, target_mps: f64) -> PowerProfile {
     PowerProfile::per_interval(problem.options.cue_interval_m, &steady_speed_powers(problem, target_mps))
 }
 
 /// The per-interval powers of [`steady_speed_profile`].
-pub fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
+pub(crate) fn steady_speed_powers(problem: &Problem, target_mps: f64) -> Vec<f64> {
     SteadyPlanner::new(problem).powers_w(target_mps)
 }
 
@@ -160,16 +160,11 @@ const BRACKET_STEP: f64 = 1.1;
 const STEADY_SPEED_RANGE_MPS: (f64, f64) = (1.0, 30.0);
 
 /// The highest target speed whose `steady_speed` plan keeps the limits, to
-/// 1e-9 m/s or with a binding limit met to 1e-11. The search starts from
-/// where the limits are met without inertia (else the flat steady speed at
-/// the tightest power ceiling), brackets the answer in growing steps, then
-/// closes in by regula falsi.
-pub fn steady_speed_target_mps(problem: &Problem) -> Result<f64, PlanError> {
-    steady_speed_search(problem).map(|(target, _)| target)
-}
-
-/// [`steady_speed_target_mps`], with the mean power of its ride (which
-/// seeds that ride's start-speed search again).
+/// 1e-9 m/s or with a binding limit met to 1e-11, with the mean power of
+/// its ride (which seeds that ride's start-speed search again). The search
+/// starts from where the limits are met without inertia (else the flat
+/// steady speed at the tightest power ceiling), brackets the answer in
+/// growing steps, then closes in by regula falsi.
 pub(super) fn steady_speed_search(problem: &Problem) -> Result<(f64, Option<f64>), PlanError> {
     // The rides so far, (target, mean power, that mean less the mean without
     // inertia): the difference at the two nearest targets, added to the new
@@ -313,7 +308,7 @@ mod tests {
         let planner = SteadyPlanner::new(&p);
         let v = flat_steady_speed_mps(&p, 250.0);
         assert!((planner.quasi_steady_mean_w(v) - 250.0).abs() < 1e-6);
-        assert!((steady_speed_target_mps(&p).unwrap() - v).abs() < 1e-6);
+        assert!((steady_speed_search(&p).unwrap().0 - v).abs() < 1e-6);
     }
 
     /// With a CP/W′ pair binding on a rolling course the estimate without
@@ -325,7 +320,7 @@ mod tests {
         let p = problem(course, r#"{"mean_power_w": 300, "max_power_w": 450, "cp_w": 250, "w_prime_j": 8000}"#);
         let planner = SteadyPlanner::new(&p);
         let (estimate, slope) = planner.estimated_target(1.0, 30.0).expect("an estimate");
-        let target = steady_speed_target_mps(&p).unwrap();
+        let target = steady_speed_search(&p).unwrap().0;
         assert!(slope > 0.0 && (estimate / target - 1.0).abs() < 5e-3, "estimate {estimate}, target {target}");
         let found = PowerTrace::from_ride(&evaluate(&p, &steady_speed_profile(&p, target)).unwrap().0);
         let mean_only = planner.quasi_steady_mean_w(target * 1.02);

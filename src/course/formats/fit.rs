@@ -47,7 +47,7 @@ fn position(message: &FitDataMessage) -> Option<Recorded> {
 }
 
 /// The positioned records, or an error past `max_points` of them.
-pub fn read(mut bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
+pub(crate) fn read(mut bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
     let unreadable = |e: fitparser::Error| CourseError::Unreadable(format!("FIT: {e}"));
     let mut processor = FitStreamProcessor::new();
     let mut points = Vec::new();

@@ -5,7 +5,7 @@ use super::Recorded;
 use crate::course::CourseError;
 
 /// The points, or an error past `max_points` track and route points.
-pub fn read(bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
+pub(crate) fn read(bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
     super::check_xml(bytes, "GPX", &["trkpt", "rtept"], max_points)?;
     let doc = gpx::read(bytes).map_err(|e| CourseError::Unreadable(format!("GPX: {e}")))?;
     let track_points: Vec<&gpx::Waypoint> = doc.tracks.iter().flat_map(|t| t.segments.iter()).flat_map(|s| s.points.iter()).collect();

@@ -2,9 +2,9 @@
 //! and nothing else; [`FileFormat::read`] unpacks gzip first and fills the
 //! few elevations a recording may lack, and the course pipeline does the rest.
 
-pub mod fit;
-pub mod gpx;
-pub mod tcx;
+pub(crate) mod fit;
+pub(crate) mod gpx;
+pub(crate) mod tcx;
 
 use super::{CourseError, TrackPoint, geo::haversine_m};
 use std::io::Read;
@@ -36,10 +36,10 @@ pub struct Track {
 /// The largest share of a track's points whose elevation may be missing:
 /// a recording drops a few (the first fixes before the barometer settles,
 /// a tunnel); past this the file is not a course with elevation.
-pub const MAX_MISSING_ELEVATION_SHARE: f64 = 0.1;
+pub(crate) const MAX_MISSING_ELEVATION_SHARE: f64 = 0.1;
 
 /// The most bytes a gzip-compressed file may unpack to (64 MiB).
-pub const MAX_UNPACKED_BYTES: u64 = 64 << 20;
+pub(crate) const MAX_UNPACKED_BYTES: u64 = 64 << 20;
 
 impl FileFormat {
     /// The format named by a file name's extension (case-insensitive),

@@ -14,7 +14,7 @@ fn number(node: Node, name: &str) -> Option<f64> {
 }
 
 /// The points, or an error past `max_points` trackpoints.
-pub fn read(bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
+pub(crate) fn read(bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
     super::check_xml(bytes, "TCX", &["Trackpoint"], max_points)?;
     let text = std::str::from_utf8(bytes).map_err(|_| CourseError::Unreadable("TCX: not UTF-8 text".into()))?;
     let doc = Document::parse(text).map_err(|e| CourseError::Unreadable(format!("TCX: {e}")))?;

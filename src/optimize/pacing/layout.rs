@@ -6,7 +6,7 @@ use super::{BALANCE_SCALE_J, POWER_SCALE_W, WORK_SCALE_J};
 
 /// Which state a variable is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Var {
+pub(crate) enum Var {
     Power(usize),
     Speed(usize),
     Time(usize),
@@ -25,25 +25,25 @@ pub enum Var {
 
 /// A point of the NLP in physical units; index k is boundary k (0 = start).
 #[derive(Debug, Clone)]
-pub struct Point {
-    pub powers_w: Vec<f64>,
+pub(crate) struct Point {
+    pub(crate) powers_w: Vec<f64>,
     /// Speeds at boundaries 0..K−1.
-    pub speeds_mps: Vec<f64>,
+    pub(crate) speeds_mps: Vec<f64>,
     /// Elapsed times at boundaries 0..=K.
-    pub times_s: Vec<f64>,
+    pub(crate) times_s: Vec<f64>,
     /// Work done by boundaries 0..=K (empty when not tracked).
-    pub work_j: Vec<f64>,
+    pub(crate) work_j: Vec<f64>,
     /// W′ balance at boundaries 0..=K (empty without CP/W′).
-    pub balances_j: Vec<f64>,
+    pub(crate) balances_j: Vec<f64>,
     /// ∫ Pbar30⁴ dt up to boundaries 0..=K, W⁴·s (empty without an NP limit).
-    pub np_integral_w4s: Vec<f64>,
+    pub(crate) np_integral_w4s: Vec<f64>,
     /// Each interval's recovery power, W (empty without CP/W′).
-    pub recovery_w: Vec<f64>,
+    pub(crate) recovery_w: Vec<f64>,
 }
 
 impl Point {
     /// Time-weighted mean power of the ride, W: Σ P_k·τ_k / t_K.
-    pub fn mean_power_w(&self) -> f64 {
+    pub(crate) fn mean_power_w(&self) -> f64 {
         let work_j: f64 = self.powers_w.iter().zip(self.times_s.windows(2)).map(|(p, t)| p * (t[1] - t[0])).sum();
         work_j / self.times_s[self.times_s.len() - 1]
     }

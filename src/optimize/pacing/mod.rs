@@ -24,15 +24,15 @@ use crate::problem::Limits;
 use crate::sim::{IntervalMap, Shooter, SimError};
 use hessian::Curvature;
 use layout::{Block, Layout, with_start};
-pub use layout::{Point, Var};
+pub(crate) use layout::{Point, Var};
 use np::interval_integral;
-pub use rows::Row;
+pub(crate) use rows::Row;
 use rows::rows_for;
 use wprime::balance_step;
-pub use wprime::{Branch, Kink};
+pub(crate) use wprime::{Branch, Kink};
 
 /// Power variables are in units of this many watts.
-pub const POWER_SCALE_W: f64 = 100.0;
+pub(crate) const POWER_SCALE_W: f64 = 100.0;
 /// No plan has the rider slower than this at a change of gradient or a
 /// cue (or than its starting plan, where that is slower). The pacing problem's
 /// time-weighted mean power pays for every second of crawling with power
@@ -59,7 +59,7 @@ const WORK_SCALE_J: f64 = 300.0;
 const SETTLE_STEP_MPS: f64 = 1e-8;
 
 /// The pacing NLP for one problem and one start speed.
-pub struct PacingNlp<'a> {
+pub(crate) struct PacingNlp<'a> {
     shooter: &'a Shooter,
     intervals: usize,
     start_speed_mps: f64,
@@ -106,7 +106,7 @@ pub struct PacingNlp<'a> {
 }
 
 impl<'a> PacingNlp<'a> {
-    pub fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits, kink: Kink) -> Self {
+    pub(crate) fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits, kink: Kink) -> Self {
         let k = shooter.interval_count();
         let smooth = kink == Kink::Smooth && limits.w_prime.is_some();
         let layout = Layout::new(k, limits.needs_work_states(), limits.w_prime.is_some(), smooth, limits.normalized_power_w);
@@ -139,30 +139,30 @@ impl<'a> PacingNlp<'a> {
 
     /// Rides from `start_speed_mps` from now on (the variables keep their
     /// layout: the start speed is not one of them).
-    pub fn set_start_speed(&mut self, start_speed_mps: f64) {
+    pub(crate) fn set_start_speed(&mut self, start_speed_mps: f64) {
         self.start_speed_mps = start_speed_mps;
         self.last = None;
     }
 
     /// The speed the first interval starts at.
-    pub fn start_speed_mps(&self) -> f64 {
+    pub(crate) fn start_speed_mps(&self) -> f64 {
         self.start_speed_mps
     }
 
     /// From now on, moves the start speed to the flat steady speed at the mean power of every
     /// point the SQP accepts ([`Nlp::refresh`]), so that it converges with
     /// the plan to the fixed point it depends on.
-    pub fn settle_start(&mut self) {
+    pub(crate) fn settle_start(&mut self) {
         self.settle = true;
     }
 
     /// What each constraint row stands for.
-    pub fn rows(&self) -> &[Row] {
+    pub(crate) fn rows(&self) -> &[Row] {
         &self.rows
     }
 
     /// The multipliers the next SQP run starts from instead of the default guess.
-    pub fn warm_multipliers(&mut self, multipliers: Vec<f64>) {
+    pub(crate) fn warm_multipliers(&mut self, multipliers: Vec<f64>) {
         self.warm_multipliers = Some(multipliers);
     }
 
@@ -171,32 +171,32 @@ impl<'a> PacingNlp<'a> {
     /// interval's lowest speed there where that is slower, so that a climb
     /// the limits only let the rider crawl up stays feasible. (Taken from
     /// that point's own rides, which the run needs anyway.)
-    pub fn fit_speed_floors(&mut self) {
+    pub(crate) fn fit_speed_floors(&mut self) {
         self.fit_floors = true;
         self.last = None;
     }
 
     /// Each interval's speed floor, m/s.
-    pub fn speed_floors_mps(&self) -> &[f64] {
+    pub(crate) fn speed_floors_mps(&self) -> &[f64] {
         &self.speed_floors_mps
     }
 
     /// Takes the speed floors of another model of the same course.
-    pub fn set_speed_floors(&mut self, floors_mps: &[f64]) {
+    pub(crate) fn set_speed_floors(&mut self, floors_mps: &[f64]) {
         self.speed_floors_mps = floors_mps.to_vec();
         self.fit_floors = false;
         self.last = None;
     }
 
     /// The variable vector of a point.
-    pub fn pack(&self, point: &Point) -> Vec<f64> {
+    pub(crate) fn pack(&self, point: &Point) -> Vec<f64> {
         self.layout.pack(point)
     }
 
     /// The point of a variable vector: the start states are fixed (the
     /// start speed, 0 s, 0 J, a full W′, 0), and with W′ branches the
     /// recovery powers follow from each interval's branch.
-    pub fn unpack(&self, x: &[f64]) -> Point {
+    pub(crate) fn unpack(&self, x: &[f64]) -> Point {
         let l = &self.layout;
         let powers_w: Vec<f64> = l.states(x, Block::Power).iter().map(|p| p * POWER_SCALE_W).collect();
         let speeds_mps = with_start(self.start_speed_mps, l.states(x, Block::Speed), 1.0);
@@ -220,7 +220,7 @@ impl<'a> PacingNlp<'a> {
 
     /// The consistent point for `powers_w`: every state by riding the
     /// intervals in order, recovery powers max(0, CP − P) (the model's step).
-    pub fn consistent_point(&self, powers_w: &[f64]) -> Result<Point, SimError> {
+    pub(crate) fn consistent_point(&self, powers_w: &[f64]) -> Result<Point, SimError> {
         let recovery_w = self.limits.w_prime.map(|wp| powers_w.iter().map(|p| (wp.cp_w - p).max(0.0)).collect()).unwrap_or_default();
         self.ridden(powers_w, recovery_w)
     }

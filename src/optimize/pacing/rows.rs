@@ -50,7 +50,7 @@ pub enum Row {
 
 impl Row {
     /// The interval the row is about (0 for whole-ride rows).
-    pub fn interval(self) -> usize {
+    pub(crate) fn interval(self) -> usize {
         match self {
             Row::Speed(i)
             | Row::Clock(i)
@@ -73,7 +73,7 @@ impl Row {
 
     /// The request's limit field a row that cannot be met is reported as
     /// (the links of the dynamics break when the power ceiling is too low).
-    pub fn limit_field(self) -> &'static str {
+    pub(crate) fn limit_field(self) -> &'static str {
         match self {
             Row::MeanPower => "mean_power_w",
             Row::WorkLimit => "work_j",

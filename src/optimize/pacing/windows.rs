@@ -20,7 +20,7 @@ impl PacingNlp<'_> {
     /// layout fixed every row is smooth, and the driver runs again from an
     /// answer whose windows have moved into other intervals. At an answer
     /// whose layout holds, the rows are the windows' exact means.
-    pub fn relayout(&mut self, x: &[f64]) -> bool {
+    pub(crate) fn relayout(&mut self, x: &[f64]) -> bool {
         if self.limits.peak_30s_w.is_none() || self.windows_free {
             return false;
         }
@@ -35,7 +35,7 @@ impl PacingNlp<'_> {
     /// From now on reads every 30 s window where it lies at each point: the
     /// exact rows, kinks and all, for a driver whose layouts keep moving
     /// (windows that end on cue boundaries at the answer).
-    pub fn free_windows(&mut self) {
+    pub(crate) fn free_windows(&mut self) {
         self.windows_free = true;
         self.window_intervals.clear();
         self.last = None;

@@ -7,7 +7,7 @@ use crate::sim::WPrime;
 
 /// How the NLP models the Skiba step's kink at CP.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kink {
+pub(crate) enum Kink {
     /// Each interval on one side of CP, its [`Branch`], held there by a
     /// [`Row::Branch`] row; the driver flips branches between SQP runs. No
     /// extra variables, and the reduced Hessian stays definite, but an
@@ -25,7 +25,7 @@ pub enum Kink {
 /// [`Row::Branch`] row; the driver flips the branch of an interval that
 /// presses against CP and runs again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Branch {
+pub(crate) enum Branch {
     /// P ≥ CP: W′ falls linearly (recovery power 0).
     Depletion,
     /// P ≤ CP: W′ recovers exponentially (recovery power CP − P).
@@ -135,12 +135,12 @@ impl PacingNlp<'_> {
     }
 
     /// How this NLP models the W′ kink.
-    pub fn kink(&self) -> Kink {
+    pub(crate) fn kink(&self) -> Kink {
         if self.smooth { Kink::Smooth } else { Kink::Branches }
     }
 
     /// Puts every interval on the W′ branch its power lies on.
-    pub fn set_branches(&mut self, powers_w: &[f64]) {
+    pub(crate) fn set_branches(&mut self, powers_w: &[f64]) {
         if let Some(wp) = self.limits.w_prime {
             self.branches = powers_w.iter().map(|&p| if p > wp.cp_w { Branch::Depletion } else { Branch::Recovery }).collect();
         }
@@ -157,7 +157,14 @@ impl PacingNlp<'_> {
     /// τ·|z|·b/W′, z the balance row's multiplier. A branch row pressing by
     /// less than that marks a kink optimum (0 lies between the one-sided
     /// slopes): the interval stays at CP on either branch.
-    pub fn pressing_branches(&self, x: &[f64], constraints: &[f64], multipliers: &[f64], active: f64, floor: f64) -> Vec<(usize, usize)> {
+    pub(crate) fn pressing_branches(
+        &self,
+        x: &[f64],
+        constraints: &[f64],
+        multipliers: &[f64],
+        active: f64,
+        floor: f64,
+    ) -> Vec<(usize, usize)> {
         let Some(wp) = self.limits.w_prime else { return Vec::new() };
         let pt = self.unpack(x);
         let mut balance_multiplier = vec![0.0; self.intervals];
@@ -181,18 +188,18 @@ impl PacingNlp<'_> {
     }
 
     /// Each interval's W′ branch (empty without CP/W′).
-    pub fn branches(&self) -> &[Branch] {
+    pub(crate) fn branches(&self) -> &[Branch] {
         &self.branches
     }
 
     /// Puts the intervals on these W′ branches (from an earlier solve).
-    pub fn restore_branches(&mut self, branches: &[Branch]) {
+    pub(crate) fn restore_branches(&mut self, branches: &[Branch]) {
         self.branches = branches.to_vec();
         self.last = None;
     }
 
     /// Moves interval `i` to the other W′ branch.
-    pub fn flip_branch(&mut self, i: usize) {
+    pub(crate) fn flip_branch(&mut self, i: usize) {
         self.branches[i] = match self.branches[i] {
             Branch::Depletion => Branch::Recovery,
             Branch::Recovery => Branch::Depletion,

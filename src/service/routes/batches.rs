@@ -17,7 +17,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 /// Most plan requests in one batch.
-pub const MAX_BATCH_ITEMS: usize = 1000;
+pub(crate) const MAX_BATCH_ITEMS: usize = 1000;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -34,7 +34,7 @@ fn in_item(i: usize, e: ApiError) -> ApiError {
     }
 }
 
-pub async fn create(
+pub(crate) async fn create(
     State(app): State<App>,
     account: Account,
     headers: HeaderMap,
@@ -90,7 +90,7 @@ async fn batch_view(app: &App, account: Account, id: &str) -> Result<Value, ApiE
     }))
 }
 
-pub async fn list(
+pub(crate) async fn list(
     State(app): State<App>,
     account: Account,
     query: Result<Query<PageQuery>, QueryRejection>,
@@ -111,11 +111,11 @@ pub async fn list(
 
 /// Cancels the batch's pending items (items being planned finish); the
 /// batch as it then stands.
-pub async fn cancel(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn cancel(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     app.store.cancel_batch(account.0, &id).await?.ok_or(ApiError::NotFound("batch"))?;
     Ok(Json(batch_view(&app, account, &id).await?))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     Ok(Json(batch_view(&app, account, &id).await?))
 }

@@ -31,7 +31,7 @@ struct CourseBody {
 /// Query parameters of a file upload.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FileQuery {
+pub(crate) struct FileQuery {
     name: Option<String>,
     resample_m: Option<f64>,
     smoothing_sigma_m: Option<f64>,
@@ -62,7 +62,7 @@ fn file_course(format: FileFormat, bytes: &[u8], query: &FileQuery) -> Result<Co
     Ok(CourseDoc { points: Some(points), resample_m: query.resample_m, smoothing_sigma_m: query.smoothing_sigma_m, ..CourseDoc::default() })
 }
 
-pub async fn create(
+pub(crate) async fn create(
     State(app): State<App>,
     account: Account,
     headers: HeaderMap,
@@ -137,7 +137,7 @@ fn view(c: &CourseRecord, course: Option<&Course>) -> Value {
     out
 }
 
-pub async fn list(
+pub(crate) async fn list(
     State(app): State<App>,
     account: Account,
     query: Result<Query<PageQuery>, QueryRejection>,
@@ -157,7 +157,7 @@ struct CoursePatch {
     name: String,
 }
 
-pub async fn update(
+pub(crate) async fn update(
     State(app): State<App>,
     account: Account,
     Id(id): Id,
@@ -173,7 +173,7 @@ pub async fn update(
     Ok(Json(view(&stored, None)))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
     // Rebuilding the profile is CPU work: a worker's.
     let view = on_worker(&app, move || {
@@ -185,6 +185,6 @@ pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Resul
     Ok(Json(view))
 }
 
-pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     if app.store.delete_course(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("course")) }
 }

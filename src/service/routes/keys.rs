@@ -27,13 +27,13 @@ fn view(k: &KeyRecord) -> Value {
     json!({"id": k.id.to_string(), "name": k.name, "created_at": k.created_at})
 }
 
-pub async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
     let keys: Vec<Value> = app.store.keys(account.0).await?.iter().map(view).collect();
     Ok(Json(json!({"keys": keys})))
 }
 
 /// A new key for the calling account; the key itself is in this answer only.
-pub async fn create(
+pub(crate) async fn create(
     State(app): State<App>,
     account: Account,
     headers: HeaderMap,
@@ -49,7 +49,7 @@ pub async fn create(
 
 /// Revokes a key of the calling account (the one in use too), but never
 /// its last: 409 then.
-pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     let id: i64 = id.parse().map_err(|_| ApiError::NotFound("key"))?;
     match app.store.delete_key(account.0, id).await? {
         KeyRevocation::Revoked => Ok(StatusCode::NO_CONTENT),

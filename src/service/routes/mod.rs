@@ -34,7 +34,7 @@ pub const BODY_LIMIT_BYTES: usize = 16 * 1024 * 1024;
 /// The OpenAPI document, served as it is in `openapi/`.
 pub const OPENAPI_JSON: &str = include_str!("../../../openapi/openapi.json");
 
-pub fn router(app: App) -> Router {
+pub(crate) fn router(app: App) -> Router {
     Router::new()
         .route("/healthz", get(ops::healthz))
         .route("/readyz", get(ops::readyz))
@@ -65,7 +65,7 @@ pub fn router(app: App) -> Router {
 
 /// Refuses an origin CORS could not match: each is `*` or
 /// `scheme://host[:port]`, with no path.
-pub fn check_cors_origins(origins: &[String]) -> Result<(), String> {
+pub(crate) fn check_cors_origins(origins: &[String]) -> Result<(), String> {
     for origin in origins.iter().filter(|o| o.as_str() != "*") {
         let rest = origin.strip_prefix("https://").or_else(|| origin.strip_prefix("http://"));
         let valid = rest.is_some_and(|r| !r.is_empty() && !r.contains('/')) && HeaderValue::from_str(origin).is_ok();
@@ -141,7 +141,7 @@ const MAX_PAGE: u32 = 500;
 /// `?limit=&cursor=` of a list that has no filters.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct PageQuery {
+pub(crate) struct PageQuery {
     limit: Option<u32>,
     cursor: Option<String>,
 }
@@ -188,7 +188,7 @@ fn paginate<T>(mut rows: Vec<T>, page: &Page, key: impl Fn(&T) -> After) -> (Vec
 }
 
 /// A resource id from the path; one that is not text names no resource (404).
-pub struct Id(pub String);
+pub(crate) struct Id(pub String);
 
 impl<S: Send + Sync> FromRequestParts<S> for Id {
     type Rejection = ApiError;

@@ -10,19 +10,19 @@ use axum::response::IntoResponse;
 use serde_json::json;
 
 /// The process is up.
-pub async fn healthz() -> impl IntoResponse {
+pub(crate) async fn healthz() -> impl IntoResponse {
     axum::Json(json!({"status": "ok"}))
 }
 
 /// The database answers and the workers take jobs.
-pub async fn readyz(State(app): State<App>) -> impl IntoResponse {
+pub(crate) async fn readyz(State(app): State<App>) -> impl IntoResponse {
     let database = app.store.ping().await;
     let status = if database { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
     (status, axum::Json(json!({"status": if database { "ready" } else { "not ready" }, "database": database})))
 }
 
 /// The Prometheus exposition; behind `Config::metrics_key` when one is set.
-pub async fn metrics(State(app): State<App>, headers: HeaderMap) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn metrics(State(app): State<App>, headers: HeaderMap) -> Result<impl IntoResponse, ApiError> {
     if let Some(want) = &app.config.metrics_key {
         let given = bearer(&headers).ok_or(ApiError::Unauthorized)?;
         // Compared as hashes: equal-length inputs, no early exit on the key's bytes.
@@ -40,10 +40,10 @@ const API_PAGE: &str = include_str!("../api.html");
 /// Only the page's own inline script and style, and fetches of this origin.
 const API_PAGE_POLICY: &str = "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; connect-src 'self'";
 
-pub async fn api_page() -> impl IntoResponse {
+pub(crate) async fn api_page() -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "text/html; charset=utf-8"), (header::CONTENT_SECURITY_POLICY, API_PAGE_POLICY)], API_PAGE)
 }
 
-pub async fn openapi() -> impl IntoResponse {
+pub(crate) async fn openapi() -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "application/json")], OPENAPI_JSON)
 }

@@ -20,7 +20,7 @@ use std::fmt::Write;
 
 const JSON: &str = "application/json";
 
-pub async fn create(
+pub(crate) async fn create(
     State(app): State<App>,
     account: Account,
     headers: HeaderMap,
@@ -45,7 +45,7 @@ pub async fn create(
 /// The filters and page of the plans list.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct PlanQuery {
+pub(crate) struct PlanQuery {
     rider_id: Option<String>,
     course_id: Option<String>,
     /// Plans created at or after this time (RFC 3339).
@@ -89,7 +89,7 @@ fn listed(p: &PlanRecord) -> Value {
     })
 }
 
-pub async fn list(
+pub(crate) async fn list(
     State(app): State<App>,
     account: Account,
     query: Result<Query<PlanQuery>, QueryRejection>,
@@ -110,7 +110,7 @@ pub async fn list(
 
 /// The plan document as `POST` answered it, with the list's facts (`id`,
 /// `created_at`, `rider_id`, `course_id`) added at the top level.
-pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<Response, ApiError> {
+pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<Response, ApiError> {
     let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
     let mut doc: Value = serde_json::from_str(&plan.plan_json).map_err(|e| ApiError::Internal(e.to_string()))?;
     if let Value::Object(members) = &mut doc {
@@ -122,13 +122,13 @@ pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Resul
     Ok(axum::Json(doc).into_response())
 }
 
-pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     if app.store.delete_plan(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("plan")) }
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct CueQuery {
+pub(crate) struct CueQuery {
     format: Option<String>,
 }
 
@@ -146,7 +146,7 @@ struct CueSchedule<'a> {
 }
 
 /// The cue schedule: `?format=json|csv|text`, else by the Accept header (JSON by default).
-pub async fn cues(
+pub(crate) async fn cues(
     State(app): State<App>,
     account: Account,
     Id(id): Id,

@@ -63,7 +63,7 @@ fn view(r: &Record) -> Value {
     out
 }
 
-pub async fn create(
+pub(crate) async fn create(
     State(app): State<App>,
     account: Account,
     headers: HeaderMap,
@@ -76,7 +76,7 @@ pub async fn create(
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/riders/{id}"))], Json(view(&stored))))
 }
 
-pub async fn list(
+pub(crate) async fn list(
     State(app): State<App>,
     account: Account,
     query: Result<Query<PageQuery>, QueryRejection>,
@@ -89,12 +89,12 @@ pub async fn list(
     Ok(Json(json!({"riders": riders, "next_cursor": next})))
 }
 
-pub async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
     Ok(Json(view(&rider)))
 }
 
-pub async fn update(
+pub(crate) async fn update(
     State(app): State<App>,
     account: Account,
     Id(id): Id,
@@ -109,6 +109,6 @@ pub async fn update(
     Ok(Json(view(&rider)))
 }
 
-pub async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     if app.store.delete_rider(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("rider")) }
 }
