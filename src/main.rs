@@ -311,7 +311,9 @@ async fn keys(command: KeysCommand) -> Result<(), String> {
     let store = Store::open(&database).await.map_err(|e| format!("cannot open {}: {e}", database.display()))?;
     let db = |e: sqlx::Error| format!("database: {e}");
     let outcome = match command {
-        KeysCommand::Create { name, .. } => velopace::service::create_account(&store, &name).await.map(|(key, _courses)| println!("{key}")),
+        KeysCommand::Create { name, .. } => {
+            velopace::service::create_account(&store, &name).await.map_err(|e| e.to_string()).map(|(key, _courses)| println!("{key}"))
+        }
         KeysCommand::List { .. } => store.all_keys().await.map_err(db).map(|keys| {
             println!("account\taccount name\tkey id\tkey name\tcreated");
             for k in keys {

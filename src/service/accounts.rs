@@ -4,6 +4,17 @@ use crate::request::CourseDoc;
 use crate::service::auth;
 use crate::service::course_records::{prepare_course, store_course};
 use crate::service::store::{KeyRecord, Store};
+use thiserror::Error;
+
+/// Why an account could not be made.
+#[derive(Debug, Error)]
+pub enum AccountError {
+    #[error("database: {0}")]
+    Database(#[from] sqlx::Error),
+    /// A bundled course did not import (a build with a broken course file).
+    #[error("bundled course {name}: {reason}")]
+    BundledCourse { name: &'static str, reason: String },
+}
 
 /// The bundled example courses, imported for every new account.
 const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
@@ -14,12 +25,14 @@ const BUNDLED_COURSES: [(&str, &str, &str); 3] = [
 
 /// Makes an account with one key and the bundled example courses; the key
 /// (to show once) and the courses' (name, id).
-pub async fn create_account(store: &Store, name: &str) -> Result<(String, Vec<(String, String)>), String> {
+pub async fn create_account(store: &Store, name: &str) -> Result<(String, Vec<(String, String)>), AccountError> {
     let key = auth::new_key();
-    let account = store.create_account_with_key(name, &auth::key_hash(&key)).await.map_err(|e| e.to_string())?;
+    let account = store.create_account_with_key(name, &auth::key_hash(&key)).await?;
     let mut courses = Vec::new();
     for (course, source, text) in BUNDLED_COURSES {
-        let id = import_bundled(store, account, course, source, text).await.map_err(|e| format!("bundled course {course}: {e}"))?;
+        let id = import_bundled(store, account, course, source, text)
+            .await
+            .map_err(|reason| AccountError::BundledCourse { name: course, reason })?;
         courses.push((course.to_owned(), id));
     }
     Ok((key, courses))

@@ -9,11 +9,13 @@ pub(crate) mod batches;
 pub mod connections;
 mod course_records;
 pub(crate) mod error;
+pub mod limits;
 pub(crate) mod metrics;
 pub(crate) mod planning;
 mod routes;
 pub mod schema;
 pub mod store;
+pub(crate) mod views;
 pub(crate) mod workers;
 
 use axum::Router;
@@ -22,8 +24,9 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{Notify, watch};
 
-pub use accounts::create_account;
-pub use routes::{BODY_LIMIT_BYTES, OPENAPI_JSON, name_problem};
+pub use accounts::{AccountError, create_account};
+pub use limits::{BODY_LIMIT_BYTES, name_problem};
+pub use routes::OPENAPI_JSON;
 
 /// How the service runs.
 #[derive(Debug, Clone)]
@@ -100,7 +103,7 @@ pub enum StartError {
     Database { path: String, source: sqlx::Error },
     /// The first account could not be made.
     #[error("cannot make the first account: {0}")]
-    FirstAccount(String),
+    FirstAccount(#[from] accounts::AccountError),
 }
 
 impl Service {

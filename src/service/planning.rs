@@ -5,6 +5,7 @@
 use super::App;
 use super::auth::Account;
 use super::error::ApiError;
+use super::limits::{MAX_COURSE_POINTS, MAX_INTERVALS};
 use super::store::Resolved;
 use super::workers::Refused;
 use crate::optimize::cancel;
@@ -15,10 +16,6 @@ use serde_json::Value;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-/// Most points (segments, profile or track points) a course may have.
-pub(crate) const MAX_COURSE_POINTS: usize = crate::course::MAX_POINTS;
-/// Most cue intervals a plan may have (200 km at the default 80 m).
-pub(crate) const MAX_INTERVALS: usize = 2_500;
 /// What a client is told to wait before retrying when the queue is full, s.
 pub(crate) const RETRY_AFTER_S: u64 = 1;
 

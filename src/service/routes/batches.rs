@@ -5,8 +5,10 @@ use super::{Id, PageQuery, document, json_body, page_of, paginate, query_of};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
+use crate::service::limits::MAX_BATCH_ITEMS;
 use crate::service::planning::{on_worker, problem_of, resolve};
 use crate::service::store::After;
+use crate::service::views::{BatchList, BatchView};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -14,10 +16,7 @@ use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
-use serde_json::{Value, json};
-
-/// Most plan requests in one batch.
-pub(crate) const MAX_BATCH_ITEMS: usize = 1000;
+use serde_json::Value;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -66,28 +65,9 @@ pub(crate) async fn create(
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, format!("/v1/batches/{id}"))], Json(view)))
 }
 
-async fn batch_view(app: &App, account: Account, id: &str) -> Result<Value, ApiError> {
+async fn batch_view(app: &App, account: Account, id: &str) -> Result<BatchView, ApiError> {
     let created_at = app.store.batch(account.0, id).await?.ok_or(ApiError::NotFound("batch"))?;
-    let items = app.store.batch_items(id).await?;
-    let count = |s: &str| items.iter().filter(|i| i.status == s).count();
-    let (done, failed, cancelled, pending) = (count("done"), count("failed"), count("cancelled"), count("pending"));
-    let items: Vec<Value> = items
-        .iter()
-        .map(|i| {
-            let mut v = json!({"position": i.position, "status": i.status});
-            if let Some(plan) = &i.plan_id {
-                v["plan_id"] = json!(plan);
-            }
-            if let Some(error) = &i.error_json {
-                v["error"] = serde_json::from_str(error).unwrap_or(Value::Null);
-            }
-            v
-        })
-        .collect();
-    Ok(json!({
-        "id": id, "created_at": created_at, "status": if pending == 0 { "complete" } else { "running" },
-        "total": items.len(), "done": done, "failed": failed, "cancelled": cancelled, "pending": pending, "items": items,
-    }))
+    Ok(BatchView::with_items(id, created_at, &app.store.batch_items(id).await?))
 }
 
 pub(crate) async fn list(
@@ -99,14 +79,7 @@ pub(crate) async fn list(
     let page = page_of(query.limit, query.cursor.as_deref())?;
     let rows = app.store.batches(account.0, &page).await?;
     let (rows, next) = paginate(rows, &page, |b| After { created_at: b.created_at.clone(), id: b.id.clone() });
-    let batches: Vec<Value> = rows
-        .iter()
-        .map(|b| {
-            json!({"id": b.id, "created_at": b.created_at, "status": if b.pending == 0 { "complete" } else { "running" },
-                   "total": b.total, "done": b.done, "failed": b.failed, "cancelled": b.cancelled, "pending": b.pending})
-        })
-        .collect();
-    Ok(Json(json!({"batches": batches, "next_cursor": next})))
+    Ok(Json(BatchList { batches: rows.iter().map(BatchView::listed).collect(), next_cursor: next }))
 }
 
 /// Cancels the batch's pending items (items being planned finish); the

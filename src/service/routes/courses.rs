@@ -3,15 +3,16 @@
 //! them, so a stored course is always a course document.
 
 use super::{Id, PageQuery, body, check_name, document, json_body, page_of, paginate};
+use crate::course::CourseError;
 use crate::course::formats::FileFormat;
-use crate::course::{Course, CourseError};
 use crate::request::{CourseDoc, PointDoc};
 use crate::service::App;
 use crate::service::auth::Account;
 use crate::service::course_records::{prepare_course, store_course};
 use crate::service::error::ApiError;
 use crate::service::planning::on_worker;
-use crate::service::store::{After, CourseRecord};
+use crate::service::store::After;
+use crate::service::views::{CourseList, CourseView};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -19,7 +20,7 @@ use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
-use serde_json::{Value, json};
+use serde_json::Value;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -109,32 +110,7 @@ pub(crate) async fn create(
     .await?;
     let id = store_course(&app.store, account.0, &record).await?;
     let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
-    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/courses/{id}"))], Json(view(&stored, None))))
-}
-
-/// A course as the API shows it; with `course`, the resampled profile too.
-fn view(c: &CourseRecord, course: Option<&Course>) -> Value {
-    let mut out = json!({
-        "id": c.id, "name": c.name, "source": c.source, "created_at": c.created_at,
-        "summary": serde_json::from_str::<Value>(&c.summary_json).unwrap_or(Value::Null),
-    });
-    if let Some(course) = course {
-        let sections = course.sections();
-        let mut distance_m: Vec<f64> = sections.iter().map(|s| s.start_m).collect();
-        let mut elevation_m: Vec<f64> = sections.iter().map(|s| s.start_elevation_m).collect();
-        if let Some(last) = sections.last() {
-            distance_m.push(last.end_m());
-            elevation_m.push(last.elevation_at_m(last.end_m()));
-        }
-        let gradient: Vec<f64> = sections.iter().map(|s| s.grade).collect();
-        out["profile"] = json!({"distance_m": distance_m, "elevation_m": elevation_m, "gradient": gradient});
-        // Where the course has positions: one per profile point, to draw the route.
-        if let Some(route) = course.route() {
-            out["profile"]["lat_deg"] = json!(route.iter().map(|p| p.0).collect::<Vec<f64>>());
-            out["profile"]["lon_deg"] = json!(route.iter().map(|p| p.1).collect::<Vec<f64>>());
-        }
-    }
-    out
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/courses/{id}"))], Json(CourseView::listed(&stored))))
 }
 
 pub(crate) async fn list(
@@ -146,8 +122,7 @@ pub(crate) async fn list(
     let page = page_of(query.limit, query.cursor.as_deref())?;
     let rows = app.store.courses(account.0, &page).await?;
     let (rows, next) = paginate(rows, &page, |c| After { created_at: c.created_at.clone(), id: c.id.clone() });
-    let courses: Vec<Value> = rows.iter().map(|c| view(c, None)).collect();
-    Ok(Json(json!({"courses": courses, "next_cursor": next})))
+    Ok(Json(CourseList { courses: rows.iter().map(CourseView::listed).collect(), next_cursor: next }))
 }
 
 /// What a course's PATCH may change: its name (a new file is a new course).
@@ -170,7 +145,7 @@ pub(crate) async fn update(
         return Err(ApiError::NotFound("course"));
     }
     let stored = app.store.course(account.0, &id).await?.ok_or(ApiError::NotFound("course"))?;
-    Ok(Json(view(&stored, None)))
+    Ok(Json(CourseView::listed(&stored)))
 }
 
 pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
@@ -179,7 +154,7 @@ pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -
     let view = on_worker(&app, move || {
         let doc: CourseDoc = serde_json::from_str(&stored.course_json).map_err(|e| ApiError::Internal(e.to_string()))?;
         let course = doc.to_course("/course").map_err(|e| ApiError::Internal(e.to_string()))?;
-        Ok(view(&stored, Some(&course)))
+        Ok(CourseView::with_profile(&stored, &course))
     })
     .await?;
     Ok(Json(view))

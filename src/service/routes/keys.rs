@@ -7,7 +7,8 @@ use crate::service::App;
 use crate::service::accounts::add_key;
 use crate::service::auth::Account;
 use crate::service::error::ApiError;
-use crate::service::store::{KeyRecord, KeyRevocation};
+use crate::service::store::KeyRevocation;
+use crate::service::views::{KeyList, KeyView, NewKey};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::State;
@@ -15,7 +16,6 @@ use axum::extract::rejection::BytesRejection;
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
-use serde_json::{Value, json};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -23,13 +23,8 @@ struct KeyBody {
     name: String,
 }
 
-fn view(k: &KeyRecord) -> Value {
-    json!({"id": k.id.to_string(), "name": k.name, "created_at": k.created_at})
-}
-
 pub(crate) async fn list(State(app): State<App>, account: Account) -> Result<impl IntoResponse, ApiError> {
-    let keys: Vec<Value> = app.store.keys(account.0).await?.iter().map(view).collect();
-    Ok(Json(json!({"keys": keys})))
+    Ok(Json(KeyList { keys: app.store.keys(account.0).await?.iter().map(KeyView::from).collect() }))
 }
 
 /// A new key for the calling account; the key itself is in this answer only.
@@ -42,8 +37,7 @@ pub(crate) async fn create(
     let body: KeyBody = document(&json_body(&headers, bytes)?)?;
     check_name(&body.name, "/name")?;
     let (key, stored) = add_key(&app.store, account.0, &body.name).await?;
-    let mut out = view(&stored);
-    out["key"] = json!(key);
+    let out = NewKey { stored: KeyView::from(&stored), key };
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/keys/{}", stored.id))], Json(out)))
 }
 

@@ -11,6 +11,7 @@ mod riders;
 
 use super::App;
 use super::error::ApiError;
+use super::limits::{BODY_LIMIT_BYTES, DEFAULT_PAGE, MAX_PAGE, name_problem};
 use super::metrics::track;
 use super::store::{After, Page};
 use axum::Router;
@@ -27,9 +28,6 @@ use serde::Deserialize;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutError};
-
-/// Largest request body accepted (a long GPX track fits), bytes.
-pub const BODY_LIMIT_BYTES: usize = 16 * 1024 * 1024;
 
 /// The OpenAPI document, served as it is in `openapi/`.
 pub const OPENAPI_JSON: &str = include_str!("../../../openapi/openapi.json");
@@ -119,9 +117,6 @@ fn body(bytes: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
     })
 }
 
-/// Longest stored name, in characters.
-const NAME_MAX_CHARS: usize = 200;
-
 /// The body of a request that must be JSON: 415 unless its Content-Type is
 /// `application/json` (parameters such as `charset=utf-8` allowed).
 fn json_body(headers: &HeaderMap, bytes: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
@@ -132,11 +127,6 @@ fn json_body(headers: &HeaderMap, bytes: Result<Bytes, BytesRejection>) -> Resul
     }
     body(bytes)
 }
-
-/// Rows a list answers when the client does not say.
-const DEFAULT_PAGE: u32 = 50;
-/// Most rows a list answers at once.
-const MAX_PAGE: u32 = 500;
 
 /// `?limit=&cursor=` of a list that has no filters.
 #[derive(Deserialize)]
@@ -195,21 +185,6 @@ impl<S: Send + Sync> FromRequestParts<S> for Id {
 
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
         Path::<String>::from_request_parts(parts, state).await.map(|p| Id(p.0)).map_err(|_| ApiError::NotFound("resource"))
-    }
-}
-
-/// A stored name: 1 to 200 characters of text, not all blank, with no
-/// control characters (NUL, line breaks…) and no bidirectional overrides
-/// or isolates, which would let a name reorder what is shown around it.
-/// The reason when `name` is not one.
-pub fn name_problem(name: &str) -> Option<String> {
-    let bidi = |c: char| matches!(c, '\u{061C}' | '\u{200E}' | '\u{200F}' | '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}');
-    if name.trim().is_empty() || name.chars().count() > NAME_MAX_CHARS {
-        Some(format!("must be 1 to {NAME_MAX_CHARS} characters, not all blank"))
-    } else if name.chars().any(|c| c.is_control() || bidi(c)) {
-        Some("must be plain text: no control characters or bidirectional overrides".into())
-    } else {
-        None
     }
 }
 

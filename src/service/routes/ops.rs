@@ -4,21 +4,21 @@ use super::OPENAPI_JSON;
 use crate::service::App;
 use crate::service::auth::{bearer, key_hash};
 use crate::service::error::ApiError;
+use crate::service::views::{Health, Readiness};
 use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
-use serde_json::json;
 
 /// The process is up.
 pub(crate) async fn healthz() -> impl IntoResponse {
-    axum::Json(json!({"status": "ok"}))
+    axum::Json(Health { status: "ok" })
 }
 
 /// The database answers and the workers take jobs.
 pub(crate) async fn readyz(State(app): State<App>) -> impl IntoResponse {
     let database = app.store.ping().await;
     let status = if database { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
-    (status, axum::Json(json!({"status": if database { "ready" } else { "not ready" }, "database": database})))
+    (status, axum::Json(Readiness::of(database)))
 }
 
 /// The Prometheus exposition; behind `Config::metrics_key` when one is set.

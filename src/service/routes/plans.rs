@@ -8,14 +8,15 @@ use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
 use crate::service::planning::{compute_now, resolve};
-use crate::service::store::{After, NewPlan, PlanFilter, PlanRecord};
+use crate::service::store::{After, NewPlan, PlanFilter};
+use crate::service::views::{ListedPlan, PlanList, StoredPlan};
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::fmt::Write;
 
 const JSON: &str = "application/json";
@@ -79,16 +80,6 @@ fn time_filter(value: Option<String>, name: &str) -> Result<Option<String>, ApiE
     if shape { Ok(Some(v)) } else { Err(ApiError::invalid(name, "must be a UTC time such as 2026-12-17T18:00:00Z")) }
 }
 
-/// A plan as lists show it: which rider and course (when stored ones were
-/// named), strategy, predicted time and summary.
-fn listed(p: &PlanRecord) -> Value {
-    json!({
-        "id": p.id, "created_at": p.created_at, "rider_id": p.rider_id, "course_id": p.course_id,
-        "strategy": p.strategy, "predicted_time_s": p.predicted_time_s,
-        "summary": p.summary_json.as_deref().and_then(|s| serde_json::from_str::<Value>(s).ok()),
-    })
-}
-
 pub(crate) async fn list(
     State(app): State<App>,
     account: Account,
@@ -104,22 +95,14 @@ pub(crate) async fn list(
     };
     let rows = app.store.plans(account.0, &filter, &page).await?;
     let (rows, next) = paginate(rows, &page, |p| After { created_at: p.created_at.clone(), id: p.id.clone() });
-    let plans: Vec<Value> = rows.iter().map(listed).collect();
-    Ok(axum::Json(json!({"plans": plans, "next_cursor": next})))
+    Ok(axum::Json(PlanList { plans: rows.iter().map(ListedPlan::from).collect(), next_cursor: next }))
 }
 
 /// The plan document as `POST` answered it, with the list's facts (`id`,
 /// `created_at`, `rider_id`, `course_id`) added at the top level.
 pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<Response, ApiError> {
     let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
-    let mut doc: Value = serde_json::from_str(&plan.plan_json).map_err(|e| ApiError::Internal(e.to_string()))?;
-    if let Value::Object(members) = &mut doc {
-        members.insert("id".into(), json!(plan.id));
-        members.insert("created_at".into(), json!(plan.created_at));
-        members.insert("rider_id".into(), json!(plan.rider_id));
-        members.insert("course_id".into(), json!(plan.course_id));
-    }
-    Ok(axum::Json(doc).into_response())
+    Ok(axum::Json(StoredPlan::of(plan)?).into_response())
 }
 
 pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {

@@ -5,7 +5,8 @@ use crate::request::{LimitsDoc, RiderDoc};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
-use crate::service::store::{After, Record};
+use crate::service::store::After;
+use crate::service::views::{RiderList, RiderView};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -13,7 +14,7 @@ use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
-use serde_json::{Value, json};
+use serde_json::Value;
 
 /// A rider as clients send it: the rider document of docs/model.md and, if the
 /// coach wants, default limits (CP, W′, mean power…) that plans naming
@@ -54,15 +55,6 @@ fn rider_body(bytes: &[u8]) -> Result<RiderFields, ApiError> {
     Ok(RiderFields { name: body.name, rider_json: serde_json::to_string(&body.rider).map_err(internal)?, limits_json })
 }
 
-fn view(r: &Record) -> Value {
-    let parsed = |j: &str| serde_json::from_str::<Value>(j).unwrap_or(Value::Null);
-    let mut out = json!({"id": r.id, "name": r.name, "rider": parsed(&r.json), "created_at": r.created_at});
-    if let Some(limits) = &r.limits_json {
-        out["limits"] = parsed(limits);
-    }
-    out
-}
-
 pub(crate) async fn create(
     State(app): State<App>,
     account: Account,
@@ -73,7 +65,7 @@ pub(crate) async fn create(
     let id = new_id("r");
     app.store.insert_rider(account.0, &id, &fields.name, &fields.rider_json, fields.limits_json.as_deref()).await?;
     let stored = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
-    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/riders/{id}"))], Json(view(&stored))))
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/riders/{id}"))], Json(RiderView::from(&stored))))
 }
 
 pub(crate) async fn list(
@@ -85,13 +77,12 @@ pub(crate) async fn list(
     let page = page_of(query.limit, query.cursor.as_deref())?;
     let rows = app.store.riders(account.0, &page).await?;
     let (rows, next) = paginate(rows, &page, |r| After { created_at: r.created_at.clone(), id: r.id.clone() });
-    let riders: Vec<Value> = rows.iter().map(view).collect();
-    Ok(Json(json!({"riders": riders, "next_cursor": next})))
+    Ok(Json(RiderList { riders: rows.iter().map(RiderView::from).collect(), next_cursor: next }))
 }
 
 pub(crate) async fn read(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
-    Ok(Json(view(&rider)))
+    Ok(Json(RiderView::from(&rider)))
 }
 
 pub(crate) async fn update(
@@ -106,7 +97,7 @@ pub(crate) async fn update(
         return Err(ApiError::NotFound("rider"));
     }
     let rider = app.store.rider(account.0, &id).await?.ok_or(ApiError::NotFound("rider"))?;
-    Ok(Json(view(&rider)))
+    Ok(Json(RiderView::from(&rider)))
 }
 
 pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
