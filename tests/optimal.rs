@@ -237,7 +237,7 @@ fn a_binding_w_prime_limit_holds_and_the_answer_is_optimal() {
 /// saw-tooth, the finish times agree to a microsecond.
 #[test]
 fn the_answer_does_not_depend_on_the_warm_start() {
-    use velopace::optimize::{Start, StartSpeed, optimise};
+    use velopace::optimize::{Start, StartSpeed, optimize};
     use velopace::sim::{Shooter, SimOptions};
     let p = problem(&research(), RESEARCH_LIMITS, r#", "start_speed_mps": 11"#);
     let reference = optimal(&p).predicted_time_s;
@@ -246,7 +246,7 @@ fn the_answer_does_not_depend_on_the_warm_start() {
     let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(11.0));
     let n = p.options.interval_count(distance);
     for warm in [vec![289.0; n], (0..n).map(|k| if k % 3 == 0 { 265.0 } else { 310.0 }).collect()] {
-        let optimum = optimise(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
+        let optimum = optimize(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
         assert!(optimum.report.converged);
         let t = ride(&p, &optimum.powers_w).time_s;
         assert!((t - reference).abs() < 1e-6, "{t} vs {reference}");
@@ -275,7 +275,7 @@ fn w_prime_alone_and_tight_w_prime_converge() {
 /// branches and all, to the optimum a fresh solve finds there.
 #[test]
 fn a_resumed_solve_matches_a_fresh_one() {
-    use velopace::optimize::{Start, StartSpeed, optimise};
+    use velopace::optimize::{Start, StartSpeed, optimize};
     use velopace::sim::{Shooter, SimOptions};
     let limits = r#"{"mean_power_w": 289, "max_power_w": 400, "cp_w": 280, "w_prime_j": 15000}"#;
     let p = problem(&research(), limits, "");
@@ -283,9 +283,9 @@ fn a_resumed_solve_matches_a_fresh_one() {
     let breaks = p.options.interval_breaks_m(distance);
     let shooter = Shooter::new(&p.course, &p.rider, &p.environment, &breaks, &SimOptions::with_start_speed(0.0));
     let warm = vec![285.0; p.options.interval_count(distance)];
-    let first = optimise(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
-    let resumed = optimise(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Resume(&first.resume)).unwrap();
-    let fresh = optimise(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Powers(&warm)).unwrap();
+    let first = optimize(&shooter, StartSpeed::Fixed(11.0), &p.limits, Start::Powers(&warm)).unwrap();
+    let resumed = optimize(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Resume(&first.resume)).unwrap();
+    let fresh = optimize(&shooter, StartSpeed::Fixed(11.01), &p.limits, Start::Powers(&warm)).unwrap();
     assert!(resumed.report.converged, "{:?}", resumed.report);
     assert!(4 * resumed.report.iterations <= fresh.report.iterations, "{:?} vs {:?}", resumed.report, fresh.report);
     let time = |powers: &[f64]| {
@@ -348,7 +348,7 @@ fn the_polished_w_prime_plan_is_one_no_single_change_beats() {
 
 /// The 40 km plan with NP and CP/W′ limits: its branch optimum still has
 /// intervals pressing across CP, and the smooth polish fails there, so the
-/// branch answer stands (the fallback of `optimize::optimise` when the
+/// branch answer stands (the fallback of `optimize::optimize` when the
 /// polish fails). It must
 /// converge, hold every limit, beat both baselines, and no feasible ±2 W
 /// change of one interval may beat it by more than 10⁻⁶ of the time.

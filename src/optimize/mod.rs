@@ -213,7 +213,7 @@ pub enum Start<'a> {
 
 /// Why the optimiser gave no plan.
 #[derive(Debug, Clone, PartialEq, Error)]
-pub enum OptimiseError {
+pub enum OptimizeError {
     #[error(transparent)]
     Start(#[from] SimError),
     /// The limits cannot all be met; `row` is the worst-violated one at the
@@ -236,7 +236,7 @@ pub enum OptimiseError {
 /// that still has intervals pressing across CP when their flips run out may
 /// not be an optimum of the model's problem, and is polished by the smooth model
 /// ([`Kink::Smooth`]) from there — kept only if that converges.
-pub fn optimise(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimiseError> {
+pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimizeError> {
     let start_speed_mps = start_speed.initial();
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {
@@ -335,7 +335,7 @@ pub fn optimise(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
     smooth.relayout(&start);
     let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, true) {
         Ok(probe) => probe,
-        Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
+        Err(OptimizeError::Cancelled) => return Err(OptimizeError::Cancelled),
         Err(_) => return branched(outcome, (0, 0), true),
     };
     let mut polish_before = (iterations, qp_iterations);
@@ -351,7 +351,7 @@ pub fn optimise(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
             smooth.warm_multipliers(probe.multipliers);
             match run(&mut smooth, probe.x, MAX_ITERATIONS, polish_before.0, true) {
                 Ok(polished) => polished,
-                Err(OptimiseError::Cancelled) => return Err(OptimiseError::Cancelled),
+                Err(OptimizeError::Cancelled) => return Err(OptimizeError::Cancelled),
                 Err(_) => return branched(outcome, (probe.iterations, probe.qp_iterations), true),
             }
         }
@@ -373,7 +373,7 @@ pub fn optimise(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
 /// answer; `done` iterations went before (for the error).
 /// A converged run whose 30 s windows have moved into other intervals runs
 /// again, warm, with them read where they lie ([`PacingNlp::relayout`]).
-fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize, warm: bool) -> Result<sqp::Outcome, OptimiseError> {
+fn run(nlp: &mut PacingNlp<'_>, x: Vec<f64>, max_iterations: usize, done: usize, warm: bool) -> Result<sqp::Outcome, OptimizeError> {
     let mut outcome = run_to(nlp, x, max_iterations, done, warm, KKT_TOLERANCE)?;
     let mut relayouts = 0;
     while outcome.status == sqp::Status::Converged && windows_moved(nlp, &outcome.x, &mut relayouts) {
@@ -408,16 +408,16 @@ fn run_to(
     done: usize,
     warm: bool,
     tolerance: f64,
-) -> Result<sqp::Outcome, OptimiseError> {
+) -> Result<sqp::Outcome, OptimizeError> {
     let settings = sqp::Settings { max_iterations, tolerance, acceptable_tolerance: KKT_ACCEPTABLE.max(tolerance), warm_start: warm };
     // The SQP leaves the model's domain only if an accepted point cannot be
     // ridden again: a numerical failure, reported as such.
     let Some(outcome) = sqp::solve(nlp, x, &settings) else {
         let report = report(nlp, sqp::Status::LeftDomain, (done, 0), f64::NAN);
-        return Err(OptimiseError::NotConverged(Box::new(Unfinished { report, candidates_w: Vec::new() })));
+        return Err(OptimizeError::NotConverged(Box::new(Unfinished { report, candidates_w: Vec::new() })));
     };
     if outcome.status == sqp::Status::Cancelled {
-        return Err(OptimiseError::Cancelled);
+        return Err(OptimizeError::Cancelled);
     }
     Ok(outcome)
 }
@@ -425,7 +425,7 @@ fn run_to(
 /// The optimum (or the error) at the end of the last SQP run, with where
 /// its branch rounds ended and the iterations of the runs before it
 /// (`before`: SQP, QP).
-fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, before: (usize, u32)) -> Result<Optimum, OptimiseError> {
+fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, before: (usize, u32)) -> Result<Optimum, OptimizeError> {
     let report = report(nlp, outcome.status, (before.0 + outcome.iterations, before.1 + outcome.qp_iterations), outcome.kkt_residual);
     match outcome.status {
         sqp::Status::Converged => Ok(Optimum {
@@ -444,10 +444,10 @@ fn finish(nlp: &PacingNlp<'_>, outcome: sqp::Outcome, branch: BranchState, befor
         sqp::Status::Inconsistent => {
             let (worst, _) = sqp::worst_violation(sqp::Nlp::equality_count(nlp), &outcome.constraints);
             let row = nlp.rows()[worst];
-            Err(OptimiseError::Infeasible { row, interval: row.interval(), unfinished: Box::new(unfinished(nlp, &outcome, report)) })
+            Err(OptimizeError::Infeasible { row, interval: row.interval(), unfinished: Box::new(unfinished(nlp, &outcome, report)) })
         }
-        sqp::Status::Cancelled => Err(OptimiseError::Cancelled),
-        _ => Err(OptimiseError::NotConverged(Box::new(unfinished(nlp, &outcome, report)))),
+        sqp::Status::Cancelled => Err(OptimizeError::Cancelled),
+        _ => Err(OptimizeError::NotConverged(Box::new(unfinished(nlp, &outcome, report)))),
     }
 }
 

@@ -6,7 +6,7 @@ use super::baselines::Baselines;
 use super::constant::power_ceiling_w;
 use super::evaluate::{evaluate, flat_steady_speed_mps, sim_options, simulate_from};
 use super::steady_speed::steady_speed_powers;
-use crate::optimize::{OptimiseError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimise};
+use crate::optimize::{OptimizeError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimize};
 use crate::plan::Plan;
 use crate::problem::Problem;
 use crate::sim::{PowerProfile, PowerTrace, Shooter};
@@ -59,14 +59,14 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
         // The first round from the baseline; a later one that must start
         // afresh, from the last round's optimum.
         let fresh = || match resume {
-            None => optimise(&shooter, speed, &problem.limits, Start::Seeded { powers_w: &warm, branch_powers_w: &seeds }),
-            Some(_) => optimise(&shooter, speed, &problem.limits, Start::Powers(&warm)),
+            None => optimize(&shooter, speed, &problem.limits, Start::Seeded { powers_w: &warm, branch_powers_w: &seeds }),
+            Some(_) => optimize(&shooter, speed, &problem.limits, Start::Powers(&warm)),
         };
         // A resumed solve that fails is not the last word: a fresh one from
         // the same powers is.
         let solved = match &resume {
-            Some(r) => match optimise(&shooter, speed, &problem.limits, Start::Resume(r)) {
-                Err(e) if e != OptimiseError::Cancelled => fresh(),
+            Some(r) => match optimize(&shooter, speed, &problem.limits, Start::Resume(r)) {
+                Err(e) if e != OptimizeError::Cancelled => fresh(),
                 resumed => resumed,
             },
             None => fresh(),
@@ -77,7 +77,7 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
             // linearisation is then the solver's failure, not the rider's.
             // (With neither baseline, a run that stops short has nothing
             // to answer with either.)
-            Err(OptimiseError::NotConverged(mut unfinished) | OptimiseError::Infeasible { mut unfinished, .. })
+            Err(OptimizeError::NotConverged(mut unfinished) | OptimizeError::Infeasible { mut unfinished, .. })
                 if baselines.any_feasible() =>
             {
                 unfinished.report.iterations += iterations;
@@ -276,12 +276,12 @@ const START_SPEED_TOLERANCE_MPS: f64 = 1e-6;
 const START_SPEED_ROUNDS: usize = 20;
 
 /// Names the limit and the place behind an optimiser failure.
-fn optimiser_error(problem: &Problem, err: OptimiseError) -> PlanError {
+fn optimiser_error(problem: &Problem, err: OptimizeError) -> PlanError {
     match err {
-        OptimiseError::Start(e) => PlanError::Ride(e),
-        OptimiseError::NotConverged { .. } => PlanError::NotConverged { what: "the optimiser" },
-        OptimiseError::Cancelled => PlanError::Cancelled,
-        OptimiseError::Infeasible { row, interval, .. } => {
+        OptimizeError::Start(e) => PlanError::Ride(e),
+        OptimizeError::NotConverged { .. } => PlanError::NotConverged { what: "the optimiser" },
+        OptimizeError::Cancelled => PlanError::Cancelled,
+        OptimizeError::Infeasible { row, interval, .. } => {
             let (start_m, end_m) = problem.options.interval_bounds_m(interval, problem.course.distance_m());
             let limit = row.limit_field();
             PlanError::Infeasible {

@@ -162,7 +162,7 @@ mod tests {
     }
 
     /// A root within rounding of the high end: one step just inside it closes
-    /// the bracket (bisection towards it took dozens of rides).
+    /// the bracket (bisection towards it takes dozens of rides).
     #[test]
     fn a_root_at_the_bracket_end_takes_one_more_ride() {
         let (x, rides) = searched(0.0, 3.0, 1e-9, |x| vec![x - 3.0 + 1e-14]);
