@@ -53,6 +53,21 @@ enum Command {
         #[arg(long)]
         trace: bool,
     },
+    /// Write a plan (the JSON `velopace plan` prints) as a trainer workout or
+    /// spreadsheet: csv (the intervals), erg (watts), mrc (% of FTP), zwo (Zwift)
+    Export {
+        /// The plan document, or - to read it from standard input
+        input: String,
+        /// csv, erg, mrc or zwo
+        #[arg(long)]
+        format: String,
+        /// The rider's FTP in watts (needed by mrc and zwo)
+        #[arg(long)]
+        ftp_w: Option<f64>,
+        /// The workout's name in the file
+        #[arg(long, default_value = "plan")]
+        name: String,
+    },
     /// Run the HTTP API on SQLite (on an empty database: prints a first API key)
     Serve {
         /// Address to listen on
@@ -179,6 +194,7 @@ fn main() -> ExitCode {
             exit_on(runtime().and_then(|rt| rt.block_on(serve(&addr, config, limits))))
         }
         Command::Keys { command } => exit_on(runtime().and_then(|rt| rt.block_on(keys(command)))),
+        Command::Export { input, format, ftp_w, name } => exit_on(run_export(&input, &format, ftp_w, name)),
         Command::Plan { input, pretty, trace } => match run_plan(&input, pretty, trace) {
             Ok(json) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
@@ -206,15 +222,9 @@ fn run_plan(input: &str, pretty: bool, trace: bool) -> Result<String, String> {
     } else if std::env::var_os("VELOPACE_LOG").is_some() {
         init_logging();
     }
-    let (text, base) = if input == "-" {
-        let mut text = String::new();
-        std::io::stdin().read_to_string(&mut text).map_err(|e| format!("cannot read standard input: {e}"))?;
-        (text, PathBuf::from("."))
-    } else {
-        let path = Path::new(input);
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {input}: {e}"))?;
-        (text, path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf))
-    };
+    let text = read_input(input)?;
+    let base =
+        if input == "-" { PathBuf::from(".") } else { Path::new(input).parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf) };
     let load = |name: &str| -> Result<Vec<u8>, String> {
         let path = base.join(name);
         std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))
@@ -227,6 +237,33 @@ fn run_plan(input: &str, pretty: bool, trace: bool) -> Result<String, String> {
     }
     let json = if pretty { serde_json::to_string_pretty(&plan) } else { serde_json::to_string(&plan) };
     json.map_err(|e| format!("cannot write the plan: {e}"))
+}
+
+fn run_export(input: &str, format: &str, ftp_w: Option<f64>, name: String) -> Result<(), String> {
+    use velopace::export::{ExportError, ExportFormat, ExportOptions, Timeline, export};
+    let format: ExportFormat = format.parse().map_err(|e: ExportError| format!("--format: {e}"))?;
+    let text = read_input(input)?;
+    let timeline: Timeline = serde_json::from_str(&text).map_err(|e| format!("{input}: not a plan document: {e}"))?;
+    let file = export(&timeline, format, &ExportOptions { name, ftp_w }).map_err(|e| match e {
+        ExportError::FtpNeeded(_) | ExportError::FtpOutOfRange(_) => format!("--ftp-w: {e}"),
+        other => other.to_string(),
+    })?;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(&file).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("cannot write the export: {e}")),
+        _ => Ok(()),
+    }
+}
+
+/// The text of a file, or of standard input for `-`.
+fn read_input(input: &str) -> Result<String, String> {
+    if input == "-" {
+        let mut text = String::new();
+        std::io::stdin().read_to_string(&mut text).map_err(|e| format!("cannot read standard input: {e}"))?;
+        Ok(text)
+    } else {
+        std::fs::read_to_string(input).map_err(|e| format!("cannot read {input}: {e}"))
+    }
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, String> {

@@ -244,3 +244,29 @@ fn keys_are_listed_added_and_revoked_but_never_the_last() {
     assert!(refusal(&velopace(&["keys", "revoke", "999", "--database", db], "")).contains("no key 999"));
     assert!(refusal(&velopace(&["keys", "add", "--account", &account, "--name", " ", "--database", db], "")).contains("--name"));
 }
+
+/// `velopace export` turns the JSON `velopace plan` prints into a workout:
+/// an ERG with a vertex pair per cue ending at the plan's finish, a ZWO
+/// that parses; a relative format without `--ftp-w`, an unknown format or
+/// input that is no plan get one line and status 2.
+#[test]
+fn a_plan_exports_from_the_command_line() {
+    let planned = velopace(&["plan", "examples/research-10km-optimal.json"], "");
+    assert!(planned.status.success(), "{}", String::from_utf8_lossy(&planned.stderr));
+    let plan_json = String::from_utf8(planned.stdout).unwrap();
+    let plan: serde_json::Value = serde_json::from_str(&plan_json).unwrap();
+    let erg = velopace(&["export", "-", "--format", "erg"], &plan_json);
+    assert!(erg.status.success(), "{}", String::from_utf8_lossy(&erg.stderr));
+    let erg = String::from_utf8(erg.stdout).unwrap();
+    let data: Vec<&str> = erg.split("[COURSE DATA]\n").nth(1).unwrap().lines().take_while(|l| !l.starts_with('[')).collect();
+    assert_eq!(data.len(), 2 * plan["cues"].as_array().unwrap().len());
+    let last_minutes: f64 = data.last().unwrap().split('\t').next().unwrap().parse().unwrap();
+    assert!((last_minutes * 60.0 - plan["predicted_time_s"].as_f64().unwrap()).abs() < 0.01);
+    let zwo = velopace(&["export", "-", "--format", "zwo", "--ftp-w", "300", "--name", "TT"], &plan_json);
+    assert!(zwo.status.success());
+    let text = String::from_utf8(zwo.stdout).unwrap();
+    assert!(roxmltree::Document::parse(&text).is_ok() && text.contains("<name>TT</name>"));
+    assert!(refusal(&velopace(&["export", "-", "--format", "mrc"], &plan_json)).contains("--ftp-w"));
+    assert!(refusal(&velopace(&["export", "-", "--format", "fit"], &plan_json)).contains("--format"));
+    assert!(refusal(&velopace(&["export", "-", "--format", "csv"], "{\"rider\": {}}")).contains("not a plan document"));
+}

@@ -604,3 +604,93 @@ async fn new_accounts_get_the_bundled_courses() {
     store.close().await;
     service.shutdown().await;
 }
+
+/// A stored plan's exports: each with its content type and file name, and
+/// read back as a trainer or spreadsheet reads it — the ERG's work and
+/// finish are the cues', MRC is the ERG over FTP, ZWO's steps are the
+/// cues, the CSV's rows the intervals; a relative format without an FTP,
+/// an unknown format and an unknown plan are refused naming the parameter.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stored_plan_exports_for_trainers_and_spreadsheets() {
+    let (db, service, key, router) = fresh("exports", 1, 4, 60).await;
+    let planned = post(&router, "/v1/plans", &key, &research_request()).await;
+    assert_eq!(planned.status, StatusCode::CREATED, "{}", planned.text());
+    let plan = planned.json();
+    let id = planned.headers[header::LOCATION].to_str().unwrap().rsplit('/').next().unwrap().to_owned();
+    let export = |query: &str| {
+        let (router, key, id) = (router.clone(), key.clone(), id.clone());
+        let query = query.to_owned();
+        async move { get(&router, &format!("/v1/plans/{id}/export?{query}"), &key).await }
+    };
+    let cues = plan["cues"].as_array().unwrap();
+    let finish_s = plan["predicted_time_s"].as_f64().unwrap();
+    let cue_work_j: f64 = cues
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let end = cues.get(k + 1).map_or(finish_s, |n| n["expected_elapsed_s"].as_f64().unwrap());
+            c["target_w"].as_f64().unwrap() * (end - c["expected_elapsed_s"].as_f64().unwrap())
+        })
+        .sum();
+    // (minutes, value) vertices between the data markers.
+    let vertices = |text: &str| -> Vec<(f64, f64)> {
+        let data = text.split("[COURSE DATA]").nth(1).unwrap().split("[END COURSE DATA]").next().unwrap();
+        data.lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| {
+                let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                (v[0], v[1])
+            })
+            .collect()
+    };
+
+    let erg = export("format=erg").await;
+    assert_eq!(erg.status, StatusCode::OK, "{}", erg.text());
+    assert_eq!(erg.headers[header::CONTENT_TYPE], "text/plain; charset=utf-8");
+    assert_eq!(erg.headers[header::CONTENT_DISPOSITION], format!("attachment; filename=\"plan-{id}.erg\"").as_str());
+    let watts = vertices(&erg.text());
+    assert!(erg.text().contains("MINUTES WATTS"));
+    let area_j: f64 = watts.windows(2).map(|w| 60.0 * (w[1].0 - w[0].0) * 0.5 * (w[0].1 + w[1].1)).sum();
+    assert!((area_j - cue_work_j).abs() < 1e-5 * cue_work_j, "ERG work {area_j} J vs the cues' {cue_work_j} J");
+    assert!((watts.last().unwrap().0 * 60.0 - finish_s).abs() < 0.01);
+    assert_eq!(watts.len(), 2 * cues.len());
+
+    let mrc = export("format=mrc&ftp_w=290").await;
+    assert_eq!(mrc.status, StatusCode::OK);
+    assert!(mrc.text().contains("MINUTES PERCENT") && mrc.text().contains("FTP = 290"));
+    for (w, p) in watts.iter().zip(vertices(&mrc.text())) {
+        assert!(w.0 == p.0 && (p.1 * 2.9 - w.1).abs() < 0.02, "{w:?} vs {p:?}");
+    }
+
+    let zwo = export("format=zwo&ftp_w=290").await;
+    assert_eq!(zwo.headers[header::CONTENT_TYPE], "application/xml");
+    let text = zwo.text();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    let steps: Vec<_> = doc.descendants().filter(|n| n.has_tag_name("SteadyState")).collect();
+    let seconds: f64 = steps.iter().map(|s| s.attribute("Duration").unwrap().parse::<f64>().unwrap()).sum();
+    assert!((seconds - finish_s.round()).abs() < 0.5, "{seconds} s of steps for a {finish_s} s plan");
+    for step in &steps {
+        let power = step.attribute("Power").unwrap().parse::<f64>().unwrap() * 290.0;
+        let message = step.children().find(|n| n.has_tag_name("textevent")).unwrap().attribute("message").unwrap();
+        let cue = cues.iter().find(|c| c["text"] == message).expect("each step is a cue");
+        assert!((power - cue["target_w"].as_f64().unwrap()).abs() < 0.02);
+    }
+
+    let csv = export("format=csv").await;
+    assert_eq!(csv.headers[header::CONTENT_TYPE], "text/csv; charset=utf-8");
+    let rows: Vec<String> = csv.text().lines().skip(1).map(str::to_owned).collect();
+    let intervals = plan["intervals"].as_array().unwrap();
+    assert_eq!(rows.len(), intervals.len());
+    for (row, interval) in rows.iter().zip(intervals) {
+        let power: f64 = row.split(',').nth(3).unwrap().parse().unwrap();
+        assert!((power - interval["power_w"].as_f64().unwrap()).abs() <= 0.05);
+    }
+
+    for (query, parameter) in [("format=zwo", "ftp_w"), ("format=mrc&ftp_w=20", "ftp_w"), ("format=fit", "format"), ("", "format")] {
+        let refused = problem_of(&export(query).await, StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(refused["pointer"], parameter, "{query}: {refused}");
+    }
+    problem_of(&get(&router, "/v1/plans/p_0000000000000000/export?format=erg", &key).await, StatusCode::NOT_FOUND);
+    service.shutdown().await;
+    let _ = std::fs::remove_dir_all(db.parent().unwrap());
+}

@@ -2,6 +2,7 @@
 //! (RFC 9457) in one place. Field errors carry the JSON pointer; internal
 //! failures are logged and answered without detail.
 
+use crate::export::ExportError;
 use crate::request::RequestError;
 use crate::strategy::PlanError;
 use axum::http::{HeaderValue, StatusCode, header};
@@ -143,6 +144,17 @@ impl ApiError {
             // Only when neither baseline keeps the limits: nothing to answer with.
             PlanError::NotConverged { .. } => Self::NoPlan(e.to_string()),
             PlanError::Cancelled => Self::PlanTimeout { limit_s: time_limit_s },
+        }
+    }
+}
+
+/// An export's refusal names the query parameter at fault.
+impl From<ExportError> for ApiError {
+    fn from(e: ExportError) -> Self {
+        match e {
+            ExportError::UnknownFormat(_) => Self::invalid("format", e.to_string()),
+            ExportError::FtpNeeded(_) | ExportError::FtpOutOfRange(_) => Self::invalid("ftp_w", e.to_string()),
+            ExportError::Empty => Self::Internal(e.to_string()),
         }
     }
 }

@@ -46,6 +46,7 @@ pub(crate) fn router(app: App) -> Router {
         .route("/v1/plans", get(plans::list).post(plans::create))
         .route("/v1/plans/{id}", get(plans::read).delete(plans::remove))
         .route("/v1/plans/{id}/cues", get(plans::cues))
+        .route("/v1/plans/{id}/export", get(plans::export))
         .route("/v1/batches", get(batches::list).post(batches::create))
         .route("/v1/batches/{id}", get(batches::read))
         .route("/v1/batches/{id}/cancel", axum::routing::post(batches::cancel))

@@ -3,6 +3,7 @@
 //! plain text lines for a speech engine.
 
 use super::{Id, document, json_body, page_of, paginate, query_of};
+use crate::export::{ExportFormat, ExportOptions, Timeline};
 use crate::plan::Cue;
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
@@ -166,4 +167,29 @@ pub(crate) async fn cues(
         }
         other => Err(ApiError::invalid("format", format!("unknown cue format {other:?}; use json, csv or text"))),
     }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ExportQuery {
+    format: Option<String>,
+    ftp_w: Option<f64>,
+}
+
+/// A stored plan as a file for a trainer or a spreadsheet,
+/// `?format=csv|erg|mrc|zwo` (with `ftp_w` for mrc and zwo), as an attachment.
+pub(crate) async fn export(
+    State(app): State<App>,
+    account: Account,
+    Id(id): Id,
+    query: Result<Query<ExportQuery>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(query) = query.map_err(|e| ApiError::invalid("format", e.body_text()))?;
+    let format: ExportFormat =
+        query.format.as_deref().ok_or_else(|| ApiError::invalid("format", "give the format: csv, erg, mrc or zwo"))?.parse()?;
+    let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
+    let timeline: Timeline = serde_json::from_str(&plan.plan_json).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let file = crate::export::export(&timeline, format, &ExportOptions { name: id.clone(), ftp_w: query.ftp_w })?;
+    let disposition = format!("attachment; filename=\"plan-{id}.{}\"", format.extension());
+    Ok(([(header::CONTENT_TYPE, format.content_type().to_owned()), (header::CONTENT_DISPOSITION, disposition)], file).into_response())
 }

@@ -1,0 +1,236 @@
+//! A plan in the files riders' devices and trainers read: the cue schedule
+//! as a trainer workout by time (ERG in watts, MRC in % of FTP, Zwift's
+//! ZWO with the cue texts as text events) and the intervals as CSV. Pure:
+//! a plan's timeline in, bytes out.
+
+mod csv;
+mod erg;
+mod zwo;
+
+use crate::plan::{Cue, Plan};
+use serde::Deserialize;
+use std::fmt;
+use std::str::FromStr;
+use thiserror::Error;
+
+/// A file a plan can be exported as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExportFormat {
+    /// The intervals, one row each.
+    Csv,
+    /// A trainer workout by time in watts.
+    Erg,
+    /// A trainer workout by time in % of FTP.
+    Mrc,
+    /// A Zwift workout: steps in fractions of FTP, the cues as text events.
+    Zwo,
+}
+
+impl ExportFormat {
+    /// Every format, as `?format=` names them.
+    pub const ALL: [ExportFormat; 4] = [ExportFormat::Csv, ExportFormat::Erg, ExportFormat::Mrc, ExportFormat::Zwo];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ExportFormat::Csv => "csv",
+            ExportFormat::Erg => "erg",
+            ExportFormat::Mrc => "mrc",
+            ExportFormat::Zwo => "zwo",
+        }
+    }
+
+    /// The HTTP content type of the file.
+    pub fn content_type(self) -> &'static str {
+        match self {
+            ExportFormat::Csv => "text/csv; charset=utf-8",
+            ExportFormat::Erg | ExportFormat::Mrc => "text/plain; charset=utf-8",
+            ExportFormat::Zwo => "application/xml",
+        }
+    }
+
+    /// The file name extension.
+    pub fn extension(self) -> &'static str {
+        self.name()
+    }
+
+    /// Whether the format states power relative to the rider's FTP.
+    pub fn needs_ftp(self) -> bool {
+        matches!(self, ExportFormat::Mrc | ExportFormat::Zwo)
+    }
+}
+
+impl fmt::Display for ExportFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for ExportFormat {
+    type Err = ExportError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| ExportError::UnknownFormat(s.to_owned()))
+    }
+}
+
+/// Why a plan could not be exported.
+#[derive(Debug, Clone, Error, PartialEq)]
+pub enum ExportError {
+    #[error("unknown export format {0:?}; use csv, erg, mrc or zwo")]
+    UnknownFormat(String),
+    /// MRC and ZWO state power in % of FTP: the rider's FTP must be given.
+    #[error("{0} states power relative to FTP: give the rider's FTP in watts (ftp_w)")]
+    FtpNeeded(ExportFormat),
+    #[error("ftp_w must be a power of 50 to 1000 W (got {0})")]
+    FtpOutOfRange(f64),
+    #[error("the plan has no cues")]
+    Empty,
+}
+
+/// What an export is given besides the plan.
+#[derive(Debug, Clone)]
+pub struct ExportOptions {
+    /// The workout's name (a plan id, say).
+    pub name: String,
+    /// The rider's FTP, W (MRC and ZWO).
+    pub ftp_w: Option<f64>,
+}
+
+/// Lowest and highest FTP an export takes, W.
+const FTP_RANGE_W: (f64, f64) = (50.0, 1000.0);
+
+/// What an export reads of a plan: its cues, intervals and finish time, as
+/// the plan document has them (so a stored plan exports as it was answered).
+#[derive(Debug, Clone, Deserialize)]
+pub struct Timeline {
+    pub(crate) predicted_time_s: f64,
+    pub(crate) intervals: Vec<IntervalRow>,
+    pub(crate) cues: Vec<Cue>,
+}
+
+/// One interval of the plan document.
+#[derive(Debug, Clone, Deserialize)]
+pub(crate) struct IntervalRow {
+    pub(crate) index: usize,
+    pub(crate) start_m: f64,
+    pub(crate) end_m: f64,
+    pub(crate) power_w: f64,
+    pub(crate) expected_speed_mps: f64,
+    pub(crate) expected_elapsed_s: f64,
+    pub(crate) grade: f64,
+}
+
+impl Timeline {
+    /// The timeline of a plan just made.
+    pub fn of(plan: &Plan) -> Self {
+        let intervals = plan
+            .intervals
+            .iter()
+            .map(|i| IntervalRow {
+                index: i.index,
+                start_m: i.start_m,
+                end_m: i.end_m,
+                power_w: i.power_w,
+                expected_speed_mps: i.expected_speed_mps,
+                expected_elapsed_s: i.expected_elapsed_s,
+                grade: i.grade,
+            })
+            .collect();
+        Self { predicted_time_s: plan.predicted_time_s, intervals, cues: plan.cues.clone() }
+    }
+
+    /// The cues as steps by time: (start, end) in s from the start, the
+    /// target in W and the cue's text.
+    fn steps(&self) -> Vec<Step<'_>> {
+        self.cues
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let end_s = self.cues.get(k + 1).map_or(self.predicted_time_s, |next| next.expected_elapsed_s);
+                Step { start_s: c.expected_elapsed_s, end_s, target_w: c.target_w, text: &c.text }
+            })
+            .collect()
+    }
+}
+
+/// One cue as a step of a workout by time.
+#[derive(Debug, Clone, Copy)]
+struct Step<'a> {
+    start_s: f64,
+    end_s: f64,
+    target_w: f64,
+    text: &'a str,
+}
+
+/// The plan as a file of `format`.
+pub fn export(timeline: &Timeline, format: ExportFormat, options: &ExportOptions) -> Result<Vec<u8>, ExportError> {
+    if timeline.cues.is_empty() {
+        return Err(ExportError::Empty);
+    }
+    let ftp_w = match options.ftp_w {
+        Some(ftp) if !(FTP_RANGE_W.0..=FTP_RANGE_W.1).contains(&ftp) => return Err(ExportError::FtpOutOfRange(ftp)),
+        Some(ftp) => Some(ftp),
+        None if format.needs_ftp() => return Err(ExportError::FtpNeeded(format)),
+        None => None,
+    };
+    let steps = timeline.steps();
+    let text = match format {
+        ExportFormat::Csv => csv::intervals(&timeline.intervals),
+        ExportFormat::Erg => erg::write(&steps, &options.name, erg::Units::Watts, ftp_w),
+        ExportFormat::Mrc => erg::write(&steps, &options.name, erg::Units::PercentOfFtp, ftp_w),
+        ExportFormat::Zwo => zwo::write(&steps, &options.name, ftp_w.unwrap_or(FTP_RANGE_W.1)),
+    };
+    Ok(text.into_bytes())
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A timeline of three cues over 600 s: 300 W for 100 s, 250 W, 320 W.
+    pub(crate) fn timeline() -> Timeline {
+        let cue = |start_m: f64, end_m: f64, target_w: f64, t: f64, text: &str| Cue {
+            start_m,
+            end_m,
+            announce_at_m: (start_m - 10.0).max(0.0),
+            target_w,
+            expected_elapsed_s: t,
+            text: text.into(),
+        };
+        let row = |index, start_m, end_m, power_w, t| IntervalRow {
+            index,
+            start_m,
+            end_m,
+            power_w,
+            expected_speed_mps: 10.0,
+            expected_elapsed_s: t,
+            grade: 0.01,
+        };
+        Timeline {
+            predicted_time_s: 600.0,
+            intervals: vec![row(0, 0.0, 1000.0, 301.0, 0.0), row(1, 1000.0, 3000.0, 249.0, 100.0), row(2, 3000.0, 6000.0, 321.0, 350.0)],
+            cues: vec![
+                cue(0.0, 1000.0, 300.0, 0.0, "300 watts for 1000 metres"),
+                cue(1000.0, 3000.0, 250.0, 100.0, "250 watts, \"easy\" & <steady>"),
+                cue(3000.0, 6000.0, 320.0, 350.0, "320 watts, climbing"),
+            ],
+        }
+    }
+
+    #[test]
+    fn formats_round_trip_their_names() {
+        for f in ExportFormat::ALL {
+            assert_eq!(f.name().parse::<ExportFormat>(), Ok(f));
+        }
+        assert!(matches!("fit".parse::<ExportFormat>(), Err(ExportError::UnknownFormat(_))));
+    }
+
+    #[test]
+    fn relative_formats_need_a_sane_ftp() {
+        let t = timeline();
+        let options = |ftp_w| ExportOptions { name: "p".into(), ftp_w };
+        assert_eq!(export(&t, ExportFormat::Zwo, &options(None)), Err(ExportError::FtpNeeded(ExportFormat::Zwo)));
+        assert_eq!(export(&t, ExportFormat::Mrc, &options(Some(5000.0))), Err(ExportError::FtpOutOfRange(5000.0)));
+        assert!(export(&t, ExportFormat::Erg, &options(None)).is_ok());
+    }
+}
