@@ -52,13 +52,20 @@ enum Command {
         /// violation, penalty, step length, QP facts, active-set changes)
         #[arg(long)]
         trace: bool,
+        /// Print the plan as this export instead of JSON (as `velopace export` writes it)
+        #[arg(long, value_name = "FORMAT")]
+        export: Option<String>,
+        /// The rider's FTP in watts, for `--export mrc` and `zwo`
+        #[arg(long)]
+        ftp_w: Option<f64>,
     },
-    /// Write a plan (the JSON `velopace plan` prints) as a trainer workout or
-    /// spreadsheet: csv (the intervals), erg (watts), mrc (% of FTP), zwo (Zwift)
+    /// Write a plan (the JSON `velopace plan` prints) as a workout or a
+    /// spreadsheet: csv (the intervals), erg (watts), mrc (% of FTP), zwo
+    /// (Zwift), fit-workout (Garmin; binary, so redirect it to a file)
     Export {
         /// The plan document, or - to read it from standard input
         input: String,
-        /// csv, erg, mrc or zwo
+        /// csv, erg, mrc, zwo or fit-workout (gpx: from `velopace plan --export`)
         #[arg(long)]
         format: String,
         /// The rider's FTP in watts (needed by mrc and zwo)
@@ -195,7 +202,14 @@ fn main() -> ExitCode {
         }
         Command::Keys { command } => exit_on(runtime().and_then(|rt| rt.block_on(keys(command)))),
         Command::Export { input, format, ftp_w, name } => exit_on(run_export(&input, &format, ftp_w, name)),
-        Command::Plan { input, pretty, trace } => match run_plan(&input, pretty, trace) {
+        Command::Plan { input, trace, export: Some(format), ftp_w, .. } => {
+            exit_on(export_format(&format, "--export").and_then(|format| Ok((format, make_plan(&input, trace)?))).and_then(
+                |(format, (problem, plan))| {
+                    write_export(&velopace::export::Timeline::of(&plan), format, "plan".into(), ftp_w, Some(&problem.course))
+                },
+            ))
+        }
+        Command::Plan { input, pretty, trace, export: None, .. } => match run_plan(&input, pretty, trace) {
             Ok(json) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
                 let mut out = std::io::stdout().lock();
@@ -217,6 +231,13 @@ fn main() -> ExitCode {
 }
 
 fn run_plan(input: &str, pretty: bool, trace: bool) -> Result<String, String> {
+    let (_, plan) = make_plan(input, trace)?;
+    let json = if pretty { serde_json::to_string_pretty(&plan) } else { serde_json::to_string(&plan) };
+    json.map_err(|e| format!("cannot write the plan: {e}"))
+}
+
+/// The plan a request file (or `-`) asks for, its warnings on stderr.
+fn make_plan(input: &str, trace: bool) -> Result<(velopace::problem::Problem, velopace::plan::Plan), String> {
     if trace {
         tracing_subscriber::fmt().with_max_level(tracing::Level::DEBUG).with_writer(std::io::stderr).with_ansi(false).init();
     } else if std::env::var_os("VELOPACE_LOG").is_some() {
@@ -235,16 +256,36 @@ fn run_plan(input: &str, pretty: bool, trace: bool) -> Result<String, String> {
     for warning in &plan.warnings {
         eprintln!("velopace: warning: {warning}");
     }
-    let json = if pretty { serde_json::to_string_pretty(&plan) } else { serde_json::to_string(&plan) };
-    json.map_err(|e| format!("cannot write the plan: {e}"))
+    Ok((problem, plan))
 }
 
 fn run_export(input: &str, format: &str, ftp_w: Option<f64>, name: String) -> Result<(), String> {
-    use velopace::export::{ExportError, ExportFormat, ExportOptions, Timeline, export};
-    let format: ExportFormat = format.parse().map_err(|e: ExportError| format!("--format: {e}"))?;
+    let format = export_format(format, "--format")?;
+    if format.needs_route() {
+        return Err(format!(
+            "--format: {format} draws the route, which a plan document does not hold: use `velopace plan REQUEST --export {format}`"
+        ));
+    }
     let text = read_input(input)?;
-    let timeline: Timeline = serde_json::from_str(&text).map_err(|e| format!("{input}: not a plan document: {e}"))?;
-    let file = export(&timeline, format, &ExportOptions { name, ftp_w }).map_err(|e| match e {
+    let timeline: velopace::export::Timeline = serde_json::from_str(&text).map_err(|e| format!("{input}: not a plan document: {e}"))?;
+    write_export(&timeline, format, name, ftp_w, None)
+}
+
+/// An export format named on the command line.
+fn export_format(name: &str, flag: &str) -> Result<velopace::export::ExportFormat, String> {
+    name.parse().map_err(|e: velopace::export::ExportError| format!("{flag}: {e}"))
+}
+
+/// Writes the export of `timeline` to standard output.
+fn write_export(
+    timeline: &velopace::export::Timeline,
+    format: velopace::export::ExportFormat,
+    name: String,
+    ftp_w: Option<f64>,
+    course: Option<&velopace::course::Course>,
+) -> Result<(), String> {
+    use velopace::export::{ExportError, ExportOptions, export};
+    let file = export(timeline, format, &ExportOptions { name, ftp_w, course }).map_err(|e| match e {
         ExportError::FtpNeeded(_) | ExportError::FtpOutOfRange(_) => format!("--ftp-w: {e}"),
         other => other.to_string(),
     })?;

@@ -266,7 +266,25 @@ fn a_plan_exports_from_the_command_line() {
     assert!(zwo.status.success());
     let text = String::from_utf8(zwo.stdout).unwrap();
     assert!(roxmltree::Document::parse(&text).is_ok() && text.contains("<name>TT</name>"));
+    let fit = velopace(&["export", "-", "--format", "fit-workout"], &plan_json);
+    assert!(fit.status.success());
+    let records = fitparser::from_bytes(&fit.stdout).expect("a FIT file");
+    let steps = records.iter().filter(|r| r.kind() == fitparser::profile::MesgNum::WorkoutStep).count();
+    assert_eq!(steps, plan["cues"].as_array().unwrap().len());
     assert!(refusal(&velopace(&["export", "-", "--format", "mrc"], &plan_json)).contains("--ftp-w"));
     assert!(refusal(&velopace(&["export", "-", "--format", "fit"], &plan_json)).contains("--format"));
+    assert!(refusal(&velopace(&["export", "-", "--format", "gpx"], &plan_json)).contains("plan REQUEST --export gpx"));
+    let road = velopace(&["plan", "examples/porec-constant.json", "--export", "gpx"], "");
+    assert!(road.status.success(), "{}", String::from_utf8_lossy(&road.stderr));
+    let gpx = String::from_utf8(road.stdout).unwrap();
+    let doc = roxmltree::Document::parse(&gpx).unwrap();
+    // A constant plan: one cue, announced at the start of a 90 km track.
+    assert_eq!(doc.descendants().filter(|n| n.has_tag_name("wpt")).count(), 1);
+    assert!(doc.descendants().filter(|n| n.has_tag_name("trkpt")).count() > 1000);
+    let direct = velopace(&["plan", "examples/research-10km-optimal.json", "--export", "erg"], "");
+    assert_eq!(String::from_utf8(direct.stdout).unwrap(), erg, "plan --export is plan, then export");
+    assert!(refusal(&velopace(&["plan", "examples/research-10km-optimal.json", "--export", "kml"], "")).contains("--export"));
+    let no_route = refusal(&velopace(&["plan", "examples/research-10km-optimal.json", "--export", "gpx"], ""));
+    assert!(no_route.contains("draws the route"), "a segments course has no positions: {no_route}");
     assert!(refusal(&velopace(&["export", "-", "--format", "csv"], "{\"rider\": {}}")).contains("not a plan document"));
 }

@@ -686,6 +686,64 @@ async fn a_stored_plan_exports_for_trainers_and_spreadsheets() {
         assert!((power - interval["power_w"].as_f64().unwrap()).abs() <= 0.05);
     }
 
+    let fit = export("format=fit-workout").await;
+    assert_eq!(fit.headers[header::CONTENT_TYPE], "application/vnd.ant.fit");
+    assert_eq!(fit.headers[header::CONTENT_DISPOSITION], format!("attachment; filename=\"plan-{id}.fit\"").as_str());
+    let records = fitparser::from_bytes(&fit.body).expect("a FIT file an independent reader takes");
+    let steps: Vec<_> = records.iter().filter(|r| r.kind() == fitparser::profile::MesgNum::WorkoutStep).collect();
+    assert_eq!(steps.len(), cues.len());
+    let value = |r: &fitparser::FitDataRecord, name: &str| r.fields().iter().find(|f| f.name() == name).unwrap().value().clone();
+    let mut distance_m = 0.0;
+    for (step, cue) in steps.iter().zip(cues) {
+        let fitparser::Value::Float64(d) = value(step, "duration_distance") else { panic!("a distance step") };
+        assert!((d - (cue["end_m"].as_f64().unwrap() - cue["start_m"].as_f64().unwrap())).abs() <= 0.005);
+        distance_m += d;
+        let target = cue["target_w"].as_f64().unwrap() as i64;
+        assert_eq!(value(step, "custom_target_power_low"), fitparser::Value::SInt64(1000 + (target - 5).max(0)));
+        assert_eq!(value(step, "custom_target_power_high"), fitparser::Value::SInt64(1000 + target + 5));
+    }
+    assert!((distance_m - plan["course"]["distance_m"].as_f64().unwrap()).abs() < 0.05, "{distance_m} m");
+
+    // The bundled GPS course: a track with the cues as waypoints, each on the road.
+    let courses = get(&router, "/v1/courses", &key).await.json();
+    let porec = courses["courses"].as_array().unwrap().iter().find(|c| c["name"] == "porec-70.3-bike").unwrap()["id"].clone();
+    let request = json!({"rider": serde_json::from_str::<Value>(RIDER).unwrap(), "course": {"course_id": porec},
+                         "limits": {"mean_power_w": 230}, "options": {"strategy": "constant", "include_profile": false}});
+    let road = post(&router, "/v1/plans", &key, &request).await;
+    assert_eq!(road.status, StatusCode::CREATED, "{}", road.text());
+    let road_plan = road.json();
+    let road_id = road.headers[header::LOCATION].to_str().unwrap().rsplit('/').next().unwrap().to_owned();
+    let gpx = get(&router, &format!("/v1/plans/{road_id}/export?format=gpx"), &key).await;
+    assert_eq!(gpx.status, StatusCode::OK, "{}", gpx.text());
+    assert_eq!(gpx.headers[header::CONTENT_TYPE], "application/gpx+xml");
+    let text = gpx.text();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    let position = |n: &roxmltree::Node| -> (f64, f64) {
+        (n.attribute("lat").unwrap().parse().unwrap(), n.attribute("lon").unwrap().parse().unwrap())
+    };
+    let track: Vec<(f64, f64)> = doc.descendants().filter(|n| n.has_tag_name("trkpt")).map(|n| position(&n)).collect();
+    let waypoints: Vec<_> = doc.descendants().filter(|n| n.has_tag_name("wpt")).collect();
+    assert_eq!(waypoints.len(), road_plan["cues"].as_array().unwrap().len());
+    assert!(track.len() > 1000, "{} track points", track.len());
+    // Each waypoint within a metre of the track (it lies between two of its points).
+    for w in &waypoints {
+        let (lat, lon) = position(w);
+        // Metres east and north of the waypoint.
+        let local = |p: (f64, f64)| ((p.1 - lon) * 111_195.0 * lat.to_radians().cos(), (p.0 - lat) * 111_195.0);
+        let off = track
+            .windows(2)
+            .map(|s| {
+                let ((ax, ay), (bx, by)) = (local(s[0]), local(s[1]));
+                let (dx, dy) = (bx - ax, by - ay);
+                let u = if dx * dx + dy * dy > 0.0 { (-(ax * dx + ay * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0) } else { 0.0 };
+                (ax + u * dx).hypot(ay + u * dy)
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(off < 0.5, "a waypoint {off} m off the track");
+    }
+    let segments = problem_of(&export("format=gpx").await, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(segments["pointer"], "format", "a segments course has no route: {segments}");
+
     for (query, parameter) in [("format=zwo", "ftp_w"), ("format=mrc&ftp_w=20", "ftp_w"), ("format=fit", "format"), ("", "format")] {
         let refused = problem_of(&export(query).await, StatusCode::UNPROCESSABLE_ENTITY);
         assert_eq!(refused["pointer"], parameter, "{query}: {refused}");

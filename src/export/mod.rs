@@ -1,13 +1,20 @@
 //! A plan in the files riders' devices and trainers read: the cue schedule
 //! as a trainer workout by time (ERG in watts, MRC in % of FTP, Zwift's
-//! ZWO with the cue texts as text events) and the intervals as CSV. Pure:
+//! ZWO with the cue texts as text events), as a Garmin FIT workout by
+//! distance, the course as GPX with the cues as waypoints, and the
+//! intervals as CSV. Pure:
 //! a plan's timeline in, bytes out.
 
 mod csv;
 mod erg;
+mod fit;
+mod gpx;
+mod xml;
 mod zwo;
 
+use crate::course::Course;
 use crate::plan::{Cue, Plan};
+use gpx::RoutePoint;
 use serde::Deserialize;
 use std::fmt;
 use std::str::FromStr;
@@ -24,11 +31,16 @@ pub enum ExportFormat {
     Mrc,
     /// A Zwift workout: steps in fractions of FTP, the cues as text events.
     Zwo,
+    /// A Garmin FIT workout: a step per cue by distance, its target in watts.
+    FitWorkout,
+    /// The course as a GPX track, the cues as waypoints where they are announced.
+    Gpx,
 }
 
 impl ExportFormat {
     /// Every format, as `?format=` names them.
-    pub const ALL: [ExportFormat; 4] = [ExportFormat::Csv, ExportFormat::Erg, ExportFormat::Mrc, ExportFormat::Zwo];
+    pub const ALL: [ExportFormat; 6] =
+        [ExportFormat::Csv, ExportFormat::Erg, ExportFormat::Mrc, ExportFormat::Zwo, ExportFormat::FitWorkout, ExportFormat::Gpx];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -36,6 +48,8 @@ impl ExportFormat {
             ExportFormat::Erg => "erg",
             ExportFormat::Mrc => "mrc",
             ExportFormat::Zwo => "zwo",
+            ExportFormat::FitWorkout => "fit-workout",
+            ExportFormat::Gpx => "gpx",
         }
     }
 
@@ -45,17 +59,27 @@ impl ExportFormat {
             ExportFormat::Csv => "text/csv; charset=utf-8",
             ExportFormat::Erg | ExportFormat::Mrc => "text/plain; charset=utf-8",
             ExportFormat::Zwo => "application/xml",
+            ExportFormat::FitWorkout => "application/vnd.ant.fit",
+            ExportFormat::Gpx => "application/gpx+xml",
         }
     }
 
     /// The file name extension.
     pub fn extension(self) -> &'static str {
-        self.name()
+        match self {
+            ExportFormat::FitWorkout => "fit",
+            other => other.name(),
+        }
     }
 
     /// Whether the format states power relative to the rider's FTP.
     pub fn needs_ftp(self) -> bool {
         matches!(self, ExportFormat::Mrc | ExportFormat::Zwo)
+    }
+
+    /// Whether the file draws the route (and needs the course's positions).
+    pub fn needs_route(self) -> bool {
+        matches!(self, ExportFormat::Gpx)
     }
 }
 
@@ -76,24 +100,30 @@ impl FromStr for ExportFormat {
 /// Why a plan could not be exported.
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum ExportError {
-    #[error("unknown export format {0:?}; use csv, erg, mrc or zwo")]
+    #[error("unknown export format {0:?}; use csv, erg, mrc, zwo, fit-workout or gpx")]
     UnknownFormat(String),
     /// MRC and ZWO state power in % of FTP: the rider's FTP must be given.
     #[error("{0} states power relative to FTP: give the rider's FTP in watts (ftp_w)")]
     FtpNeeded(ExportFormat),
     #[error("ftp_w must be a power of 50 to 1000 W (got {0})")]
     FtpOutOfRange(f64),
+    /// The file draws the route, and the course has no positions (it was
+    /// given as segments or a profile).
+    #[error("{0} draws the route: the plan's course needs positions (a GPS track), not segments or a profile")]
+    RouteNeeded(ExportFormat),
     #[error("the plan has no cues")]
     Empty,
 }
 
 /// What an export is given besides the plan.
 #[derive(Debug, Clone)]
-pub struct ExportOptions {
+pub struct ExportOptions<'a> {
     /// The workout's name (a plan id, say).
     pub name: String,
     /// The rider's FTP, W (MRC and ZWO).
     pub ftp_w: Option<f64>,
+    /// The plan's course (GPX draws its route).
+    pub course: Option<&'a Course>,
 }
 
 /// Lowest and highest FTP an export takes, W.
@@ -147,7 +177,15 @@ impl Timeline {
             .enumerate()
             .map(|(k, c)| {
                 let end_s = self.cues.get(k + 1).map_or(self.predicted_time_s, |next| next.expected_elapsed_s);
-                Step { start_s: c.expected_elapsed_s, end_s, target_w: c.target_w, text: &c.text }
+                Step {
+                    start_s: c.expected_elapsed_s,
+                    end_s,
+                    target_w: c.target_w,
+                    start_m: c.start_m,
+                    end_m: c.end_m,
+                    announce_at_m: c.announce_at_m,
+                    text: &c.text,
+                }
             })
             .collect()
     }
@@ -159,7 +197,25 @@ struct Step<'a> {
     start_s: f64,
     end_s: f64,
     target_w: f64,
+    start_m: f64,
+    end_m: f64,
+    announce_at_m: f64,
     text: &'a str,
+}
+
+/// The course's positions with distance and elevation: its section starts,
+/// then the finish; `None` for a course without positions.
+fn route_of(course: &Course) -> Option<Vec<RoutePoint>> {
+    let positions = course.route()?;
+    let sections = course.sections();
+    let ends = sections.iter().map(|s| (s.start_m, s.start_elevation_m));
+    let last = sections.last().map(|s| (s.end_m(), s.elevation_at_m(s.end_m())));
+    let points: Vec<RoutePoint> = ends
+        .chain(last)
+        .zip(positions)
+        .map(|((distance_m, elevation_m), &(lat_deg, lon_deg))| RoutePoint { distance_m, lat_deg, lon_deg, elevation_m })
+        .collect();
+    (points.len() >= 2).then_some(points)
 }
 
 /// The plan as a file of `format`.
@@ -174,13 +230,17 @@ pub fn export(timeline: &Timeline, format: ExportFormat, options: &ExportOptions
         None => None,
     };
     let steps = timeline.steps();
-    let text = match format {
-        ExportFormat::Csv => csv::intervals(&timeline.intervals),
-        ExportFormat::Erg => erg::write(&steps, &options.name, erg::Units::Watts, ftp_w),
-        ExportFormat::Mrc => erg::write(&steps, &options.name, erg::Units::PercentOfFtp, ftp_w),
-        ExportFormat::Zwo => zwo::write(&steps, &options.name, ftp_w.unwrap_or(FTP_RANGE_W.1)),
-    };
-    Ok(text.into_bytes())
+    Ok(match format {
+        ExportFormat::Csv => csv::intervals(&timeline.intervals).into_bytes(),
+        ExportFormat::Erg => erg::write(&steps, &options.name, erg::Units::Watts, ftp_w).into_bytes(),
+        ExportFormat::Mrc => erg::write(&steps, &options.name, erg::Units::PercentOfFtp, ftp_w).into_bytes(),
+        ExportFormat::Zwo => zwo::write(&steps, &options.name, ftp_w.unwrap_or(FTP_RANGE_W.1)).into_bytes(),
+        ExportFormat::FitWorkout => fit::write(&steps, &options.name),
+        ExportFormat::Gpx => {
+            let route = options.course.and_then(route_of).ok_or(ExportError::RouteNeeded(format))?;
+            gpx::write(&steps, &route, &options.name).into_bytes()
+        }
+    })
 }
 
 #[cfg(test)]
@@ -228,9 +288,10 @@ pub(crate) mod tests {
     #[test]
     fn relative_formats_need_a_sane_ftp() {
         let t = timeline();
-        let options = |ftp_w| ExportOptions { name: "p".into(), ftp_w };
+        let options = |ftp_w| ExportOptions { name: "p".into(), ftp_w, course: None };
         assert_eq!(export(&t, ExportFormat::Zwo, &options(None)), Err(ExportError::FtpNeeded(ExportFormat::Zwo)));
         assert_eq!(export(&t, ExportFormat::Mrc, &options(Some(5000.0))), Err(ExportError::FtpOutOfRange(5000.0)));
         assert!(export(&t, ExportFormat::Erg, &options(None)).is_ok());
+        assert_eq!(export(&t, ExportFormat::Gpx, &options(None)), Err(ExportError::RouteNeeded(ExportFormat::Gpx)));
     }
 }

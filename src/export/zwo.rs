@@ -4,6 +4,7 @@
 //! durations add up to the plan's finish.
 
 use super::Step;
+use super::xml::escaped;
 use std::fmt::Write;
 
 /// The workout file for `steps` at `ftp_w`.
@@ -22,23 +23,6 @@ pub(super) fn write(steps: &[Step<'_>], name: &str, ftp_w: f64) -> String {
         out.push_str("    </SteadyState>\n");
     }
     out.push_str("  </workout>\n</workout_file>\n");
-    out
-}
-
-/// `text` with XML's special characters escaped (attribute-safe).
-fn escaped(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    for c in text.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            c if c.is_control() => out.push(' '),
-            c => out.push(c),
-        }
-    }
     out
 }
 

@@ -154,6 +154,7 @@ impl From<ExportError> for ApiError {
         match e {
             ExportError::UnknownFormat(_) => Self::invalid("format", e.to_string()),
             ExportError::FtpNeeded(_) | ExportError::FtpOutOfRange(_) => Self::invalid("ftp_w", e.to_string()),
+            ExportError::RouteNeeded(_) => Self::invalid("format", e.to_string()),
             ExportError::Empty => Self::Internal(e.to_string()),
         }
     }

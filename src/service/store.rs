@@ -406,6 +406,16 @@ impl Store {
         .await
     }
 
+    /// The request document a plan was made from (resolved: stored riders
+    /// and courses inlined).
+    pub(crate) async fn plan_request_json(&self, account: i64, id: &str) -> Result<Option<String>, sqlx::Error> {
+        sqlx::query_scalar("SELECT request_json FROM plans WHERE account_id = ? AND id = ?")
+            .bind(account)
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
     /// A page of the account's plans that pass `filter`, newest first,
     /// without their documents.
     pub(crate) async fn plans(&self, account: i64, filter: &PlanFilter, page: &Page) -> Result<Vec<PlanRecord>, sqlx::Error> {

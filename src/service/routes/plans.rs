@@ -8,7 +8,7 @@ use crate::plan::Cue;
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
-use crate::service::planning::{compute_now, resolve};
+use crate::service::planning::{compute_now, on_worker, resolve};
 use crate::service::store::{After, NewPlan, PlanFilter};
 use crate::service::views::{ListedPlan, PlanList, StoredPlan};
 use axum::body::Bytes;
@@ -176,8 +176,8 @@ pub(crate) struct ExportQuery {
     ftp_w: Option<f64>,
 }
 
-/// A stored plan as a file for a trainer or a spreadsheet,
-/// `?format=csv|erg|mrc|zwo` (with `ftp_w` for mrc and zwo), as an attachment.
+/// A stored plan as a file for a trainer, a head unit or a spreadsheet,
+/// `?format=csv|erg|mrc|zwo|fit-workout|gpx` (with `ftp_w` for mrc and zwo), as an attachment.
 pub(crate) async fn export(
     State(app): State<App>,
     account: Account,
@@ -185,11 +185,28 @@ pub(crate) async fn export(
     query: Result<Query<ExportQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     let Query(query) = query.map_err(|e| ApiError::invalid("format", e.body_text()))?;
-    let format: ExportFormat =
-        query.format.as_deref().ok_or_else(|| ApiError::invalid("format", "give the format: csv, erg, mrc or zwo"))?.parse()?;
+    let format: ExportFormat = query
+        .format
+        .as_deref()
+        .ok_or_else(|| ApiError::invalid("format", "give the format: csv, erg, mrc, zwo, fit-workout or gpx"))?
+        .parse()?;
     let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
     let timeline: Timeline = serde_json::from_str(&plan.plan_json).map_err(|e| ApiError::Internal(e.to_string()))?;
-    let file = crate::export::export(&timeline, format, &ExportOptions { name: id.clone(), ftp_w: query.ftp_w })?;
+    let ftp_w = query.ftp_w;
+    let name = id.clone();
+    let file = if format.needs_route() {
+        // The course as the plan rode it, from the request stored with it: CPU work, a worker's.
+        let request_json = app.store.plan_request_json(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
+        on_worker(&app, move || {
+            let course = crate::request::parse(&request_json)
+                .and_then(|r| r.course.to_course("/course"))
+                .map_err(|e| ApiError::Internal(e.to_string()))?;
+            Ok(crate::export::export(&timeline, format, &ExportOptions { name, ftp_w, course: Some(&course) })?)
+        })
+        .await?
+    } else {
+        crate::export::export(&timeline, format, &ExportOptions { name, ftp_w, course: None })?
+    };
     let disposition = format!("attachment; filename=\"plan-{id}.{}\"", format.extension());
     Ok(([(header::CONTENT_TYPE, format.content_type().to_owned()), (header::CONTENT_DISPOSITION, disposition)], file).into_response())
 }
