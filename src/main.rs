@@ -61,11 +61,12 @@ enum Command {
     },
     /// Write a plan (the JSON `velopace plan` prints) as a workout or a
     /// spreadsheet: csv (the intervals), erg (watts), mrc (% of FTP), zwo
-    /// (Zwift), fit-workout (Garmin; binary, so redirect it to a file)
+    /// (Zwift), fit-workout (Garmin; binary, so redirect it to a file); the
+    /// route formats (gpx, tcx-course, fit-course) come from `plan --export`
     Export {
         /// The plan document, or - to read it from standard input
         input: String,
-        /// csv, erg, mrc, zwo or fit-workout (gpx: from `velopace plan --export`)
+        /// csv, erg, mrc, zwo or fit-workout (gpx, tcx-course and fit-course draw the route: from `velopace plan --export`)
         #[arg(long)]
         format: String,
         /// The rider's FTP in watts (needed by mrc and zwo)

@@ -281,6 +281,10 @@ fn a_plan_exports_from_the_command_line() {
     // A constant plan: one cue, announced at the start of a 90 km track.
     assert_eq!(doc.descendants().filter(|n| n.has_tag_name("wpt")).count(), 1);
     assert!(doc.descendants().filter(|n| n.has_tag_name("trkpt")).count() > 1000);
+    let course = velopace(&["plan", "examples/porec-constant.json", "--export", "fit-course"], "");
+    assert!(course.status.success(), "{}", String::from_utf8_lossy(&course.stderr));
+    let records = fitparser::from_bytes(&course.stdout).expect("a FIT course");
+    assert_eq!(records.iter().filter(|r| r.kind() == fitparser::profile::MesgNum::CoursePoint).count(), 1);
     let direct = velopace(&["plan", "examples/research-10km-optimal.json", "--export", "erg"], "");
     assert_eq!(String::from_utf8(direct.stdout).unwrap(), erg, "plan --export is plan, then export");
     assert!(refusal(&velopace(&["plan", "examples/research-10km-optimal.json", "--export", "kml"], "")).contains("--export"));

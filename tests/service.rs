@@ -741,6 +741,34 @@ async fn a_stored_plan_exports_for_trainers_and_spreadsheets() {
             .fold(f64::INFINITY, f64::min);
         assert!(off < 0.5, "a waypoint {off} m off the track");
     }
+    // The same road as a TCX course: unique course point names of at most
+    // 10 characters, each at the time of a track point.
+    let tcx = get(&router, &format!("/v1/plans/{road_id}/export?format=tcx-course"), &key).await;
+    assert_eq!(tcx.headers[header::CONTENT_TYPE], "application/vnd.garmin.tcx+xml");
+    assert_eq!(tcx.headers[header::CONTENT_DISPOSITION], format!("attachment; filename=\"plan-{road_id}.tcx\"").as_str());
+    let text = tcx.text();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    let child_text = |n: &roxmltree::Node, tag: &str| n.children().find(|c| c.has_tag_name(tag)).and_then(|c| c.text()).unwrap().to_owned();
+    let track_times: std::collections::HashSet<String> =
+        doc.descendants().filter(|n| n.has_tag_name("Trackpoint")).map(|n| child_text(&n, "Time")).collect();
+    let points: Vec<_> = doc.descendants().filter(|n| n.has_tag_name("CoursePoint")).collect();
+    assert_eq!(points.len(), road_plan["cues"].as_array().unwrap().len());
+    let names: std::collections::HashSet<String> = points.iter().map(|p| child_text(p, "Name")).collect();
+    assert!(names.len() == points.len() && names.iter().all(|n| n.chars().count() <= 10), "{names:?}");
+    assert!(points.iter().all(|p| track_times.contains(&child_text(p, "Time"))));
+    // And as a FIT course, read by an independent decoder.
+    let fit = get(&router, &format!("/v1/plans/{road_id}/export?format=fit-course"), &key).await;
+    assert_eq!(fit.headers[header::CONTENT_TYPE], "application/vnd.ant.fit");
+    let records = fitparser::from_bytes(&fit.body).expect("a FIT course");
+    let count = |kind| records.iter().filter(|r| r.kind() == kind).count();
+    use fitparser::profile::MesgNum;
+    assert_eq!(count(MesgNum::CoursePoint), road_plan["cues"].as_array().unwrap().len());
+    assert_eq!(count(MesgNum::Record), track.len());
+    let lap = records.iter().find(|r| r.kind() == MesgNum::Lap).unwrap();
+    let total = lap.fields().iter().find(|f| f.name() == "total_distance").unwrap().value().clone();
+    let fitparser::Value::Float64(total_m) = total else { panic!("{total:?}") };
+    assert!((total_m - road_plan["course"]["distance_m"].as_f64().unwrap()).abs() < 0.01);
+
     let segments = problem_of(&export("format=gpx").await, StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(segments["pointer"], "format", "a segments course has no route: {segments}");
 

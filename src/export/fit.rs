@@ -1,12 +1,16 @@
-//! Garmin FIT workouts (file type 5: `file_id`, `workout`, one
-//! `workout_step` per cue) written by a small encoder of our own: the
-//! 14-byte header, a definition message before each kind of data message,
+//! Garmin FIT files written by a small encoder of our own: the 14-byte
+//! header, a definition message before each kind of data message,
 //! little-endian fields, and the CRC-16 of the FIT protocol over header and
-//! file. Each step lasts its cue's distance (in cm) and targets a custom
-//! power range in watts, which FIT encodes as watts + 1000 (0–1000 would be
-//! % of FTP).
+//! file. Two kinds: a workout (file type 5: `file_id`, `workout`, one
+//! `workout_step` per cue), each step lasting its cue's distance (in cm)
+//! with a custom power target in watts, which FIT encodes as watts + 1000
+//! (0–1000 would be % of FTP); and a course (file type 6: `file_id`,
+//! `course`, `lap`, timer `event`s, a `record` per route point timed at the
+//! plan's speeds, a `course_point` where each cue is announced).
 
-use super::Step;
+use super::gpx::{RoutePoint, at};
+use super::tcx::elapsed_at;
+use super::{IntervalRow, Step};
 
 /// FIT protocol 2.0, profile 21.40.
 const PROTOCOL_VERSION: u8 = 0x20;
@@ -23,7 +27,22 @@ const NOTES_BYTES: u8 = 64;
 const MESG_FILE_ID: u16 = 0;
 const MESG_WORKOUT: u16 = 26;
 const MESG_WORKOUT_STEP: u16 = 27;
+const MESG_LAP: u16 = 19;
+const MESG_RECORD: u16 = 20;
+const MESG_EVENT: u16 = 21;
+const MESG_COURSE: u16 = 31;
+const MESG_COURSE_POINT: u16 = 32;
 const FILE_WORKOUT: u8 = 5;
+const FILE_COURSE: u8 = 6;
+const EVENT_TIMER: u8 = 0;
+const EVENT_TYPE_START: u8 = 0;
+const EVENT_TYPE_STOP_DISABLE_ALL: u8 = 9;
+const COURSE_POINT_GENERIC: u8 = 0;
+/// Seconds from the FIT epoch (1989-12-31T00:00:00Z) to the plan's start,
+/// 2000-01-01T00:00:00Z (as the TCX course's).
+const START_FIT_S: u32 = 315_619_200;
+/// FIT angles: 2³¹ semicircles = 180°.
+const SEMICIRCLES_PER_DEG: f64 = 2_147_483_648.0 / 180.0;
 const MANUFACTURER_DEVELOPMENT: u16 = 255;
 const SPORT_CYCLING: u8 = 2;
 const DURATION_DISTANCE: u8 = 1;
@@ -36,6 +55,7 @@ enum Base {
     Enum = 0x00,
     String = 0x07,
     Uint16 = 0x84,
+    Sint32 = 0x85,
     Uint32 = 0x86,
 }
 
@@ -90,6 +110,102 @@ pub(super) fn write(steps: &[Step<'_>], name: &str) -> Vec<u8> {
             string(d, step.text, NOTES_BYTES);
         });
     }
+    file.finish()
+}
+
+/// The course file: the route timed at the plan's speeds, the cues as course points.
+pub(super) fn write_course(steps: &[Step<'_>], route: &[RoutePoint], intervals: &[IntervalRow], finish_s: f64, name: &str) -> Vec<u8> {
+    let timestamp = |distance_m: f64| START_FIT_S + elapsed_at(intervals, finish_s, distance_m).round() as u32;
+    let semicircles = |deg: f64| ((deg * SEMICIRCLES_PER_DEG).round() as i32).to_le_bytes();
+    let (first, last) = (route[0], route[route.len() - 1]);
+    let mut file = Records::default();
+    file.define(0, MESG_FILE_ID, &[(0, 1, Base::Enum), (1, 2, Base::Uint16), (2, 2, Base::Uint16)]);
+    file.data(0, |d| {
+        d.push(FILE_COURSE);
+        d.extend(MANUFACTURER_DEVELOPMENT.to_le_bytes());
+        d.extend(1_u16.to_le_bytes());
+    });
+    file.define(1, MESG_COURSE, &[(4, 1, Base::Enum), (5, NAME_BYTES, Base::String)]);
+    file.data(1, |d| {
+        d.push(SPORT_CYCLING);
+        string(d, name, NAME_BYTES);
+    });
+    file.define(
+        2,
+        MESG_LAP,
+        &[
+            (253, 4, Base::Uint32),
+            (2, 4, Base::Uint32),
+            (3, 4, Base::Sint32),
+            (4, 4, Base::Sint32),
+            (5, 4, Base::Sint32),
+            (6, 4, Base::Sint32),
+            (7, 4, Base::Uint32),
+            (8, 4, Base::Uint32),
+            (9, 4, Base::Uint32),
+        ],
+    );
+    let millis = ((finish_s * 1000.0).round() as u32).to_le_bytes();
+    file.data(2, |d| {
+        d.extend(timestamp(last.distance_m).to_le_bytes());
+        d.extend(START_FIT_S.to_le_bytes());
+        d.extend(semicircles(first.lat_deg));
+        d.extend(semicircles(first.lon_deg));
+        d.extend(semicircles(last.lat_deg));
+        d.extend(semicircles(last.lon_deg));
+        d.extend(millis);
+        d.extend(millis);
+        d.extend(((last.distance_m * 100.0).round() as u32).to_le_bytes());
+    });
+    file.define(3, MESG_EVENT, &[(253, 4, Base::Uint32), (0, 1, Base::Enum), (1, 1, Base::Enum)]);
+    let event = |file: &mut Records, time: u32, kind: u8| {
+        file.data(3, |d| {
+            d.extend(time.to_le_bytes());
+            d.extend([EVENT_TIMER, kind]);
+        })
+    };
+    event(&mut file, START_FIT_S, EVENT_TYPE_START);
+    file.define(
+        4,
+        MESG_RECORD,
+        &[(253, 4, Base::Uint32), (0, 4, Base::Sint32), (1, 4, Base::Sint32), (2, 2, Base::Uint16), (5, 4, Base::Uint32)],
+    );
+    for p in route {
+        file.data(4, |d| {
+            d.extend(timestamp(p.distance_m).to_le_bytes());
+            d.extend(semicircles(p.lat_deg));
+            d.extend(semicircles(p.lon_deg));
+            // Altitude: (m + 500) · 5.
+            d.extend((((p.elevation_m + 500.0) * 5.0).round().clamp(0.0, 65_534.0) as u16).to_le_bytes());
+            d.extend(((p.distance_m * 100.0).round() as u32).to_le_bytes());
+        });
+    }
+    file.define(
+        5,
+        MESG_COURSE_POINT,
+        &[
+            (254, 2, Base::Uint16),
+            (1, 4, Base::Uint32),
+            (2, 4, Base::Sint32),
+            (3, 4, Base::Sint32),
+            (4, 4, Base::Uint32),
+            (5, 1, Base::Enum),
+            (6, NAME_BYTES, Base::String),
+        ],
+    );
+    for (index, s) in steps.iter().enumerate().take(usize::from(u16::MAX)) {
+        let p = at(route, s.announce_at_m);
+        file.data(5, |d| {
+            d.extend((index as u16).to_le_bytes());
+            d.extend(timestamp(p.distance_m).to_le_bytes());
+            d.extend(semicircles(p.lat_deg));
+            d.extend(semicircles(p.lon_deg));
+            d.extend(((p.distance_m * 100.0).round() as u32).to_le_bytes());
+            d.push(COURSE_POINT_GENERIC);
+            string(d, &format!("P{:.0}", s.target_w), NAME_BYTES);
+        });
+    }
+    event(&mut file, timestamp(last.distance_m), EVENT_TYPE_STOP_DISABLE_ALL);
     file.finish()
 }
 
@@ -200,6 +316,54 @@ mod tests {
             assert_eq!(field(step, "custom_target_power_low"), watts(cue.target_w - 5.0));
             assert_eq!(field(step, "custom_target_power_high"), watts(cue.target_w + 5.0));
             assert_eq!(field(step, "notes"), Text(cue.text.clone()));
+        }
+    }
+
+    /// The course file decoded by fitparser: a course with the route's
+    /// records (positions, distances, times running forward) and a course
+    /// point named by its target where each cue is announced.
+    #[test]
+    fn fitparser_reads_the_course() {
+        let t = timeline();
+        let route: Vec<RoutePoint> = (0..=12)
+            .map(|k| {
+                let d = 500.0 * k as f64;
+                RoutePoint { distance_m: d, lat_deg: 45.0 + d / 111_195.0, lon_deg: 13.0, elevation_m: 12.0 }
+            })
+            .collect();
+        let file = write_course(&t.steps(), &route, &t.intervals, t.predicted_time_s, "TT");
+        let records = fitparser::from_bytes(&file).expect("a valid FIT file");
+        use fitparser::Value::{Float64, String as Text};
+        use fitparser::profile::MesgNum;
+        let field = |r: &fitparser::FitDataRecord, name: &str| r.fields().iter().find(|f| f.name() == name).map(|f| f.value().clone());
+        let of = |kind: MesgNum| records.iter().filter(move |r| r.kind() == kind);
+        assert_eq!(field(of(MesgNum::FileId).next().unwrap(), "type"), Some(Text("course".into())));
+        assert_eq!(field(of(MesgNum::Course).next().unwrap(), "name"), Some(Text("TT".into())));
+        let lap = of(MesgNum::Lap).next().unwrap();
+        assert_eq!(field(lap, "total_distance"), Some(Float64(6000.0)));
+        assert_eq!(field(lap, "total_timer_time"), Some(Float64(600.0)));
+        let events: Vec<_> = of(MesgNum::Event).map(|e| field(e, "event_type")).collect();
+        assert_eq!(events, [Some(Text("start".into())), Some(Text("stop_disable_all".into()))]);
+        let distances: Vec<f64> = of(MesgNum::Record)
+            .map(|r| match field(r, "distance") {
+                Some(Float64(d)) => d,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(distances.len(), 13);
+        assert!(distances.windows(2).all(|w| w[1] > w[0]));
+        // The 16-bit altitude, which readers expand to the enhanced one.
+        let first = of(MesgNum::Record).next().unwrap();
+        let altitude = field(first, "altitude").or_else(|| field(first, "enhanced_altitude"));
+        assert_eq!(altitude, Some(Float64(12.0)), "{:?}", first.fields().iter().map(|f| f.name()).collect::<Vec<_>>());
+        let points: Vec<_> = of(MesgNum::CoursePoint).collect();
+        assert_eq!(points.len(), 3);
+        for (p, cue) in points.iter().zip(&t.cues) {
+            assert_eq!(field(p, "name"), Some(Text(format!("P{}", cue.target_w))));
+            let Some(Float64(d)) = field(p, "distance") else { panic!("a distance") };
+            assert!((d - cue.announce_at_m).abs() < 0.01);
+            let Some(fitparser::Value::SInt32(lat)) = field(p, "position_lat") else { panic!("a latitude") };
+            assert!(((f64::from(lat) / SEMICIRCLES_PER_DEG - 45.0) * 111_195.0 - cue.announce_at_m).abs() < 0.05);
         }
     }
 }

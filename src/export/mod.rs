@@ -1,7 +1,8 @@
 //! A plan in the files riders' devices and trainers read: the cue schedule
 //! as a trainer workout by time (ERG in watts, MRC in % of FTP, Zwift's
 //! ZWO with the cue texts as text events), as a Garmin FIT workout by
-//! distance, the course as GPX with the cues as waypoints, and the
+//! distance, the course (GPX with the cues as waypoints; TCX and FIT
+//! courses timed at the plan's speeds, the cues as course points), and the
 //! intervals as CSV. Pure:
 //! a plan's timeline in, bytes out.
 
@@ -9,6 +10,7 @@ mod csv;
 mod erg;
 mod fit;
 mod gpx;
+mod tcx;
 mod xml;
 mod zwo;
 
@@ -35,12 +37,24 @@ pub enum ExportFormat {
     FitWorkout,
     /// The course as a GPX track, the cues as waypoints where they are announced.
     Gpx,
+    /// The course as a TCX course timed at the plan's speeds, the cues as course points.
+    TcxCourse,
+    /// The same as a FIT course.
+    FitCourse,
 }
 
 impl ExportFormat {
     /// Every format, as `?format=` names them.
-    pub const ALL: [ExportFormat; 6] =
-        [ExportFormat::Csv, ExportFormat::Erg, ExportFormat::Mrc, ExportFormat::Zwo, ExportFormat::FitWorkout, ExportFormat::Gpx];
+    pub const ALL: [ExportFormat; 8] = [
+        ExportFormat::Csv,
+        ExportFormat::Erg,
+        ExportFormat::Mrc,
+        ExportFormat::Zwo,
+        ExportFormat::FitWorkout,
+        ExportFormat::Gpx,
+        ExportFormat::TcxCourse,
+        ExportFormat::FitCourse,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -50,6 +64,8 @@ impl ExportFormat {
             ExportFormat::Zwo => "zwo",
             ExportFormat::FitWorkout => "fit-workout",
             ExportFormat::Gpx => "gpx",
+            ExportFormat::TcxCourse => "tcx-course",
+            ExportFormat::FitCourse => "fit-course",
         }
     }
 
@@ -61,13 +77,16 @@ impl ExportFormat {
             ExportFormat::Zwo => "application/xml",
             ExportFormat::FitWorkout => "application/vnd.ant.fit",
             ExportFormat::Gpx => "application/gpx+xml",
+            ExportFormat::TcxCourse => "application/vnd.garmin.tcx+xml",
+            ExportFormat::FitCourse => "application/vnd.ant.fit",
         }
     }
 
     /// The file name extension.
     pub fn extension(self) -> &'static str {
         match self {
-            ExportFormat::FitWorkout => "fit",
+            ExportFormat::FitWorkout | ExportFormat::FitCourse => "fit",
+            ExportFormat::TcxCourse => "tcx",
             other => other.name(),
         }
     }
@@ -79,7 +98,7 @@ impl ExportFormat {
 
     /// Whether the file draws the route (and needs the course's positions).
     pub fn needs_route(self) -> bool {
-        matches!(self, ExportFormat::Gpx)
+        matches!(self, ExportFormat::Gpx | ExportFormat::TcxCourse | ExportFormat::FitCourse)
     }
 }
 
@@ -100,7 +119,7 @@ impl FromStr for ExportFormat {
 /// Why a plan could not be exported.
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum ExportError {
-    #[error("unknown export format {0:?}; use csv, erg, mrc, zwo, fit-workout or gpx")]
+    #[error("unknown export format {0:?}; use csv, erg, mrc, zwo, fit-workout, gpx, tcx-course or fit-course")]
     UnknownFormat(String),
     /// MRC and ZWO state power in % of FTP: the rider's FTP must be given.
     #[error("{0} states power relative to FTP: give the rider's FTP in watts (ftp_w)")]
@@ -236,9 +255,14 @@ pub fn export(timeline: &Timeline, format: ExportFormat, options: &ExportOptions
         ExportFormat::Mrc => erg::write(&steps, &options.name, erg::Units::PercentOfFtp, ftp_w).into_bytes(),
         ExportFormat::Zwo => zwo::write(&steps, &options.name, ftp_w.unwrap_or(FTP_RANGE_W.1)).into_bytes(),
         ExportFormat::FitWorkout => fit::write(&steps, &options.name),
-        ExportFormat::Gpx => {
+        ExportFormat::Gpx | ExportFormat::TcxCourse | ExportFormat::FitCourse => {
             let route = options.course.and_then(route_of).ok_or(ExportError::RouteNeeded(format))?;
-            gpx::write(&steps, &route, &options.name).into_bytes()
+            let (intervals, finish_s) = (&timeline.intervals, timeline.predicted_time_s);
+            match format {
+                ExportFormat::Gpx => gpx::write(&steps, &route, &options.name).into_bytes(),
+                ExportFormat::TcxCourse => tcx::write(&steps, &route, intervals, finish_s, &options.name).into_bytes(),
+                _ => fit::write_course(&steps, &route, intervals, finish_s, &options.name),
+            }
         }
     })
 }

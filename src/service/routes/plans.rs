@@ -177,7 +177,7 @@ pub(crate) struct ExportQuery {
 }
 
 /// A stored plan as a file for a trainer, a head unit or a spreadsheet,
-/// `?format=csv|erg|mrc|zwo|fit-workout|gpx` (with `ftp_w` for mrc and zwo), as an attachment.
+/// `?format=csv|erg|mrc|zwo|fit-workout|gpx|tcx-course|fit-course` (with `ftp_w` for mrc and zwo), as an attachment.
 pub(crate) async fn export(
     State(app): State<App>,
     account: Account,
@@ -188,7 +188,7 @@ pub(crate) async fn export(
     let format: ExportFormat = query
         .format
         .as_deref()
-        .ok_or_else(|| ApiError::invalid("format", "give the format: csv, erg, mrc, zwo, fit-workout or gpx"))?
+        .ok_or_else(|| ApiError::invalid("format", "give the format: csv, erg, mrc, zwo, fit-workout, gpx, tcx-course or fit-course"))?
         .parse()?;
     let plan = app.store.plan(account.0, &id).await?.ok_or(ApiError::NotFound("plan"))?;
     let timeline: Timeline = serde_json::from_str(&plan.plan_json).map_err(|e| ApiError::Internal(e.to_string()))?;
