@@ -11,6 +11,7 @@
 use super::gpx::{RoutePoint, at};
 use super::tcx::elapsed_at;
 use super::{IntervalRow, Step};
+use crate::course::formats::fit::DEG_PER_SEMICIRCLE;
 
 /// FIT protocol 2.0, profile 21.40.
 const PROTOCOL_VERSION: u8 = 0x20;
@@ -41,8 +42,6 @@ const COURSE_POINT_GENERIC: u8 = 0;
 /// Seconds from the FIT epoch (1989-12-31T00:00:00Z) to the plan's start,
 /// 2000-01-01T00:00:00Z (as the TCX course's).
 const START_FIT_S: u32 = 315_619_200;
-/// FIT angles: 2³¹ semicircles = 180°.
-const SEMICIRCLES_PER_DEG: f64 = 2_147_483_648.0 / 180.0;
 const MANUFACTURER_DEVELOPMENT: u16 = 255;
 const SPORT_CYCLING: u8 = 2;
 const DURATION_DISTANCE: u8 = 1;
@@ -62,15 +61,21 @@ enum Base {
 /// A field of a definition: its number in the message, size in bytes, base type.
 type FieldDef = (u8, u8, Base);
 
-/// The workout file for `steps`, named `name`.
-pub(super) fn write(steps: &[Step<'_>], name: &str) -> Vec<u8> {
-    let mut file = Records::default();
+/// The `file_id` message every FIT file opens with: its type, a development
+/// manufacturer, product 1; local message 0.
+fn file_id(file: &mut Records, file_type: u8) {
     file.define(0, MESG_FILE_ID, &[(0, 1, Base::Enum), (1, 2, Base::Uint16), (2, 2, Base::Uint16)]);
     file.data(0, |d| {
-        d.push(FILE_WORKOUT);
+        d.push(file_type);
         d.extend(MANUFACTURER_DEVELOPMENT.to_le_bytes());
         d.extend(1_u16.to_le_bytes());
     });
+}
+
+/// The workout file for `steps`, named `name`.
+pub(super) fn write(steps: &[Step<'_>], name: &str) -> Vec<u8> {
+    let mut file = Records::default();
+    file_id(&mut file, FILE_WORKOUT);
     file.define(1, MESG_WORKOUT, &[(4, 1, Base::Enum), (6, 2, Base::Uint16), (8, NAME_BYTES, Base::String)]);
     let count = u16::try_from(steps.len()).unwrap_or(u16::MAX);
     file.data(1, |d| {
@@ -116,15 +121,10 @@ pub(super) fn write(steps: &[Step<'_>], name: &str) -> Vec<u8> {
 /// The course file: the route timed at the plan's speeds, the cues as course points.
 pub(super) fn write_course(steps: &[Step<'_>], route: &[RoutePoint], intervals: &[IntervalRow], finish_s: f64, name: &str) -> Vec<u8> {
     let timestamp = |distance_m: f64| START_FIT_S + elapsed_at(intervals, finish_s, distance_m).round() as u32;
-    let semicircles = |deg: f64| ((deg * SEMICIRCLES_PER_DEG).round() as i32).to_le_bytes();
+    let semicircles = |deg: f64| ((deg / DEG_PER_SEMICIRCLE).round() as i32).to_le_bytes();
     let (first, last) = (route[0], route[route.len() - 1]);
     let mut file = Records::default();
-    file.define(0, MESG_FILE_ID, &[(0, 1, Base::Enum), (1, 2, Base::Uint16), (2, 2, Base::Uint16)]);
-    file.data(0, |d| {
-        d.push(FILE_COURSE);
-        d.extend(MANUFACTURER_DEVELOPMENT.to_le_bytes());
-        d.extend(1_u16.to_le_bytes());
-    });
+    file_id(&mut file, FILE_COURSE);
     file.define(1, MESG_COURSE, &[(4, 1, Base::Enum), (5, NAME_BYTES, Base::String)]);
     file.data(1, |d| {
         d.push(SPORT_CYCLING);
@@ -363,7 +363,7 @@ mod tests {
             let Some(Float64(d)) = field(p, "distance") else { panic!("a distance") };
             assert!((d - cue.announce_at_m).abs() < 0.01);
             let Some(fitparser::Value::SInt32(lat)) = field(p, "position_lat") else { panic!("a latitude") };
-            assert!(((f64::from(lat) / SEMICIRCLES_PER_DEG - 45.0) * 111_195.0 - cue.announce_at_m).abs() < 0.05);
+            assert!(((f64::from(lat) * DEG_PER_SEMICIRCLE - 45.0) * 111_195.0 - cue.announce_at_m).abs() < 0.05);
         }
     }
 }

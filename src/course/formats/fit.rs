@@ -13,7 +13,8 @@ use fitparser::Value;
 use fitparser::de::{FitDataMessage, FitObject, FitStreamProcessor};
 
 /// FIT stores angles in semicircles: 2³¹ semicircles = 180°.
-const DEG_PER_SEMICIRCLE: f64 = 180.0 / 2_147_483_648.0;
+/// (This way round the constant is exact.)
+pub(crate) const DEG_PER_SEMICIRCLE: f64 = 180.0 / 2_147_483_648.0;
 
 /// Global message numbers of the FIT profile read here.
 const RECORD: u16 = 20;
