@@ -314,10 +314,20 @@ async fn openapi_document_and_router_agree() {
     assert!(page.headers[header::CONTENT_SECURITY_POLICY].to_str().unwrap().contains("default-src 'none'"));
     let html = page.text();
     assert!(html.contains("fetch(\"/openapi.json\")") && !html.contains("http://") && !html.contains("https://"), "self-contained");
+    // The web app: its page, and files only of its own.
+    let app = call(&router, Method::GET, "/", None, None, vec![]).await;
+    assert_eq!(app.headers[header::CONTENT_TYPE], "text/html; charset=utf-8");
+    assert!(app.headers[header::CONTENT_SECURITY_POLICY].to_str().unwrap().starts_with("default-src 'none'; script-src 'self'"));
+    assert!(app.text().contains(r#"<script src="/app/app.js" defer></script>"#));
+    let script = call(&router, Method::GET, "/app/app.js", None, None, vec![]).await;
+    assert_eq!(script.headers[header::CONTENT_TYPE], "text/javascript; charset=utf-8");
+    for other in ["/app/../Cargo.toml", "/app/app.js.map", "/app/"] {
+        assert_eq!(call(&router, Method::GET, other, None, None, vec![]).await.status, StatusCode::NOT_FOUND, "{other}");
+    }
     let doc = openapi();
     let methods = [Method::GET, Method::POST, Method::PUT, Method::DELETE, Method::PATCH];
     for (path, item) in doc["paths"].as_object().unwrap() {
-        let uri = path.replace("{id}", "x_0");
+        let uri = path.replace("{id}", "x_0").replace("{file}", "app.js");
         for method in &methods {
             let documented = item.get(method.as_str().to_ascii_lowercase()).is_some();
             let reply = call(&router, method.clone(), &uri, None, None, vec![]).await;

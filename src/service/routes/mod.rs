@@ -2,6 +2,7 @@
 //! documented limit, JSON documents with pointer-named errors, the
 //! fallbacks that answer problem+json.
 
+mod app;
 mod batches;
 mod courses;
 mod keys;
@@ -34,6 +35,8 @@ pub const OPENAPI_JSON: &str = include_str!("../../../openapi/openapi.json");
 
 pub(crate) fn router(app: App) -> Router {
     Router::new()
+        .route("/", get(app::index))
+        .route("/app/{file}", get(app::file))
         .route("/healthz", get(ops::healthz))
         .route("/readyz", get(ops::readyz))
         .route("/metrics", get(ops::metrics))
