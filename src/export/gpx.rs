@@ -100,4 +100,84 @@ mod tests {
         }
         assert_eq!(doc.descendants().filter(|n| n.has_tag_name("trkpt")).count(), 3);
     }
+
+    /// The GPX 1.1 schema's sequences for what our files hold (`gpxType`,
+    /// `metadataType`, `wptType`, `trkType`, `trksegType`).
+    const GPX_1_1: &[super::super::xml::Sequence] = &[
+        ("gpx", &["metadata", "wpt", "rte", "trk", "extensions"], &[]),
+        ("metadata", &["name", "desc", "author", "copyright", "link", "time", "keywords", "bounds", "extensions"], &[]),
+        (
+            "wpt",
+            &[
+                "ele",
+                "time",
+                "magvar",
+                "geoidheight",
+                "name",
+                "cmt",
+                "desc",
+                "src",
+                "link",
+                "sym",
+                "type",
+                "fix",
+                "sat",
+                "hdop",
+                "vdop",
+                "pdop",
+                "ageofdgpsdata",
+                "dgpsid",
+                "extensions",
+            ],
+            &[],
+        ),
+        (
+            "trkpt",
+            &[
+                "ele",
+                "time",
+                "magvar",
+                "geoidheight",
+                "name",
+                "cmt",
+                "desc",
+                "src",
+                "link",
+                "sym",
+                "type",
+                "fix",
+                "sat",
+                "hdop",
+                "vdop",
+                "pdop",
+                "ageofdgpsdata",
+                "dgpsid",
+                "extensions",
+            ],
+            &[],
+        ),
+        ("trk", &["name", "cmt", "desc", "src", "link", "number", "type", "extensions", "trkseg"], &[]),
+        ("trkseg", &["trkpt", "extensions"], &[]),
+    ];
+
+    /// The file keeps the GPX 1.1 schema: its sequences, the required
+    /// `version` ("1.1") and `creator`, and every point's `lat` and `lon`
+    /// in their ranges, elevations as decimals.
+    #[test]
+    fn the_file_keeps_the_gpx_schema() {
+        let t = timeline();
+        let text = write(&t.steps(), &route(), "TT & co");
+        let doc = roxmltree::Document::parse(&text).expect("well-formed");
+        let broken = super::super::xml::sequence_violations(&doc, "http://www.topografix.com/GPX/1/1", GPX_1_1);
+        assert!(broken.is_empty(), "{}", broken.join("\n"));
+        let root = doc.root_element();
+        assert_eq!((root.attribute("version"), root.attribute("creator")), (Some("1.1"), Some("velopace")));
+        for point in doc.descendants().filter(|n| n.has_tag_name("wpt") || n.has_tag_name("trkpt")) {
+            let degrees = |name: &str| point.attribute(name).and_then(|v| v.parse::<f64>().ok()).unwrap();
+            assert!((-90.0..=90.0).contains(&degrees("lat")) && (-180.0..180.0).contains(&degrees("lon")));
+        }
+        for ele in doc.descendants().filter(|n| n.has_tag_name("ele")) {
+            assert!(ele.text().unwrap().parse::<f64>().is_ok_and(f64::is_finite));
+        }
+    }
 }

@@ -142,4 +142,92 @@ mod tests {
         assert_eq!(texts("Name", "Course"), ["A very long cou"]);
         assert_eq!(track_times.last().unwrap(), "2000-01-01T00:10:00.000Z");
     }
+
+    /// The TrainingCenterDatabase v2 schema's sequences for what a course
+    /// file holds (`Course_t`, `CourseLap_t`, `Track_t`, `Trackpoint_t`,
+    /// `Position_t`, `CoursePoint_t`).
+    const TCX_V2: &[super::super::xml::Sequence] = &[
+        ("TrainingCenterDatabase", &["Folders", "Activities", "Workouts", "Courses", "Author", "Extensions"], &[]),
+        ("Courses", &["Course"], &[]),
+        ("Course", &["Name", "Lap", "Track", "Notes", "CoursePoint", "Creator", "Extensions"], &["Name"]),
+        (
+            "Lap",
+            &[
+                "TotalTimeSeconds",
+                "DistanceMeters",
+                "BeginPosition",
+                "BeginAltitudeMeters",
+                "EndPosition",
+                "EndAltitudeMeters",
+                "AverageHeartRateBpm",
+                "MaximumHeartRateBpm",
+                "Intensity",
+                "Cadence",
+                "Extensions",
+            ],
+            &["TotalTimeSeconds", "DistanceMeters", "Intensity"],
+        ),
+        ("Track", &["Trackpoint"], &["Trackpoint"]),
+        (
+            "Trackpoint",
+            &["Time", "Position", "AltitudeMeters", "DistanceMeters", "HeartRateBpm", "Cadence", "SensorState", "Extensions"],
+            &["Time"],
+        ),
+        ("Position", &["LatitudeDegrees", "LongitudeDegrees"], &["LatitudeDegrees", "LongitudeDegrees"]),
+        ("BeginPosition", &["LatitudeDegrees", "LongitudeDegrees"], &["LatitudeDegrees", "LongitudeDegrees"]),
+        ("EndPosition", &["LatitudeDegrees", "LongitudeDegrees"], &["LatitudeDegrees", "LongitudeDegrees"]),
+        (
+            "CoursePoint",
+            &["Name", "Time", "Position", "AltitudeMeters", "PointType", "Notes", "Extensions"],
+            &["Name", "Time", "Position", "PointType"],
+        ),
+    ];
+
+    /// The file keeps the schema's rules: its sequences, the simple types'
+    /// lexical forms (xsd:dateTime, xsd:double, degrees in range), course
+    /// point names as 1–10 character tokens, the course name 1–15, and a
+    /// point type from the enumeration.
+    #[test]
+    fn the_file_keeps_the_tcx_schema() {
+        let t = timeline();
+        let text = write(&t.steps(), &route(), &t.intervals, t.predicted_time_s, "  Ronde  & co, a long name  ");
+        let doc = roxmltree::Document::parse(&text).expect("well-formed");
+        let namespace = "http://www.garmin.com/xmlschemas/TrainingCenterDatabase/v2";
+        let broken = super::super::xml::sequence_violations(&doc, namespace, TCX_V2);
+        assert!(broken.is_empty(), "{}", broken.join("\n"));
+        let token = |text: &str, max: usize| {
+            let collapsed = text.split_whitespace().collect::<Vec<_>>().join(" ");
+            (1..=max).contains(&collapsed.chars().count())
+        };
+        let date_time = |text: &str| {
+            let b = text.as_bytes();
+            b.len() == 24
+                && text.ends_with('Z')
+                && b[4] == b'-'
+                && b[7] == b'-'
+                && b[10] == b'T'
+                && b[13] == b':'
+                && b[16] == b':'
+                && b[19] == b'.'
+        };
+        for node in doc.descendants().filter(|n| n.is_element()) {
+            let value = node.text().unwrap_or_default();
+            let parent = node.parent_element().map(|p| p.tag_name().name()).unwrap_or_default();
+            match node.tag_name().name() {
+                "Time" => assert!(date_time(value), "{value}"),
+                "TotalTimeSeconds" | "DistanceMeters" | "AltitudeMeters" => {
+                    assert!(value.parse::<f64>().is_ok_and(f64::is_finite), "{value}")
+                }
+                "LatitudeDegrees" => assert!(value.parse::<f64>().is_ok_and(|v| (-90.0..=90.0).contains(&v)), "{value}"),
+                "LongitudeDegrees" => assert!(value.parse::<f64>().is_ok_and(|v| (-180.0..180.0).contains(&v)), "{value}"),
+                "Name" if parent == "CoursePoint" => assert!(token(value, 10), "{value:?}"),
+                "Name" => assert!(token(value, 15), "{value:?}"),
+                "PointType" => {
+                    assert!(["Generic", "Summit", "Valley", "Water", "Food", "Danger", "Left", "Right", "Straight"].contains(&value))
+                }
+                "Intensity" => assert!(["Active", "Resting"].contains(&value)),
+                _ => {}
+            }
+        }
+    }
 }
