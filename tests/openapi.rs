@@ -184,6 +184,9 @@ fn bounded_members(doc: &Value, schema: &Value, at: &str, out: &mut Vec<Bounded>
     if let Some(items) = schema.get("items") {
         bounded_members(doc, items, &format!("{at}/0"), out);
     }
+    for (k, item) in schema.get("prefixItems").and_then(Value::as_array).into_iter().flatten().enumerate() {
+        bounded_members(doc, item, &format!("{at}/{k}"), out);
+    }
     let bound = |key: &str| schema.get(key).and_then(Value::as_f64);
     let (min, max, above) = (bound("minimum"), bound("maximum"), bound("exclusiveMinimum"));
     if min.is_some() || max.is_some() || above.is_some() {
@@ -229,6 +232,8 @@ fn the_schema_bounds_are_the_validators() {
                "limits": {"mean_power_w": 250}}),
         json!({"rider": {"mass_kg": 75, "cda_m2": 0.25}, "course": {"segments": segments},
                "options": {"cue_interval_m": 1000}, "power": {"per_interval_w": [250, 250]}}),
+        json!({"rider": {"mass_kg": 75, "cda_m2": 0.25}, "course": {"segments": segments}, "power": {"by_distance_w": [[0, 250]]}}),
+        json!({"rider": {"mass_kg": 75, "cda_m2": 0.25}, "course": {"segments": segments}, "power": {"by_time_w": [[0, 250]]}}),
     ];
     for base in &bases {
         assert_eq!(refusal(base), None, "a base request is valid: {base}");

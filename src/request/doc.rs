@@ -244,7 +244,26 @@ pub(crate) struct PowerDoc {
     #[schemars(inner(range(min = 0.0, max = 3000.0)))]
     pub(crate) per_interval_w: Option<Vec<f64>>,
     /// [distance_m, power_w] pairs; each power holds from its distance on.
+    #[schemars(schema_with = "power_pairs")]
     pub(crate) by_distance_w: Option<Vec<[f64; 2]>>,
     /// [elapsed_s, power_w] pairs; each power holds from its time on.
+    #[schemars(schema_with = "power_pairs")]
     pub(crate) by_time_w: Option<Vec<[f64; 2]>>,
+}
+
+/// The schema of `[start, power_w]` pairs with each element's own bounds
+/// (a start from 0, a power of 0–3000 W), which a plain `[f64; 2]` cannot say.
+fn power_pairs(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+    schemars::json_schema!({
+        "type": ["array", "null"],
+        "items": {
+            "type": "array",
+            "prefixItems": [
+                {"type": "number", "format": "double", "minimum": 0.0},
+                {"type": "number", "format": "double", "minimum": 0.0, "maximum": 3000.0}
+            ],
+            "minItems": 2,
+            "maxItems": 2
+        }
+    })
 }
