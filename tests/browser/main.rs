@@ -156,9 +156,14 @@ fn a_coach_goes_from_a_gpx_file_to_a_plan_a_fit_file_and_a_ride() {
     browser.goto(&format!("{url}/#/plans/new?course={}", course_id.as_str().unwrap()));
     browser.find("#f-rider_id option");
     browser.fill("#f-mean_power_w", "230");
-    browser.fill("#f-max_power_w", "400");
     browser.fill("#f-wind_speed_mps", "3");
     browser.fill("#f-wind_from_deg", "250");
+    // A typo is refused beside its field, not dropped from the request.
+    browser.fill("#f-max_power_w", "4OO");
+    browser.click("form button[value=plan]");
+    let typo = browser.wait_for("the typo refused", "return document.querySelector('#f-max_power_w-error').textContent");
+    assert_eq!(typo, "not a number: 4OO");
+    browser.fill("#f-max_power_w", "400");
     browser.click("form button[value=plan]");
     browser.wait_for("the plan page", "return document.querySelector('#predicted-time') !== null");
     let plan_id = browser.run("return location.hash.split('/')[2]", json!([])).as_str().unwrap().to_owned();
@@ -184,7 +189,7 @@ fn a_coach_goes_from_a_gpx_file_to_a_plan_a_fit_file_and_a_ride() {
 
     // The FIT workout, downloaded as a user would and decoded independently.
     browser.click("button[data-format=fit-workout]");
-    let fit = downloaded(&downloads, &format!("plan-{plan_id}.fit"));
+    let fit = downloaded(&downloads, &format!("plan-{plan_id}-workout.fit"));
     let records = fitparser::from_bytes(&fit).expect("a FIT file fitparser reads");
     let steps: Vec<_> = records.iter().filter(|r| r.kind() == fitparser::profile::MesgNum::WorkoutStep).collect();
     assert_eq!(steps.len(), cues.len());
@@ -258,13 +263,14 @@ fn a_coach_goes_from_a_gpx_file_to_a_plan_a_fit_file_and_a_ride() {
     // A batch of three mean powers, followed to the end.
     browser.goto(&format!("{url}/#/plans/new?course={}", course_id.as_str().unwrap()));
     browser.find("#f-rider_id option");
-    browser.fill("#f-batch_means", "210, 230, 250");
-    browser.click("form button[value=batch]");
+    // Enter in the batch field makes the batch.
+    browser.fill("#f-batch_means", "210, 230, 250\u{E007}");
     browser.wait_for(
         "the batch to finish",
         "return document.querySelector('label[for=batch-progress]')?.textContent.startsWith('3 of 3 items finished (3 planned')",
     );
-    assert_eq!(browser.run("return document.querySelectorAll('tbody a[href^=\"#/plans/\"]').length", json!([])), json!(3));
+    let links = browser.run("return [...document.querySelectorAll('#batch-items tbody a')].map(a => a.textContent)", json!([]));
+    assert_eq!(links, json!(["the 210 W plan", "the 230 W plan", "the 250 W plan"]));
     // A batch item the API refuses points at the form's own field.
     browser.goto(&format!("{url}/#/plans/new?course={}", course_id.as_str().unwrap()));
     browser.find("#f-rider_id option");

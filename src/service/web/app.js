@@ -43,8 +43,30 @@ function show(...children) {
   if (heading) { heading.setAttribute("tabindex", "-1"); heading.focus({ preventScroll: true }); }
 }
 
-function status(text) {
+let statusTimer = null;
+
+/** A message in the corner: `progress` ones stay until replaced, others fade after 4 s. */
+function status(text, progress = false) {
+  clearTimeout(statusTimer);
   document.getElementById("status").textContent = text || "";
+  if (text && !progress) statusTimer = setTimeout(() => { document.getElementById("status").textContent = ""; }, 4000);
+}
+
+/** Shows the page at `hash`: by the hashchange when it changes, at once when it does not. */
+function go(hash) {
+  if (location.hash === hash) route();
+  else location.hash = hash;
+}
+
+/** Runs an action of a button outside a form's submit, its error shown in `alert`. */
+async function guarded(alert, action) {
+  alert.textContent = "";
+  try {
+    await action();
+  } catch (error) {
+    alert.textContent = error.message;
+    alert.focus();
+  }
 }
 
 // ---------------------------------------------------------------- numbers
@@ -108,7 +130,7 @@ async function api(method, path, options = {}) {
   if (!response.ok) {
     let problem = {};
     try { problem = await response.json(); } catch (_) { problem = { detail: `${response.status} ${response.statusText}` }; }
-    if (response.status === 401 && !options.key) { signOut(); }
+    if (response.status === 401 && !options.key) { signOut("The server refused the key (revoked?): sign in again."); }
     throw new Problem(response.status, problem);
   }
   if (options.blob) return response; // the caller reads headers and body
@@ -136,8 +158,8 @@ function field(label, name, options = {}) {
   const input = options.choices
     ? h("select", { id, name }, options.choices.map(([value, text]) => h("option", { value, selected: String(value) === String(options.value ?? "") }, text)))
     : h("input", {
-        id, name, type: options.type || "number", value: options.value ?? "", min: options.min, max: options.max,
-        step: options.step || (options.type ? undefined : "any"), required: options.required, placeholder: options.placeholder,
+        // Numbers are text read by `number`: a browser's number input reports a typo as empty.
+        id, name, type: options.type || "text", value: options.value ?? "", required: options.required, placeholder: options.placeholder,
         autocomplete: options.autocomplete || "off", inputmode: options.type ? undefined : "decimal",
       });
   input.dataset.pointer = options.pointer || "";
@@ -147,10 +169,19 @@ function field(label, name, options = {}) {
   return h("div", { class: "field" }, h("label", { for: id }, label), input, hint, error);
 }
 
-/** A number from a form, or undefined when left empty. */
+/** A number from a form (a decimal comma accepted), undefined when empty; anything else is refused at its field. */
 function number(form, name) {
-  const text = form.elements[name].value.trim();
-  return text === "" ? undefined : Number(text);
+  const input = form.elements[name];
+  const text = input.value.trim().replace(",", ".");
+  if (text === "") {
+    if (input.required) throw new Problem(422, { detail: "required", pointer: input.dataset.pointer });
+    return undefined;
+  }
+  const value = Number(text);
+  if (!/^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$/.test(text) || !Number.isFinite(value)) {
+    throw new Problem(422, { detail: `not a number: ${input.value.trim()}`, pointer: input.dataset.pointer });
+  }
+  return value;
 }
 
 /** Drops the members left undefined. */
@@ -176,7 +207,9 @@ function showProblem(form, problem, pointerOf = (p) => p) {
     document.getElementById(`${input.id}-error`).textContent = problem.message.startsWith(prefix) ? problem.message.slice(prefix.length) : problem.message;
     input.focus();
   } else {
-    form.querySelector(".alert").textContent = problem.message;
+    const alert = form.querySelector(".alert");
+    alert.textContent = problem.message;
+    alert.focus();
   }
 }
 
@@ -194,13 +227,12 @@ function onSubmit(form, action, pointerOf) {
       else form.querySelector(".alert").textContent = error.message;
     } finally {
       buttons.forEach((b) => { b.disabled = false; });
-      status("");
     }
   });
   return form;
 }
 
-function alertBox() { return h("div", { class: "alert", role: "alert" }); }
+function alertBox() { return h("div", { class: "alert", role: "alert", tabindex: "-1" }); }
 
 function failure(error) {
   show(h("h1", {}, "Something went wrong"), h("p", { class: "alert", role: "alert" }, error.message));
@@ -208,17 +240,22 @@ function failure(error) {
 
 // ---------------------------------------------------------------- sign in
 
-function signOut() {
+/** Why the page last signed out by itself, shown on the sign-in page. */
+let signedOutBecause = "";
+
+function signOut(reason) {
   localStorage.removeItem(KEY_STORAGE);
   document.getElementById("nav").hidden = true;
-  location.hash = "#/";
+  signedOutBecause = typeof reason === "string" ? reason : "";
   route();
 }
 
 function signIn() {
   document.getElementById("nav").hidden = true;
+  const back = location.hash && location.hash !== "#/" ? location.hash : "#/plans";
   const form = h("form", { novalidate: true },
-    h("p", {}, "Sign in with an API key: `velopace serve` prints one (\u201capi key: vp_\u2026\u201d) when it starts on a new database; more are made under Keys or with `velopace keys`."),
+    signedOutBecause && h("p", { class: "alert", role: "alert" }, signedOutBecause),
+    h("p", {}, "Sign in with an API key: `velopace serve` prints one (\u201capi key: vp_\u2026\u201d) when it starts on a new database; more are made with `velopace keys create` or through the API (POST /v1/keys)."),
     field("API key", "key", { type: "password", required: true, autocomplete: "current-password", pointer: "key" }),
     alertBox(),
     h("div", { class: "actions" }, h("button", { type: "submit" }, "Sign in")));
@@ -232,8 +269,8 @@ function signIn() {
       throw error;
     }
     localStorage.setItem(KEY_STORAGE, given);
-    location.hash = "#/plans";
-    route();
+    signedOutBecause = "";
+    go(back);
   });
   show(h("h1", {}, "Sign in"), form);
 }
@@ -279,11 +316,12 @@ function riderForm(editing) {
     alertBox(),
     h("div", { class: "actions" },
       h("button", { type: "submit" }, editing ? "Save rider" : "Create rider"),
-      editing && h("button", { type: "button", class: "danger", onclick: async () => {
+      editing && h("button", { type: "button", class: "danger", onclick: () => guarded(form.querySelector(".alert"), async () => {
         if (!confirm(`Delete the rider ${editing.name}?`)) return;
         await api("DELETE", `/v1/riders/${encodeURIComponent(editing.id)}`);
-        location.hash = "#/riders";
-      } }, "Delete rider"),
+        status(`Deleted ${editing.name}.`);
+        go("#/riders");
+      }) }, "Delete rider"),
       editing && h("a", { class: "button secondary", href: "#/riders" }, "New rider")));
   onSubmit(form, async () => {
     // Members the form does not show (yaw tables, wheels, lean) are kept as stored.
@@ -291,13 +329,14 @@ function riderForm(editing) {
     for (const [, name] of RIDER_FIELDS) { const v = number(form, name); if (v === undefined) delete rider[name]; else rider[name] = v; }
     const kept = { ...limits };
     for (const [, name] of RIDER_LIMITS) { const v = number(form, name); if (v === undefined) delete kept[name]; else kept[name] = v; }
-    const body = defined({ name: form.elements.name.value.trim(), rider, limits: Object.keys(kept).length ? kept : undefined });
+    const name = form.elements.name.value.trim();
+    if (!name) throw new Problem(422, { detail: "required", pointer: "/name" });
+    const body = defined({ name, rider, limits: Object.keys(kept).length ? kept : undefined });
     const saved = editing
       ? await api("PUT", `/v1/riders/${encodeURIComponent(editing.id)}`, { json: body })
       : await api("POST", "/v1/riders", { json: body });
     status(`Saved ${saved.name}.`);
-    location.hash = `#/riders/${saved.id}`;
-    route();
+    go(`#/riders/${saved.id}`);
   });
   return form;
 }
@@ -330,10 +369,15 @@ function uploadForm() {
   const fileInput = h("input", { id: "f-file", name: "file", type: "file", accept: ".gpx,.tcx,.fit,.json,.gz", "aria-describedby": "f-file-hint f-file-error" });
   fileInput.dataset.pointer = "file";
   const nameField = field("Name", "name", { type: "text", pointer: "name", hint: "default: the file's name" });
+  let autoName = "";
   const choose = (file) => {
     chosen = file;
     const name = nameField.querySelector("input");
-    if (!name.value) name.value = file.name.replace(/(\.gz)?$/i, "").replace(/\.(gpx|tcx|fit|json)$/i, "");
+    // The file's name without its extensions, unless the coach typed a name of their own.
+    if (!name.value || name.value === autoName) {
+      autoName = file.name.replace(/\.gz$/i, "").replace(/\.[A-Za-z0-9]{1,5}$/, "");
+      name.value = autoName;
+    }
     drop.querySelector(".chosen").textContent = `${file.name} (${Math.round(file.size / 1024)} KB)`;
   };
   fileInput.addEventListener("change", () => { if (fileInput.files[0]) choose(fileInput.files[0]); });
@@ -352,9 +396,13 @@ function uploadForm() {
     const type = courseType(chosen.name);
     if (!type) throw new Problem(422, { detail: "a course is a .gpx, .tcx, .fit or .json file (optionally .gz)", pointer: "file" });
     const name = form.elements.name.value.trim() || chosen.name;
-    status("Uploading…");
-    const saved = await api("POST", `/v1/courses?name=${encodeURIComponent(name)}`, { body: chosen, type });
-    location.hash = `#/courses/${saved.id}`;
+    status("Uploading…", true);
+    try {
+      const saved = await api("POST", `/v1/courses?name=${encodeURIComponent(name)}`, { body: chosen, type });
+      go(`#/courses/${saved.id}`);
+    } finally {
+      status("");
+    }
   }, (pointer) => (pointer === "" || pointer.startsWith("/") ? "file" : pointer));
   return form;
 }
@@ -367,13 +415,15 @@ async function courseView(id) {
     h("div", { class: "actions" },
       h("button", { type: "submit" }, "Rename"),
       h("a", { class: "button secondary", href: `#/plans/new?course=${course.id}` }, "Plan on this course"),
-      h("button", { type: "button", class: "danger", onclick: async () => {
+      h("button", { type: "button", class: "danger", onclick: () => guarded(rename.querySelector(".alert"), async () => {
         if (!confirm(`Delete the course ${course.name}?`)) return;
         await api("DELETE", `/v1/courses/${encodeURIComponent(course.id)}`);
-        location.hash = "#/courses";
-      } }, "Delete course")));
+        status(`Deleted ${course.name}.`);
+        go("#/courses");
+      }) }, "Delete course")));
   onSubmit(rename, async () => {
     await api("PATCH", `/v1/courses/${encodeURIComponent(course.id)}`, { json: { name: rename.elements.name.value.trim() } });
+    status("Renamed.");
     route();
   });
   const sum = course.summary;
@@ -416,7 +466,7 @@ function chart(panels, caption) {
   const root = s("svg", { viewBox: `0 0 ${width} ${height}`, role: "img", "aria-label": caption });
   panels.forEach((panel, i) => {
     const y0 = top + i * (panelHeight + gap) + 14;
-    const series = [{ xs: panel.xs, ys: panel.ys, color: panel.color, step: panel.step, fill: panel.fill }, ...(panel.extra || [])];
+    const series = [{ xs: panel.xs, ys: panel.ys, color: panel.color, step: panel.step, stepEnd: panel.stepEnd, fill: panel.fill, width: panel.width }, ...(panel.extra || [])];
     const values = series.flatMap((p) => p.ys).filter(Number.isFinite);
     let lo = Math.min(...values), hi = Math.max(...values);
     if (panel.zero) lo = Math.min(lo, 0);
@@ -435,12 +485,13 @@ function chart(panels, caption) {
         const px = x(m).toFixed(1), py = y(line.ys[k]).toFixed(1);
         if (k === 0) d += `M${px},${py}`;
         else if (line.step) d += `H${px}V${py}`;
+        else if (line.stepEnd) d += `V${py}H${px}`;
         else d += `L${px},${py}`;
       });
       if (line.fill) {
         g.append(s("path", { d: `${d}V${y0 + panelHeight}H${x(line.xs[0]).toFixed(1)}Z`, fill: line.color, opacity: 0.25, stroke: "none" }));
       }
-      g.append(s("path", { d, fill: "none", stroke: line.color, "stroke-width": line.width || 1.6, class: line.className }));
+      g.append(s("path", { d, fill: "none", stroke: line.color, "stroke-width": line.width || 1.6, "stroke-dasharray": line.dash, class: line.className }));
     }
     panels.length && g.append(s("line", { x1: left, x2: width - right, y1: y0 + panelHeight, y2: y0 + panelHeight, stroke: "#8c96a3" }));
     root.append(g);
@@ -511,6 +562,8 @@ function routeMap(profile, intervals, caption) {
     if (c !== color && run.length > 1) { flush(); run = [i - 1]; }
     color = c; run.push(i);
   }
+  // A dark casing under the colours, so that every stretch shows on white.
+  root.prepend(s("polyline", { points: xs.map((_, i) => `${px(i)},${py(i)}`).join(" "), fill: "none", stroke: "#1b1f24", "stroke-width": 5.5, "stroke-linejoin": "round", "stroke-linecap": "round" }));
   flush();
   const last = xs.length - 1;
   root.append(s("circle", { cx: px(0), cy: py(0), r: 6, fill: "#0a6b35" }, s("title", {}, "start")));
@@ -532,8 +585,8 @@ async function plansView() {
   const [plans, known] = await Promise.all([api("GET", "/v1/plans?limit=100"), names()]);
   const rows = plans.plans.map((p) => h("tr", {},
     h("td", {}, h("a", { href: `#/plans/${p.id}` }, fmt.date(p.created_at))),
-    h("td", {}, (known.course.get(p.course_id) || {}).name || "(course given in the request)"),
-    h("td", {}, (known.rider.get(p.rider_id) || {}).name || "(rider given in the request)"),
+    h("td", {}, p.course_id ? (known.course.get(p.course_id) || {}).name || "(deleted course)" : "(course given in the request)"),
+    h("td", {}, p.rider_id ? (known.rider.get(p.rider_id) || {}).name || "(deleted rider)" : "(rider given in the request)"),
     h("td", {}, p.strategy || ""),
     h("td", { class: "num" }, p.predicted_time_s ? fmt.time(p.predicted_time_s) : ""),
     h("td", { class: "num" }, p.summary ? fmt.w(p.summary.mean_power_w) : "")));
@@ -545,7 +598,7 @@ async function plansView() {
 }
 
 const LIMIT_FIELDS = [
-  ["Mean power (W)", "mean_power_w", {}],
+  ["Mean power at most (W)", "mean_power_w", { hint: "what the rider can hold over the whole ride" }],
   ["Max power (W)", "max_power_w", {}],
   ["Min power (W)", "min_power_w", {}],
   ["Best 30 s power at most (W)", "peak_30s_w", {}],
@@ -579,7 +632,7 @@ async function planForm(query) {
       field("Wind speed (m/s)", "wind_speed_mps", { pointer: "/environment/wind_speed_mps", value: 0 }),
       field("Wind from (°)", "wind_from_deg", { pointer: "/environment/wind_from_deg", value: 0, hint: "where the wind blows from: 0 north, 90 east" }))),
     h("fieldset", {}, h("legend", {}, "Limits"), h("p", { class: "hint muted" }, "Leave empty what should not be limited; a rider's default limits fill in the rest."), h("div", { class: "fields" },
-      LIMIT_FIELDS.map(([label, name, o]) => field(label, name, { ...o, pointer: `/limits/${name}`, value: name === "mean_power_w" ? 250 : undefined })))),
+      LIMIT_FIELDS.map(([label, name, o]) => field(label, name, { ...o, pointer: `/limits/${name}` })))),
     h("fieldset", {}, h("legend", {}, "Cues"), h("div", { class: "fields" },
       field("Cue interval (m)", "cue_interval_m", { pointer: "/options/cue_interval_m", value: 80 }),
       field("Compare mean powers (W)", "batch_means", { type: "text", pointer: "batch_means", placeholder: "e.g. 230, 240, 250", hint: "to plan several mean powers as one batch" }))),
@@ -587,6 +640,26 @@ async function planForm(query) {
     h("div", { class: "actions" },
       h("button", { type: "submit", value: "plan" }, "Make plan"),
       h("button", { type: "submit", value: "batch", class: "secondary" }, "Make a batch of mean powers")));
+  // The chosen rider's default limits show as placeholders and apply when
+  // left empty; a rider without a default mean gets 250 W to start from.
+  let suggested = "";
+  const fillDefaults = () => {
+    const defaults = (known.rider.get(form.elements.rider_id.value) || {}).limits || {};
+    for (const [, name] of LIMIT_FIELDS) {
+      form.elements[name].placeholder = defaults[name] !== undefined ? `${defaults[name]} (rider's default)` : "";
+    }
+    const mean = form.elements.mean_power_w;
+    if (mean.value === suggested) {
+      suggested = defaults.mean_power_w === undefined ? "250" : "";
+      mean.value = suggested;
+    }
+  };
+  form.elements.rider_id.addEventListener("change", fillDefaults);
+  fillDefaults();
+  // Enter in the batch field makes the batch, not a single plan.
+  form.elements.batch_means.addEventListener("keydown", (e) => {
+    if (e.key === "Enter") { e.preventDefault(); form.requestSubmit(form.querySelector("button[value=batch]")); }
+  });
   const request = (mean) => ({
     rider_id: form.elements.rider_id.value,
     course: { course_id: form.elements.course_id.value },
@@ -596,16 +669,21 @@ async function planForm(query) {
   });
   onSubmit(form, async (button) => {
     if (button && button.value === "batch") {
-      const means = form.elements.batch_means.value.split(/[,\s]+/).filter(Boolean).map(Number);
+      const means = form.elements.batch_means.value.split(/[,;\s]+/).filter(Boolean).map(Number);
       if (!means.length || means.some((m) => !Number.isFinite(m))) throw new Problem(422, { detail: "give mean powers in watts, separated by commas", pointer: "batch_means" });
       const batch = await api("POST", "/v1/batches", { json: { items: means.map((m) => request(m)) } });
-      location.hash = `#/batches/${batch.id}`;
+      go(`#/batches/${batch.id}`);
       return;
     }
-    status("Planning…");
-    // The answer is the plan document itself; where it is stored is in Location.
-    const made = await api("POST", "/v1/plans", { json: request(), blob: true });
-    location.hash = `#/plans/${made.headers.get("Location").split("/").pop()}`;
+    const body = request();
+    status("Planning…", true);
+    try {
+      // The answer is the plan document itself; where it is stored is in Location.
+      const made = await api("POST", "/v1/plans", { json: body, blob: true });
+      go(`#/plans/${made.headers.get("Location").split("/").pop()}`);
+    } finally {
+      status("");
+    }
   }, batchPointer);
   show(h("h1", { id: "plan-title" }, "New plan"), form);
 }
@@ -620,12 +698,15 @@ const NEEDS_FTP = new Set(["zwo", "mrc"]);
 /** Fetches an export and saves it under the name the server gives. */
 async function download(planId, format, ftp, form) {
   clearErrors(form);
+  status("");
   try {
     const query = new URLSearchParams({ format });
     if (NEEDS_FTP.has(format) && ftp.trim()) query.set("ftp_w", ftp.trim());
     const response = await api("GET", `/v1/plans/${encodeURIComponent(planId)}/export?${query}`, { blob: true });
     const disposition = response.headers.get("content-disposition") || "";
-    const name = (disposition.match(/filename="?([^";]+)"?/) || [])[1] || `plan-${planId}.${format}`;
+    let name = (disposition.match(/filename="?([^";]+)"?/) || [])[1] || `plan-${planId}.${format}`;
+    // Both FIT files are plan-{id}.fit from the API; saved side by side they need names of their own.
+    if (format.startsWith("fit-")) name = name.replace(/\.fit$/, `-${format.slice(4)}.fit`);
     const url = URL.createObjectURL(await response.blob());
     const link = h("a", { href: url, download: name });
     document.body.append(link);
@@ -655,22 +736,25 @@ async function planView(id) {
     h("div", { class: "actions" }, EXPORTS.filter(([f]) => hasRoute || !NEEDS_ROUTE.has(f)).map(([format, label]) =>
       h("button", { type: "button", class: "secondary", "data-format": format, onclick: () => download(plan.id, format, downloads.elements.ftp_w.value, downloads) }, label))));
   const panels = plan.profile ? planPanels(plan) : [];
+  const actionsAlert = alertBox();
   show(
     h("h1", {}, title),
     h("p", { class: "muted" }, `${plan.strategy} plan made ${fmt.date(plan.created_at)}`),
     plan.warnings && plan.warnings.length ? h("div", { class: "warning", role: "note" }, plan.warnings.map((w) => h("p", {}, w))) : null,
     h("div", { class: "cards" },
       card("Predicted time", fmt.time(plan.predicted_time_s), "predicted-time"),
-      card("Faster than the faster baseline by", Number.isFinite(faster) ? `${(faster - plan.predicted_time_s).toFixed(1)} s` : "–", "time-saved"),
+      card("Saves vs the best baseline", Number.isFinite(faster) ? `${(faster - plan.predicted_time_s).toFixed(1)} s` : "–", "time-saved"),
       card("Mean power", `${fmt.w(sum.mean_power_w)} W`), card("Normalized power", `${fmt.w(sum.normalized_power_w)} W`),
       card("Mean speed", `${fmt.kmh(sum.mean_speed_mps)} km/h`), card("Distance", `${fmt.km(sum.distance_m)} km`)),
     h("div", { class: "actions" },
       h("a", { class: "button", href: `#/plans/${plan.id}/ride` }, "Ride mode"),
-      h("button", { type: "button", class: "danger", onclick: async () => {
+      h("button", { type: "button", class: "danger", onclick: () => guarded(actionsAlert, async () => {
         if (!confirm("Delete this plan?")) return;
         await api("DELETE", `/v1/plans/${encodeURIComponent(plan.id)}`);
-        location.hash = "#/plans";
-      } }, "Delete plan")),
+        status("Deleted the plan.");
+        go("#/plans");
+      }) }, "Delete plan")),
+    actionsAlert,
     panels.length ? chart(panels, "Elevation, power (the cue targets as steps) and speed against distance") : h("p", { class: "muted" }, "This plan was made without its profile."),
     hasRoute ? routeMap(course.profile, plan.intervals, "The route, coloured by the plan's power") : null,
     h("div", { class: "two" },
@@ -681,15 +765,21 @@ async function planView(id) {
               h("td", { class: "num" }, `${b.time_saved_s.toFixed(1)} s (${b.time_saved_pct.toFixed(2)} %)`)))))),
       h("section", { "aria-labelledby": "limits-title" }, h("h2", { id: "limits-title" }, "Limits"),
         h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "Limit"), h("th", { class: "num" }, "Value"), h("th", { class: "num" }, "Plan"), h("th", {}, "Kept"))),
-          h("tbody", {}, plan.limits.map((l) => h("tr", {}, h("td", {}, l.limit), h("td", { class: "num" }, l.value.toFixed(0)), h("td", { class: "num" }, l.actual.toFixed(1)), h("td", {}, l.satisfied ? "yes" : "NO"))))),
+          h("tbody", {}, plan.limits.map((l) => h("tr", {}, h("td", {}, LIMIT_NAMES[l.limit] || l.limit), h("td", { class: "num" }, l.value.toFixed(0)), h("td", { class: "num" }, l.actual.toFixed(1)), h("td", {}, l.satisfied ? "yes" : "NO"))))),
         plan.solver ? h("p", { class: "muted" }, `Solver: ${plan.solver.termination}, ${plan.solver.iterations} iterations, KKT residual ${plan.solver.kkt_residual.toExponential(1)}.`) : null)),
     h("h2", {}, "Downloads"), downloads,
     h("h2", { id: "cues-title" }, `Cues (${plan.cues.length})`),
     h("div", { class: "table-wrap" }, h("table", { id: "cues", "aria-labelledby": "cues-title" },
-      h("thead", {}, h("tr", {}, h("th", { class: "num" }, "#"), h("th", { class: "num" }, "From km"), h("th", { class: "num" }, "Spoken at m"), h("th", { class: "num" }, "Target W"), h("th", { class: "num" }, "At"), h("th", {}, "Cue"))),
-      h("tbody", {}, plan.cues.map((c, i) => h("tr", {}, h("td", { class: "num" }, i + 1), h("td", { class: "num" }, fmt.km(c.start_m)), h("td", { class: "num" }, Math.round(c.announce_at_m)),
+      h("thead", {}, h("tr", {}, h("th", { class: "num wide" }, "#"), h("th", { class: "num" }, "From km"), h("th", { class: "num wide" }, "Spoken at m"), h("th", { class: "num" }, "Target W"), h("th", { class: "num" }, "At"), h("th", {}, "Cue"))),
+      h("tbody", {}, plan.cues.map((c, i) => h("tr", {}, h("td", { class: "num wide" }, i + 1), h("td", { class: "num" }, fmt.km(c.start_m)), h("td", { class: "num wide" }, Math.round(c.announce_at_m)),
         h("td", { class: "num" }, c.target_w), h("td", { class: "num" }, fmt.time(c.expected_elapsed_s)), h("td", {}, c.text)))))));
 }
+
+/** The plan's limits as a coach reads them, with the way each binds. */
+const LIMIT_NAMES = {
+  mean_power_w: "Mean power ≤ (W)", work_j: "Work ≤ (J)", normalized_power_w: "Normalized power ≤ (W)", max_power_w: "Power ≤ (W)",
+  min_power_w: "Power ≥ (W)", peak_30s_w: "Best 30 s ≤ (W)", w_prime_balance_j: "W′ balance ≥ (J)", max_step_w: "Change between intervals ≤ (W)",
+};
 
 /** The plan's chart: elevation, power with the cue steps, speed and, with CP/W′, the W′ balance. */
 function planPanels(plan) {
@@ -699,9 +789,9 @@ function planPanels(plan) {
   if (plan.cues.length) { cueXs.push(plan.cues[plan.cues.length - 1].end_m); cueYs.push(plan.cues[plan.cues.length - 1].target_w); }
   // The profile's power is that of the step ending at each row: drawn as steps from the previous row.
   const panels = [
-    { key: "elevation", label: "Elevation", unit: "m", xs: p.distance_m, ys: p.elevation_m, color: "var(--elev)", fill: true },
-    { key: "power", label: "Power", unit: "W", xs: p.distance_m, ys: p.power_w, color: "var(--power)", zero: true, legend: "power ridden",
-      extra: [{ xs: cueXs, ys: cueYs, color: "#1b1f24", step: true, width: 2.2, className: "cue-steps", legend: "cue targets", label: "Cue" }] },
+    { key: "elevation", label: "Elevation", unit: "m", xs: p.distance_m, ys: p.elevation_m, color: "var(--elev)", fill: true, legend: "elevation" },
+    { key: "power", label: "Power", unit: "W", xs: p.distance_m, ys: p.power_w, color: "var(--power)", stepEnd: true, width: 2.4, zero: true, legend: "power ridden",
+      extra: [{ xs: cueXs, ys: cueYs, color: "#1b1f24", step: true, width: 1.4, dash: "5 3", className: "cue-steps", legend: "cue targets (rounded)", label: "Cue" }] },
     { key: "speed", label: "Speed", unit: "km/h", xs: p.distance_m, ys: p.speed_mps.map((v) => v * 3.6), color: "var(--speed)", digits: 1 },
   ];
   if (p.w_prime_balance_j) panels.push({ key: "wbal", label: "W′ balance", unit: "kJ", xs: p.distance_m, ys: p.w_prime_balance_j.map((j) => j / 1000), color: "var(--wbal)", zero: true, digits: 1 });
@@ -824,12 +914,14 @@ class Ride {
     this.reset();
     const p = this.plan.profile;
     const started = performance.now();
+    // At the line the clock stops at the simulated rider's own finish time.
+    const finish_s = p.elapsed_s[p.elapsed_s.length - 1] / pace;
     const tick = () => {
-      const elapsed_s = ((performance.now() - started) / 1000) * factor;
+      const elapsed_s = Math.min(((performance.now() - started) / 1000) * factor, finish_s);
       this.at(interp(p.elapsed_s, p.distance_m, elapsed_s * pace), elapsed_s);
     };
     tick();
-    this.timer = setInterval(tick, 100);
+    this.timer = setInterval(tick, 50);
   }
 
   /** Follows the device's position, snapped to the route. */
@@ -885,20 +977,49 @@ async function batchesView() {
 
 async function batchView(id) {
   const here = location.hash;
-  const draw = async () => {
+  // Drawn once; each refresh updates the progress, the rows and the button
+  // in place, so that focus and the screen reader's place are kept.
+  const label = h("p", { "aria-live": "polite" }, h("label", { for: "batch-progress", id: "batch-label" }));
+  const bar = h("progress", { id: "batch-progress", max: 1, value: 0 });
+  const alert = alertBox();
+  const cancel = h("button", { type: "button", class: "danger", onclick: () => guarded(alert, async () => {
+    await api("POST", `/v1/batches/${encodeURIComponent(id)}/cancel`);
+    await refresh();
+  }) }, "Cancel the pending items");
+  const body = h("tbody");
+  const plans = new Map();
+  show(h("h1", {}, "Batch"), label, bar, alert, h("div", { class: "actions" }, cancel),
+    h("div", { class: "table-wrap" }, h("table", { id: "batch-items" },
+      h("thead", {}, h("tr", {}, h("th", { class: "num" }, "Item"), h("th", {}, "Status"), h("th", { class: "num" }, "Mean W"),
+        h("th", { class: "num" }, "Time"), h("th", { class: "num" }, "vs fastest"), h("th", {}, "Plan or problem"))), body)));
+  const refresh = async () => {
     const b = await api("GET", `/v1/batches/${encodeURIComponent(id)}`);
     if (location.hash !== here) return;
+    // The items' plans as the plan list shows them (mean power, time), newest first.
+    const wanted = b.items.filter((i) => i.plan_id && !plans.has(i.plan_id)).length;
+    if (wanted) {
+      const listed = await api("GET", "/v1/plans?limit=500");
+      for (const p of listed.plans) plans.set(p.id, p);
+    }
     const finished = b.done + b.failed + b.cancelled;
-    show(h("h1", {}, "Batch"),
-      h("p", {}, h("label", { for: "batch-progress" }, `${finished} of ${b.total} items finished (${b.done} planned, ${b.failed} failed, ${b.cancelled} cancelled) — ${b.status}`)),
-      h("progress", { id: "batch-progress", max: b.total, value: finished }),
-      h("div", { class: "actions" }, b.status === "running" && h("button", { type: "button", class: "danger", onclick: async () => { await api("POST", `/v1/batches/${encodeURIComponent(id)}/cancel`); draw(); } }, "Cancel the pending items")),
-      h("div", { class: "table-wrap" }, h("table", {}, h("thead", {}, h("tr", {}, h("th", { class: "num" }, "Item"), h("th", {}, "Status"), h("th", {}, "Plan or problem"))),
-        h("tbody", {}, b.items.map((item) => h("tr", {}, h("td", { class: "num" }, item.position + 1), h("td", {}, item.status),
-          h("td", {}, item.plan_id ? h("a", { href: `#/plans/${item.plan_id}` }, "the plan") : item.error ? (item.error.detail || item.error.title) : "")))))));
-    if (b.status === "running") setTimeout(() => { if (location.hash === here) draw().catch(failure); }, 1000);
+    label.firstChild.textContent = `${finished} of ${b.total} items finished (${b.done} planned, ${b.failed} failed, ${b.cancelled} cancelled) — ${b.status}`;
+    bar.max = b.total;
+    bar.value = finished;
+    cancel.hidden = b.status !== "running";
+    const times = b.items.map((i) => plans.get(i.plan_id)).filter(Boolean).map((p) => p.predicted_time_s);
+    const fastest = Math.min(...times);
+    body.replaceChildren(...b.items.map((item) => {
+      const p = plans.get(item.plan_id);
+      return h("tr", {}, h("td", { class: "num" }, item.position + 1), h("td", {}, item.status),
+        h("td", { class: "num" }, p && p.summary ? fmt.w(p.summary.mean_power_w) : ""),
+        h("td", { class: "num" }, p ? fmt.time(p.predicted_time_s) : ""),
+        h("td", { class: "num" }, p ? `+${(p.predicted_time_s - fastest).toFixed(1)} s` : ""),
+        h("td", {}, item.plan_id ? h("a", { href: `#/plans/${item.plan_id}` }, p && p.summary ? `the ${fmt.w(p.summary.mean_power_w)} W plan` : "the plan")
+          : item.error ? (item.error.detail || item.error.title) : ""));
+    }));
+    if (b.status === "running") setTimeout(() => { if (location.hash === here) refresh().catch((e) => { alert.textContent = e.message; }); }, 1000);
   };
-  await draw();
+  await refresh();
 }
 
 // ---------------------------------------------------------------- routing
@@ -916,6 +1037,8 @@ const ROUTES = [
   [/^(#\/?(plans)?)?$/, () => plansView()],
 ];
 
+let lastRoute = null;
+
 async function route() {
   if (!key()) { signIn(); return; }
   document.getElementById("nav").hidden = false;
@@ -927,13 +1050,17 @@ async function route() {
   }
   const found = ROUTES.find(([pattern]) => pattern.test(path));
   if (!found) { show(h("h1", {}, "Not found"), h("p", {}, h("a", { href: "#/plans" }, "Back to the plans"))); return; }
-  status("Loading…");
+  if (location.hash !== lastRoute) scrollTo(0, 0);
+  lastRoute = location.hash;
+  // A message already showing ("Saved …") stays; "Loading…" goes once the page is drawn.
+  const statusBox = document.getElementById("status");
+  if (!statusBox.textContent) status("Loading…", true);
   try {
     await found[1](path.match(found[0]), query);
   } catch (error) {
     failure(error);
   } finally {
-    status("");
+    if (statusBox.textContent === "Loading…") status("");
   }
 }
 
