@@ -1,6 +1,6 @@
 //! The web app in a real Chromium against a real `velopace serve` on a
 //! temporary SQLite database: sign in, a rider (and a refused one, its
-//! error beside its field), a real GPX uploaded, a plan made and drawn, a
+//! error beside its field), a real GPX uploaded (picked and dropped), a plan made and drawn, a
 //! FIT workout downloaded and decoded, ride mode simulated with its cues
 //! spoken at their distances, a batch followed to the end; screenshots in
 //! `target/tmp/browser/`.
@@ -152,7 +152,23 @@ fn a_coach_goes_from_a_gpx_file_to_a_plan_a_fit_file_and_a_ride() {
     let course = api(&browser, &format!("/v1/courses/{}", course_id.as_str().unwrap()));
     assert!((course["summary"]["distance_m"].as_f64().unwrap() - 3147.4).abs() < 1.0, "{}", course["summary"]);
 
-    // A plan on it, drawn.
+    // The same file dropped on the upload area, as from a file manager.
+    browser.goto(&format!("{url}/#/courses"));
+    browser.find(".drop");
+    let name = browser.run(
+        "const file = new File([arguments[0]], 'dropped ride.gpx', {type: 'application/gpx+xml'});
+         const data = new DataTransfer();
+         data.items.add(file);
+         const area = document.querySelector('.drop');
+         for (const kind of ['dragover', 'drop']) area.dispatchEvent(new DragEvent(kind, {dataTransfer: data, bubbles: true, cancelable: true}));
+         return document.querySelector('#f-name').value",
+        json!([std::fs::read_to_string(&gpx).unwrap()]),
+    );
+    assert_eq!(name, "dropped ride");
+    browser.click("form button[type=submit]");
+    browser.wait_for("the dropped course", "return document.querySelector('h1').textContent === 'dropped ride'");
+
+    // A plan on the first, drawn.
     browser.goto(&format!("{url}/#/plans/new?course={}", course_id.as_str().unwrap()));
     browser.find("#f-rider_id option");
     browser.fill("#f-mean_power_w", "230");
