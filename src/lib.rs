@@ -16,6 +16,7 @@ pub mod physics;
 pub mod plan;
 pub mod problem;
 pub mod request;
+pub mod ride;
 pub mod service;
 pub mod sim;
 pub mod strategy;

@@ -76,6 +76,24 @@ enum Command {
         #[arg(long, default_value = "plan")]
         name: String,
     },
+    /// Read a recorded ride (FIT, TCX or GPX, also .gz): its samples, pauses,
+    /// stops, moving time and power figures, as JSON
+    Ride {
+        /// The ride file; its format from the name (.fit, .tcx, .gpx, each also .gz)
+        input: String,
+        /// Critical power, W (with --w-prime-j: the lowest W′ balance)
+        #[arg(long, requires = "w_prime_j")]
+        cp_w: Option<f64>,
+        /// W′, J (with --cp-w)
+        #[arg(long, requires = "cp_w")]
+        w_prime_j: Option<f64>,
+        /// Add the time series (time, distance, altitude, speed, power, cadence, heart rate, temperature)
+        #[arg(long)]
+        series: bool,
+        /// Indent the JSON output
+        #[arg(long)]
+        pretty: bool,
+    },
     /// Run the HTTP API on SQLite (on an empty database: prints a first API key)
     Serve {
         /// Address to listen on
@@ -203,6 +221,7 @@ fn main() -> ExitCode {
         }
         Command::Keys { command } => exit_on(runtime().and_then(|rt| rt.block_on(keys(command)))),
         Command::Export { input, format, ftp_w, name } => exit_on(run_export(&input, &format, ftp_w, name)),
+        Command::Ride { input, cp_w, w_prime_j, series, pretty } => exit_on(run_ride(&input, cp_w.zip(w_prime_j), series, pretty)),
         Command::Plan { input, trace, export: Some(format), ftp_w, .. } => {
             exit_on(export_format(&format, "--export").and_then(|format| Ok((format, make_plan(&input, trace)?))).and_then(
                 |(format, (problem, plan))| {
@@ -270,6 +289,30 @@ fn run_export(input: &str, format: &str, ftp_w: Option<f64>, name: String) -> Re
     let text = read_input(input)?;
     let timeline: velopace::export::Timeline = serde_json::from_str(&text).map_err(|e| format!("{input}: not a plan document: {e}"))?;
     write_export(&timeline, format, name, ftp_w, None)
+}
+
+/// Prints the report of the recorded ride in `input`.
+fn run_ride(input: &str, w_prime: Option<(f64, f64)>, series: bool, pretty: bool) -> Result<(), String> {
+    let format = velopace::course::formats::FileFormat::from_path(input)
+        .ok_or_else(|| format!("{input}: name a .fit, .tcx or .gpx file (each also .gz)"))?;
+    if let Some((cp_w, w_prime_j)) = w_prime {
+        if !(cp_w.is_finite() && (50.0..=1000.0).contains(&cp_w)) {
+            return Err(format!("--cp-w: must be between 50 and 1000 (got {cp_w})"));
+        }
+        if !(w_prime_j.is_finite() && (1000.0..=100_000.0).contains(&w_prime_j)) {
+            return Err(format!("--w-prime-j: must be between 1000 and 100000 (got {w_prime_j})"));
+        }
+    }
+    let bytes = std::fs::read(input).map_err(|e| format!("cannot read {input}: {e}"))?;
+    let recording = velopace::ride::read(format, &bytes).map_err(|e| format!("{input}: {e}"))?;
+    let report = velopace::ride::RideReport::of(&recording, w_prime, series);
+    let json = if pretty { serde_json::to_string_pretty(&report) } else { serde_json::to_string(&report) };
+    let json = json.map_err(|e| format!("cannot write the report: {e}"))?;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{json}") {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("cannot write the report: {e}")),
+        _ => Ok(()),
+    }
 }
 
 /// An export format named on the command line.

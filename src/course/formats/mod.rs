@@ -80,7 +80,7 @@ impl FileFormat {
 /// one; its entities could expand a small file into a huge one) or that
 /// has more than `max_points` elements named by one of `tags` (counted in
 /// the text, before any parsing).
-fn check_xml(text: &[u8], format: &str, tags: &[&str], max_points: usize) -> Result<(), CourseError> {
+pub(crate) fn check_xml(text: &[u8], format: &str, tags: &[&str], max_points: usize) -> Result<(), CourseError> {
     let count = |needle: &[u8]| text.windows(needle.len()).filter(|w| *w == needle).count();
     if count(b"<!DOCTYPE") > 0 || count(b"<!ENTITY") > 0 {
         return Err(CourseError::Unreadable(format!("{format}: a document type declaration (DTD) is not accepted")));
@@ -90,7 +90,7 @@ fn check_xml(text: &[u8], format: &str, tags: &[&str], max_points: usize) -> Res
 }
 
 /// The bytes of a gzip stream, at most [`MAX_UNPACKED_BYTES`] of them.
-fn gunzip(bytes: &[u8]) -> Result<Vec<u8>, CourseError> {
+pub(crate) fn gunzip(bytes: &[u8]) -> Result<Vec<u8>, CourseError> {
     let mut out = Vec::new();
     flate2::read::MultiGzDecoder::new(bytes)
         .take(MAX_UNPACKED_BYTES + 1)
