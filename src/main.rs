@@ -76,23 +76,11 @@ enum Command {
         #[arg(long, default_value = "plan")]
         name: String,
     },
-    /// Read a recorded ride (FIT, TCX or GPX, also .gz): its samples, pauses,
-    /// stops, moving time and power figures, as JSON
+    /// Recorded rides (FIT, TCX or GPX, also .gz): what a ride holds, and
+    /// CdA and Crr calibrated from rides
     Ride {
-        /// The ride file; its format from the name (.fit, .tcx, .gpx, each also .gz)
-        input: String,
-        /// Critical power, W (with --w-prime-j: the lowest W′ balance)
-        #[arg(long, requires = "w_prime_j")]
-        cp_w: Option<f64>,
-        /// W′, J (with --cp-w)
-        #[arg(long, requires = "cp_w")]
-        w_prime_j: Option<f64>,
-        /// Add the time series (time, distance, altitude, speed, power, cadence, heart rate, temperature)
-        #[arg(long)]
-        series: bool,
-        /// Indent the JSON output
-        #[arg(long)]
-        pretty: bool,
+        #[command(subcommand)]
+        command: RideCommand,
     },
     /// Run the HTTP API on SQLite (on an empty database: prints a first API key)
     Serve {
@@ -221,7 +209,7 @@ fn main() -> ExitCode {
         }
         Command::Keys { command } => exit_on(runtime().and_then(|rt| rt.block_on(keys(command)))),
         Command::Export { input, format, ftp_w, name } => exit_on(run_export(&input, &format, ftp_w, name)),
-        Command::Ride { input, cp_w, w_prime_j, series, pretty } => exit_on(run_ride(&input, cp_w.zip(w_prime_j), series, pretty)),
+        Command::Ride { command } => exit_on(run_ride(command)),
         Command::Plan { input, trace, export: Some(format), ftp_w, .. } => {
             exit_on(export_format(&format, "--export").and_then(|format| Ok((format, make_plan(&input, trace)?))).and_then(
                 |(format, (problem, plan))| {
@@ -291,27 +279,103 @@ fn run_export(input: &str, format: &str, ftp_w: Option<f64>, name: String) -> Re
     write_export(&timeline, format, name, ftp_w, None)
 }
 
-/// Prints the report of the recorded ride in `input`.
-fn run_ride(input: &str, w_prime: Option<(f64, f64)>, series: bool, pretty: bool) -> Result<(), String> {
+#[derive(Subcommand)]
+enum RideCommand {
+    /// A ride's samples, pauses, stops, moving time and power figures, as JSON
+    Summary {
+        /// The ride file; its format from the name (.fit, .tcx, .gpx, each also .gz)
+        input: String,
+        /// Critical power, W (with --w-prime-j: the lowest W′ balance)
+        #[arg(long, requires = "w_prime_j")]
+        cp_w: Option<f64>,
+        /// W′, J (with --cp-w)
+        #[arg(long, requires = "cp_w")]
+        w_prime_j: Option<f64>,
+        /// Add the time series (time, distance, altitude, speed, power, cadence, heart rate, temperature)
+        #[arg(long)]
+        series: bool,
+        /// Indent the JSON output
+        #[arg(long)]
+        pretty: bool,
+    },
+    /// CdA and Crr of the rider from one or more rides by virtual elevation, as JSON
+    Calibrate {
+        /// The ride files (.fit, .tcx, .gpx, each also .gz), of one rider and bike
+        #[arg(required = true)]
+        inputs: Vec<String>,
+        /// Rider + bike mass, kg
+        #[arg(long)]
+        mass_kg: f64,
+        /// The Crr to hold when the rides cannot tell it from CdA
+        #[arg(long, default_value_t = 0.004)]
+        crr: f64,
+        /// Drivetrain efficiency
+        #[arg(long, default_value_t = 0.976)]
+        drivetrain_efficiency: f64,
+        /// Air density, kg/m³ (default: from each ride's temperature and altitude)
+        #[arg(long)]
+        air_density_kg_m3: Option<f64>,
+        /// Indent the JSON output
+        #[arg(long)]
+        pretty: bool,
+    },
+}
+
+/// The ride in the file `input`.
+fn read_ride(input: &str) -> Result<velopace::ride::Recording, String> {
     let format = velopace::course::formats::FileFormat::from_path(input)
         .ok_or_else(|| format!("{input}: name a .fit, .tcx or .gpx file (each also .gz)"))?;
-    if let Some((cp_w, w_prime_j)) = w_prime {
-        if !(cp_w.is_finite() && (50.0..=1000.0).contains(&cp_w)) {
-            return Err(format!("--cp-w: must be between 50 and 1000 (got {cp_w})"));
-        }
-        if !(w_prime_j.is_finite() && (1000.0..=100_000.0).contains(&w_prime_j)) {
-            return Err(format!("--w-prime-j: must be between 1000 and 100000 (got {w_prime_j})"));
-        }
-    }
     let bytes = std::fs::read(input).map_err(|e| format!("cannot read {input}: {e}"))?;
-    let recording = velopace::ride::read(format, &bytes).map_err(|e| format!("{input}: {e}"))?;
-    let report = velopace::ride::RideReport::of(&recording, w_prime, series);
-    let json = if pretty { serde_json::to_string_pretty(&report) } else { serde_json::to_string(&report) };
-    let json = json.map_err(|e| format!("cannot write the report: {e}"))?;
+    velopace::ride::read(format, &bytes).map_err(|e| format!("{input}: {e}"))
+}
+
+/// Prints `value` as JSON on stdout (a closed pipe is no error).
+fn print_json(value: &impl serde::Serialize, pretty: bool) -> Result<(), String> {
+    let json = if pretty { serde_json::to_string_pretty(value) } else { serde_json::to_string(value) };
+    let json = json.map_err(|e| format!("cannot write the answer: {e}"))?;
     let mut out = std::io::stdout().lock();
     match writeln!(out, "{json}") {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("cannot write the report: {e}")),
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("cannot write the answer: {e}")),
         _ => Ok(()),
+    }
+}
+
+/// A number from the command line within its range, or the flag's one-line refusal.
+fn in_range(flag: &str, value: f64, low: f64, high: f64) -> Result<f64, String> {
+    if value.is_finite() && (low..=high).contains(&value) {
+        Ok(value)
+    } else {
+        Err(format!("{flag}: must be between {low} and {high} (got {value})"))
+    }
+}
+
+fn run_ride(command: RideCommand) -> Result<(), String> {
+    match command {
+        RideCommand::Summary { input, cp_w, w_prime_j, series, pretty } => {
+            let w_prime = match cp_w.zip(w_prime_j) {
+                Some((cp, wp)) => Some((in_range("--cp-w", cp, 50.0, 1000.0)?, in_range("--w-prime-j", wp, 1000.0, 100_000.0)?)),
+                None => None,
+            };
+            let recording = read_ride(&input)?;
+            print_json(&velopace::ride::RideReport::of(&recording, w_prime, series), pretty)
+        }
+        RideCommand::Calibrate { inputs, mass_kg, crr, drivetrain_efficiency, air_density_kg_m3, pretty } => {
+            let defaults = velopace::physics::Rider::with_defaults(in_range("--mass-kg", mass_kg, 10.0, 500.0)?, 0.3);
+            let calibration = velopace::ride::CalibrationInputs {
+                mass_kg,
+                drivetrain_efficiency: in_range("--drivetrain-efficiency", drivetrain_efficiency, 0.5, 1.0)?,
+                wheel_inertia_mass_kg: defaults.effective_mass_kg() - mass_kg,
+                bearing_losses: defaults.bearing_losses,
+                crr_prior: in_range("--crr", crr, 0.0005, 0.05)?,
+                air_density_kg_m3: air_density_kg_m3.map(|r| in_range("--air-density-kg-m3", r, 0.5, 1.5)).transpose()?,
+            };
+            let recordings = inputs.iter().map(|i| read_ride(i)).collect::<Result<Vec<_>, _>>()?;
+            let found = velopace::ride::calibrate(&recordings, &calibration).map_err(|e| match e {
+                velopace::ride::CalibrationError::Unusable { ride, what } => format!("{}: {what}", inputs[ride]),
+                other => other.to_string(),
+            })?;
+            print_json(&found, pretty)
+        }
     }
 }
 

@@ -298,19 +298,29 @@ fn a_plan_exports_from_the_command_line() {
 }
 
 #[test]
-fn a_recorded_ride_reads_from_the_command_line() {
-    let out = velopace(&["ride", "tests/data/edge810-vector-2013-08-16.fit", "--cp-w", "240", "--w-prime-j", "18000", "--series"], "");
+fn a_recorded_ride_reads_and_calibrates_from_the_command_line() {
+    let out =
+        velopace(&["ride", "summary", "tests/data/edge810-vector-2013-08-16.fit", "--cp-w", "240", "--w-prime-j", "18000", "--series"], "");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["samples"], 4700);
     assert!((report["figures"]["normalized_power_w"].as_f64().unwrap() - 300.5892).abs() < 1e-3);
     assert!(report["figures"]["lowest_w_prime_balance_j"].as_f64().unwrap() < 0.0);
     assert_eq!(report["series"]["power_w"].as_array().unwrap().len(), 4700);
+    let out = velopace(&["ride", "calibrate", "tests/data/edge810-vector-2013-08-16.fit", "--mass-kg", "80"], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let found: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(found["cda_m2"].as_f64().unwrap() > 0.2 && found["cda_sd_m2"].as_f64().unwrap() > 0.0, "{found}");
+    assert_eq!(found["rides"][0]["trace"]["virtual_elevation_m"].as_array().unwrap().len(), 4700);
     for (args, names) in [
-        (vec!["ride", "tests/data/README.md"], "a .fit, .tcx or .gpx"),
-        (vec!["ride", "tests/data/no-such-ride.fit"], "cannot read"),
-        (vec!["ride", "tests/data/gc-road-2012-01-11.fit", "--cp-w", "20", "--w-prime-j", "18000"], "--cp-w"),
-        (vec!["ride", "Cargo.toml.fit"], "cannot read"),
+        (vec!["ride", "summary", "tests/data/README.md"], "a .fit, .tcx or .gpx"),
+        (vec!["ride", "summary", "tests/data/no-such-ride.fit"], "cannot read"),
+        (vec!["ride", "summary", "tests/data/gc-road-2012-01-11.fit", "--cp-w", "20", "--w-prime-j", "18000"], "--cp-w"),
+        (
+            vec!["ride", "calibrate", "tests/data/gc-road-2012-01-11.fit", "--mass-kg", "80"],
+            "tests/data/gc-road-2012-01-11.fit: it records no power",
+        ),
+        (vec!["ride", "calibrate", "tests/data/edge810-vector-2013-08-16.fit", "--mass-kg", "8"], "--mass-kg"),
     ] {
         let line = refusal(&velopace(&args, ""));
         assert!(line.contains(names), "{args:?}: {line}");

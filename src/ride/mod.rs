@@ -7,11 +7,13 @@
 //! lowest W′ balance — the plan's own definitions (docs/model.md).
 
 mod analysis;
+mod calibrate;
 mod fit;
 mod time;
 mod xml;
 
 pub use analysis::{Figures, Interval, RideReport};
+pub use calibrate::{Calibration, CalibrationError, CalibrationInputs, calibrate};
 
 use crate::course::formats::FileFormat;
 use crate::course::geo::haversine_m;

@@ -1,0 +1,386 @@
+//! CdA and Crr from recorded rides by virtual elevation (Chung): over each
+//! step between samples the energy balance of docs/model.md gives the
+//! height gained, linear in CdA and Crr; summed along the ride it is a
+//! virtual elevation profile, and the CdA and Crr that make it follow the
+//! recorded elevation best (least squares, one free offset per stretch) are
+//! the estimates. Uncertainty by a block bootstrap; a ride whose speed
+//! hardly varies cannot tell drag from rolling resistance, and then Crr is
+//! held at its prior.
+
+use super::Recording;
+use super::analysis::{PAUSE_GAP_S, STOP_SPEED_MPS};
+use crate::G_MPS2;
+use crate::physics::air::{icao_pressure_pa, moist_air_density_kg_m3};
+use serde::Serialize;
+
+/// A stretch of usable steps shorter than this is dropped, s.
+pub const MIN_STRETCH_S: f64 = 30.0;
+/// Power above this multiple of the ride's mean power is a sprint.
+pub const SPRINT_FACTOR: f64 = 2.0;
+/// Deceleration beyond coasting's by more than this, at under 10 W, is braking, m/s².
+pub const BRAKING_MARGIN_MPS2: f64 = 0.3;
+/// The CdA that coasting's deceleration is judged with (braking detection only), m².
+const COASTING_CDA_M2: f64 = 0.3;
+/// Crr is told apart from CdA when its bootstrap standard deviation is
+/// below this share of it and it lies in `CRR_RANGE`, the range of
+/// bicycle tyres on roads; otherwise it is held at its prior.
+pub const CRR_MAX_RELATIVE_SD: f64 = 0.25;
+pub const CRR_RANGE: (f64, f64) = (0.0015, 0.015);
+/// Bootstrap: replicates and block length (steps).
+const REPLICATES: usize = 200;
+const BLOCK_STEPS: usize = 60;
+
+/// What the rider and the day were.
+#[derive(Debug, Clone, Copy)]
+pub struct CalibrationInputs {
+    /// Rider + bike, kg.
+    pub mass_kg: f64,
+    pub drivetrain_efficiency: f64,
+    /// Both wheels' inertia over radius², kg (m_eff − m).
+    pub wheel_inertia_mass_kg: f64,
+    pub bearing_losses: bool,
+    /// The Crr held when the rides cannot tell it from CdA (and the prior of braking detection).
+    pub crr_prior: f64,
+    /// Given: every ride's air density; else from each ride's temperature and altitude.
+    pub air_density_kg_m3: Option<f64>,
+}
+
+/// One step of a ride between consecutive samples, in the linear form
+/// Δh = a − CdA·b − Crr·c.
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    a: f64,
+    b: f64,
+    c: f64,
+    /// The recorded elevation change.
+    dh: f64,
+}
+
+/// Why steps were left out, in seconds of ride.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Excluded {
+    pub pauses_s: f64,
+    pub stopped_s: f64,
+    pub braking_s: f64,
+    pub sprints_s: f64,
+    /// Steps lacking power, speed or elevation.
+    pub missing_data_s: f64,
+    /// Usable steps in stretches shorter than `MIN_STRETCH_S`.
+    pub short_stretches_s: f64,
+}
+
+/// One ride's part in a calibration.
+#[derive(Debug, Clone, Serialize)]
+pub struct RideUse {
+    pub air_density_kg_m3: f64,
+    /// Where the density came from: `given`, or the ride's temperature (or 15 °C) and altitude.
+    pub air_density_from: String,
+    pub used_s: f64,
+    pub stretches: usize,
+    pub excluded: Excluded,
+    /// The fit seen: per sample, time from the ride's start, recorded and
+    /// virtual elevation (null outside the stretches used).
+    pub trace: Trace,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Trace {
+    pub time_s: Vec<f64>,
+    pub distance_m: Vec<Option<f64>>,
+    pub recorded_elevation_m: Vec<Option<f64>>,
+    pub virtual_elevation_m: Vec<Option<f64>>,
+}
+
+/// The estimates.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    pub cda_m2: f64,
+    /// Standard deviation over the bootstrap replicates.
+    pub cda_sd_m2: f64,
+    pub crr: f64,
+    /// Null when Crr was held.
+    pub crr_sd: Option<f64>,
+    /// Whether the rides could tell CdA from Crr; when not, Crr is `crr_prior`.
+    pub separable: bool,
+    /// Root mean square of recorded − virtual elevation, m.
+    pub rms_elevation_error_m: f64,
+    pub notes: Vec<String>,
+    pub rides: Vec<RideUse>,
+}
+
+/// Why a calibration cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    /// The ride at index `ride` of those given cannot be used.
+    #[error("ride {ride}: {what}")]
+    Unusable { ride: usize, what: String },
+    #[error("the rides leave fewer than {MIN_STRETCH_S} s of steady riding with power, speed and elevation to fit")]
+    TooLittle,
+}
+
+/// The air density of a ride: from its mean temperature (15 °C without one)
+/// and the pressure at its mean altitude (ICAO), dry air.
+fn air_density(recording: &Recording) -> (f64, String) {
+    let mean = |f: &dyn Fn(&super::Sample) -> Option<f64>| {
+        let values: Vec<f64> = recording.samples.iter().filter_map(f).collect();
+        (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+    };
+    let temperature = mean(&|s| s.temperature_c);
+    let altitude = mean(&|s| s.altitude_m).unwrap_or(0.0);
+    let t = temperature.unwrap_or(15.0);
+    let from = match temperature {
+        Some(t) => format!("the ride's mean temperature {t:.1} °C at its mean altitude {altitude:.0} m"),
+        None => format!("15 °C (the ride records no temperature) at its mean altitude {altitude:.0} m"),
+    };
+    (moist_air_density_kg_m3(t, icao_pressure_pa(altitude), 0.0), from)
+}
+
+/// The steps of one ride, split into stretches of usable ones, and what was left out.
+fn stretches(recording: &Recording, inputs: &CalibrationInputs, rho: f64) -> (Vec<Vec<(usize, Step)>>, Excluded) {
+    let s = &recording.samples;
+    let m = inputs.mass_kg;
+    let m_eff = m + inputs.wheel_inertia_mass_kg;
+    let weight = m * G_MPS2;
+    let powers: Vec<f64> = s.iter().filter_map(|x| x.power_w).collect();
+    let mean_power = if powers.is_empty() { 0.0 } else { powers.iter().sum::<f64>() / powers.len() as f64 };
+    let mut excluded = Excluded::default();
+    let mut out: Vec<Vec<(usize, Step)>> = Vec::new();
+    let mut current: Vec<(usize, Step)> = Vec::new();
+    let close = |current: &mut Vec<(usize, Step)>, out: &mut Vec<Vec<(usize, Step)>>, excluded: &mut Excluded| {
+        let span: f64 = current.iter().map(|(k, _)| s[k + 1].time_unix_s - s[*k].time_unix_s).sum();
+        if span >= MIN_STRETCH_S {
+            out.push(std::mem::take(current));
+        } else {
+            excluded.short_stretches_s += span;
+            current.clear();
+        }
+    };
+    // The recorded grade over ±5 samples, for telling braking from a climb.
+    let grade = |k: usize| {
+        let (a, b) = (k.saturating_sub(5), (k + 6).min(s.len() - 1));
+        match (s[a].altitude_m, s[b].altitude_m, s[a].distance_m, s[b].distance_m) {
+            (Some(ha), Some(hb), Some(da), Some(db)) if db - da > 5.0 => (hb - ha) / (db - da),
+            _ => 0.0,
+        }
+    };
+    for k in 0..s.len().saturating_sub(1) {
+        let (x, y) = (&s[k], &s[k + 1]);
+        let dt = y.time_unix_s - x.time_unix_s;
+        let reason: Option<&mut f64> = if dt > PAUSE_GAP_S {
+            Some(&mut excluded.pauses_s)
+        } else {
+            match (x.power_w, x.speed_mps, y.speed_mps, x.altitude_m, y.altitude_m) {
+                (Some(p), Some(v0), Some(v1), Some(h0), Some(h1)) => {
+                    let v = 0.5 * (v0 + v1);
+                    let accel = (v1 - v0) / dt;
+                    let coasting = -(G_MPS2 * (inputs.crr_prior + grade(k)) + 0.5 * rho * COASTING_CDA_M2 * v * v / m_eff);
+                    if v0 < STOP_SPEED_MPS || v1 < STOP_SPEED_MPS {
+                        Some(&mut excluded.stopped_s)
+                    } else if p < 10.0 && accel < coasting - BRAKING_MARGIN_MPS2 {
+                        Some(&mut excluded.braking_s)
+                    } else if p > SPRINT_FACTOR * mean_power {
+                        Some(&mut excluded.sprints_s)
+                    } else {
+                        let ds = match (x.distance_m, y.distance_m) {
+                            (Some(d0), Some(d1)) if d1 >= d0 => d1 - d0,
+                            _ => v * dt,
+                        };
+                        let bearing = if inputs.bearing_losses { (0.091 + 0.0087 * v) * ds } else { 0.0 };
+                        let kinetic = 0.5 * m_eff * (v1 * v1 - v0 * v0);
+                        let step = Step {
+                            a: (inputs.drivetrain_efficiency * p * dt - kinetic - bearing) / weight,
+                            b: 0.5 * rho * 0.5 * (v0 * v0 + v1 * v1) * ds / weight,
+                            c: ds,
+                            dh: h1 - h0,
+                        };
+                        current.push((k, step));
+                        None
+                    }
+                }
+                _ => Some(&mut excluded.missing_data_s),
+            }
+        };
+        if let Some(seconds) = reason {
+            *seconds += dt;
+            close(&mut current, &mut out, &mut excluded);
+        }
+    }
+    close(&mut current, &mut out, &mut excluded);
+    (out, excluded)
+}
+
+/// Per stretch, at every sample from its start: the recorded elevation
+/// change and the cumulative a, b, c terms, each demeaned over the
+/// stretch (the free offset).
+fn columns(stretch: &[Step]) -> Vec<[f64; 4]> {
+    let mut rows = Vec::with_capacity(stretch.len() + 1);
+    let mut acc = [0.0; 4];
+    rows.push(acc);
+    for st in stretch {
+        acc = [acc[0] + st.dh, acc[1] + st.a, acc[2] + st.b, acc[3] + st.c];
+        rows.push(acc);
+    }
+    let n = rows.len() as f64;
+    let mean: Vec<f64> = (0..4).map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / n).collect();
+    rows.iter().map(|r| [r[0] - mean[0], r[1] - mean[1], r[2] - mean[2], r[3] - mean[3]]).collect()
+}
+
+/// Least squares of y = h − A on x1 = −B, x2 = −C over the demeaned rows:
+/// (CdA, Crr), or CdA alone with Crr held at `held_crr`.
+fn fit(rows: &[[f64; 4]], held_crr: Option<f64>) -> (f64, f64) {
+    let (mut s11, mut s12, mut s22, mut s1y, mut s2y) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for r in rows {
+        let (x1, x2) = (-r[2], -r[3]);
+        let y = r[0] - r[1] - held_crr.map_or(0.0, |c| c * x2);
+        s11 += x1 * x1;
+        s12 += x1 * x2;
+        s22 += x2 * x2;
+        s1y += x1 * y;
+        s2y += x2 * y;
+    }
+    match held_crr {
+        Some(crr) => (if s11 > 0.0 { s1y / s11 } else { f64::NAN }, crr),
+        None => {
+            let det = s11 * s22 - s12 * s12;
+            ((s22 * s1y - s12 * s2y) / det, (s11 * s2y - s12 * s1y) / det)
+        }
+    }
+}
+
+/// A small deterministic generator for the bootstrap (xorshift64*), so that
+/// the same rides give the same uncertainties.
+struct Draws(u64);
+
+impl Draws {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        ((self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as usize) % n
+    }
+}
+
+/// Block bootstrap over the steps: blocks of consecutive steps drawn with
+/// replacement, strung into stretches of the original lengths, refitted;
+/// the replicates' CdA and Crr.
+fn bootstrap(stretches: &[Vec<Step>], held_crr: Option<f64>) -> (Vec<f64>, Vec<f64>) {
+    let blocks: Vec<&[Step]> = stretches.iter().flat_map(|st| st.chunks(BLOCK_STEPS)).collect();
+    let mut draws = Draws(0x9E37_79B9_7F4A_7C15);
+    let (mut cdas, mut crrs) = (Vec::with_capacity(REPLICATES), Vec::with_capacity(REPLICATES));
+    for _ in 0..REPLICATES {
+        let mut rows = Vec::new();
+        for st in stretches {
+            let mut steps: Vec<Step> = Vec::with_capacity(st.len() + BLOCK_STEPS);
+            while steps.len() < st.len() {
+                steps.extend_from_slice(blocks[draws.below(blocks.len())]);
+            }
+            steps.truncate(st.len());
+            rows.extend(columns(&steps));
+        }
+        let (c, r) = fit(&rows, held_crr);
+        cdas.push(c);
+        crrs.push(r);
+    }
+    (cdas, crrs)
+}
+
+/// Calibrates CdA and Crr on `recordings` for the rider and day of `inputs`.
+pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result<Calibration, CalibrationError> {
+    let mut all_stretches: Vec<Vec<Step>> = Vec::new();
+    let mut uses = Vec::new();
+    let mut kept: Vec<Vec<Vec<usize>>> = Vec::new();
+    for (ride, recording) in recordings.iter().enumerate() {
+        if recording.samples.iter().all(|s| s.power_w.is_none()) {
+            return Err(CalibrationError::Unusable { ride, what: "it records no power".into() });
+        }
+        if recording.samples.iter().all(|s| s.altitude_m.is_none()) {
+            return Err(CalibrationError::Unusable { ride, what: "it records no elevation".into() });
+        }
+        let (rho, from) = match inputs.air_density_kg_m3 {
+            Some(rho) => (rho, "given".to_owned()),
+            None => air_density(recording),
+        };
+        let (found, excluded) = stretches(recording, inputs, rho);
+        let used_s: f64 =
+            found.iter().flatten().map(|(k, _)| recording.samples[k + 1].time_unix_s - recording.samples[*k].time_unix_s).sum();
+        kept.push(found.iter().map(|st| st.iter().map(|(k, _)| *k).collect()).collect());
+        uses.push(RideUse {
+            air_density_kg_m3: rho,
+            air_density_from: from,
+            used_s,
+            stretches: found.len(),
+            excluded,
+            trace: Trace::default(),
+        });
+        all_stretches.extend(found.into_iter().map(|st| st.into_iter().map(|(_, step)| step).collect()));
+    }
+    if all_stretches.is_empty() {
+        return Err(CalibrationError::TooLittle);
+    }
+    let rows: Vec<[f64; 4]> = all_stretches.iter().flat_map(|st| columns(st)).collect();
+    let sd = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+    };
+    let (cda, crr) = fit(&rows, None);
+    let (cdas, crrs) = bootstrap(&all_stretches, None);
+    let crr_sd = sd(&crrs);
+    let separable = crr.is_finite() && (CRR_RANGE.0..=CRR_RANGE.1).contains(&crr) && crr_sd < CRR_MAX_RELATIVE_SD * crr;
+    let mut notes = Vec::new();
+    let (cda, crr, cdas, held) = if separable {
+        (cda, crr, cdas, None)
+    } else {
+        notes.push(format!(
+            "the rides cannot tell CdA from Crr (fitted together: CdA {cda:.4} m², Crr {crr:.5} ± {crr_sd:.5}, outside {}–{} or not within ±{:.0} %): Crr is held at {} and only CdA is fitted",
+            CRR_RANGE.0,
+            CRR_RANGE.1,
+            CRR_MAX_RELATIVE_SD * 100.0,
+            inputs.crr_prior
+        ));
+        let held = Some(inputs.crr_prior);
+        let (cda, _) = fit(&rows, held);
+        (cda, inputs.crr_prior, bootstrap(&all_stretches, held).0, held)
+    };
+    // The trace: virtual elevation along each stretch, offset to the recorded mean.
+    let mut squares = (0.0, 0usize);
+    let mut stretch_index = 0;
+    for ((recording, use_), kept) in recordings.iter().zip(&mut uses).zip(&kept) {
+        let s = &recording.samples;
+        let t0 = s[0].time_unix_s;
+        let mut virtual_m = vec![None; s.len()];
+        for indices in kept {
+            let st = &all_stretches[stretch_index];
+            stretch_index += 1;
+            let mut h = 0.0;
+            let mut points = vec![(indices[0], 0.0)];
+            for (k, step) in indices.iter().zip(st) {
+                h += step.a - cda * step.b - crr * step.c;
+                points.push((k + 1, h));
+            }
+            let recorded_mean = points.iter().map(|(k, _)| s[*k].altitude_m.unwrap_or_default()).sum::<f64>() / points.len() as f64;
+            let virtual_mean = points.iter().map(|(_, h)| h).sum::<f64>() / points.len() as f64;
+            for (k, h) in points {
+                let ve = h - virtual_mean + recorded_mean;
+                let error = s[k].altitude_m.unwrap_or_default() - ve;
+                squares = (squares.0 + error * error, squares.1 + 1);
+                virtual_m[k] = Some(ve);
+            }
+        }
+        use_.trace = Trace {
+            time_s: s.iter().map(|x| ((x.time_unix_s - t0) * 1e3).round() / 1e3).collect(),
+            distance_m: s.iter().map(|x| x.distance_m).collect(),
+            recorded_elevation_m: s.iter().map(|x| x.altitude_m).collect(),
+            virtual_elevation_m: virtual_m,
+        };
+    }
+    Ok(Calibration {
+        cda_m2: cda,
+        cda_sd_m2: sd(&cdas),
+        crr,
+        crr_sd: held.is_none().then_some(crr_sd),
+        separable,
+        rms_elevation_error_m: (squares.0 / squares.1.max(1) as f64).sqrt(),
+        notes,
+        rides: uses,
+    })
+}

@@ -1,0 +1,115 @@
+//! CdA and Crr by virtual elevation: recovered from rides the engine itself
+//! rode with known values, and held back where a ride cannot tell them apart.
+
+use serde_json::{Value, json};
+use velopace::course::formats::FileFormat;
+use velopace::ride::{CalibrationInputs, Recording, calibrate, read};
+
+/// A ride of `request` (a constant-power-by-distance evaluation) as the
+/// engine predicts it, written as a TCX activity (one trackpoint per
+/// integration step) and read back as a recording.
+fn ridden(request: Value) -> Recording {
+    let problem = velopace::request::parse(&request.to_string()).unwrap().into_problem(&velopace::request::no_files).unwrap();
+    let plan = serde_json::to_value(velopace::strategy::plan(&problem).unwrap()).unwrap();
+    let p = &plan["profile"];
+    let column = |name: &str| -> Vec<f64> { p[name].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    let (d, h, v, t, w) = (column("distance_m"), column("elevation_m"), column("speed_mps"), column("elapsed_s"), column("power_w"));
+    let mut points = String::new();
+    for k in 0..d.len() {
+        // The profile's power is that of the step ending at each row; a sample's holds until the next.
+        let power = w[(k + 1).min(d.len() - 1)];
+        let ms = (t[k] * 1000.0).round() as u64;
+        points.push_str(&format!(
+            "<Trackpoint><Time>2020-06-01T{:02}:{:02}:{:02}.{:03}Z</Time><AltitudeMeters>{}</AltitudeMeters><DistanceMeters>{}</DistanceMeters>\
+             <Extensions><TPX><Speed>{}</Speed><Watts>{power}</Watts></TPX></Extensions></Trackpoint>",
+            8 + ms / 3_600_000,
+            ms / 60_000 % 60,
+            ms / 1000 % 60,
+            ms % 1000,
+            h[k],
+            d[k],
+            v[k]
+        ));
+    }
+    let tcx = format!(
+        "<TrainingCenterDatabase><Activities><Activity Sport=\"Biking\"><Lap><Track>{points}</Track></Lap></Activity></Activities></TrainingCenterDatabase>"
+    );
+    read(FileFormat::Tcx, tcx.as_bytes()).unwrap()
+}
+
+fn inputs(mass_kg: f64) -> CalibrationInputs {
+    CalibrationInputs {
+        mass_kg,
+        drivetrain_efficiency: 0.976,
+        wheel_inertia_mass_kg: 0.14 / (0.311 * 0.311),
+        bearing_losses: true,
+        crr_prior: 0.004,
+        air_density_kg_m3: Some(1.2),
+    }
+}
+
+/// A rolling road (±4 %) ridden at powers that change every few hundred metres.
+fn rolling(cda_m2: f64, crr: f64) -> Value {
+    let grades = [0.02, -0.03, 0.04, 0.0, -0.02, 0.03, -0.04, 0.01, 0.0, -0.01];
+    let segments: Vec<Value> =
+        (0..30).map(|k| json!({"length_m": 400.0 + 37.0 * f64::from(k % 7), "grade": grades[k as usize % 10]})).collect();
+    let powers: Vec<Value> = (0..40).map(|k| json!([f64::from(k) * 300.0, 150.0 + 40.0 * f64::from((k * 7) % 9)])).collect();
+    json!({"rider": {"mass_kg": 78, "cda_m2": cda_m2, "crr": crr},
+           "course": {"segments": segments},
+           "environment": {"air_density_kg_m3": 1.2},
+           "options": {"start_speed_mps": 9},
+           "power": {"by_distance_w": powers}})
+}
+
+#[test]
+fn known_cda_and_crr_are_recovered_from_a_ride_the_engine_rode() {
+    for (cda, crr) in [(0.25, 0.004), (0.32, 0.006)] {
+        let found = calibrate(&[ridden(rolling(cda, crr))], &inputs(78.0)).unwrap();
+        assert!(found.separable, "{:?}", found.notes);
+        assert!((found.cda_m2 / cda - 1.0).abs() < 0.01, "CdA {} for {cda}", found.cda_m2);
+        assert!((found.crr / crr - 1.0).abs() < 0.01, "Crr {} for {crr}", found.crr);
+        assert!(found.rms_elevation_error_m < 0.05, "{}", found.rms_elevation_error_m);
+        assert!(found.cda_sd_m2 < 0.01 * cda, "a clean ride's estimate is tight: ±{}", found.cda_sd_m2);
+    }
+}
+
+#[test]
+fn a_flat_ride_at_constant_power_cannot_tell_cda_from_crr_so_crr_is_held() {
+    let request = json!({"rider": {"mass_kg": 78, "cda_m2": 0.27, "crr": 0.005},
+                         "course": {"segments": [{"length_m": 8000, "grade": 0.0}]},
+                         "environment": {"air_density_kg_m3": 1.2},
+                         "options": {"start_speed_mps": 10.5},
+                         "power": {"constant_w": 230}});
+    let mut given = inputs(78.0);
+    given.crr_prior = 0.005;
+    let found = calibrate(&[ridden(request)], &given).unwrap();
+    assert!(!found.separable && found.crr_sd.is_none(), "{found:?}");
+    assert_eq!(found.crr, 0.005);
+    assert!(found.notes[0].contains("cannot tell CdA from Crr"), "{:?}", found.notes);
+    // With the right Crr held, CdA itself is still found.
+    assert!((found.cda_m2 / 0.27 - 1.0).abs() < 0.01, "{}", found.cda_m2);
+}
+
+#[test]
+fn real_rides_calibrate_saying_what_was_used_and_left_out() {
+    let ride = |file: &str| {
+        let path = format!("{}/tests/data/{file}", env!("CARGO_MANIFEST_DIR"));
+        read(FileFormat::from_path(file).unwrap(), &std::fs::read(path).unwrap()).unwrap()
+    };
+    let mut given = inputs(80.0);
+    given.air_density_kg_m3 = None;
+    let found = calibrate(&[ride("edge810-vector-2013-08-16.fit")], &given).unwrap();
+    let used = &found.rides[0];
+    assert!(used.air_density_from.contains("19.3 °C"), "{}", used.air_density_from);
+    assert!(used.used_s > 4000.0 && used.excluded.stopped_s > 0.0 && used.excluded.braking_s > 0.0, "{:?}", used.excluded);
+    assert!(found.cda_m2 > 0.2 && found.cda_m2 < 0.6 && found.cda_sd_m2 > 0.0, "{found:?}");
+    let trace = &used.trace;
+    assert_eq!(trace.time_s.len(), 4700);
+    assert!(trace.virtual_elevation_m.iter().filter(|v| v.is_some()).count() > 4000);
+    // Two rides of one rider: one fit over both, each ride's share reported.
+    let both = calibrate(&[ride("ardennes-4078723797.fit"), ride("ardennes-4078723797.gpx")], &given).unwrap();
+    assert_eq!(both.rides.len(), 2);
+    // A ride without power cannot be used, and says which.
+    let err = calibrate(&[ride("edge810-vector-2013-08-16.fit"), ride("gc-road-2012-01-11.fit")], &given).unwrap_err();
+    assert_eq!(err.to_string(), "ride 1: it records no power");
+}
