@@ -319,6 +319,47 @@ enum RideCommand {
         #[arg(long)]
         pretty: bool,
     },
+    /// Predict rides from their own recorded power and compare with their
+    /// moving times: per ride, and the mean and mean absolute error over several
+    Predict {
+        /// The ride files (.fit, .tcx, .gpx, each also .gz)
+        #[arg(required = true)]
+        inputs: Vec<String>,
+        /// Rider + bike mass, kg
+        #[arg(long)]
+        mass_kg: f64,
+        /// Drag area, m²
+        #[arg(long)]
+        cda_m2: f64,
+        /// Rolling resistance coefficient
+        #[arg(long, default_value_t = 0.004)]
+        crr: f64,
+        /// Drivetrain efficiency
+        #[arg(long, default_value_t = 0.976)]
+        drivetrain_efficiency: f64,
+        /// Air density, kg/m³ (default: from each ride's temperature and altitude)
+        #[arg(long)]
+        air_density_kg_m3: Option<f64>,
+        /// Wind speed, m/s (with --wind-from-deg)
+        #[arg(long, requires = "wind_from_deg")]
+        wind_speed_mps: Option<f64>,
+        /// Where the wind blows from, degrees
+        #[arg(long, requires = "wind_speed_mps")]
+        wind_from_deg: Option<f64>,
+        /// Place the recorded power by distance (the default: it cannot run out) or by time
+        #[arg(long, value_enum, default_value_t = Placement::Distance)]
+        by: Placement,
+        /// Indent the JSON output
+        #[arg(long)]
+        pretty: bool,
+    },
+}
+
+/// `--by` of `velopace ride predict`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Placement {
+    Distance,
+    Time,
 }
 
 /// The ride in the file `input`.
@@ -375,6 +416,54 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
                 other => other.to_string(),
             })?;
             print_json(&found, pretty)
+        }
+        RideCommand::Predict {
+            inputs,
+            mass_kg,
+            cda_m2,
+            crr,
+            drivetrain_efficiency,
+            air_density_kg_m3,
+            wind_speed_mps,
+            wind_from_deg,
+            by,
+            pretty,
+        } => {
+            let rider =
+                serde_json::json!({"mass_kg": mass_kg, "cda_m2": cda_m2, "crr": crr, "drivetrain_efficiency": drivetrain_efficiency});
+            let by = match by {
+                Placement::Distance => velopace::ride::PowerPlacement::Distance,
+                Placement::Time => velopace::ride::PowerPlacement::Time,
+            };
+            let mut rides = Vec::new();
+            for input in &inputs {
+                let recording = read_ride(input)?;
+                let rho = air_density_kg_m3.unwrap_or_else(|| velopace::ride::air_density(&recording).0);
+                let mut environment = serde_json::json!({"air_density_kg_m3": rho});
+                if let (Some(speed), Some(from)) = (wind_speed_mps, wind_from_deg) {
+                    environment["wind_speed_mps"] = speed.into();
+                    environment["wind_from_deg"] = from.into();
+                }
+                // The rider and environment go through the request's own validation:
+                // an out-of-range value is refused naming the member.
+                let prediction = velopace::ride::predict(&recording, &rider, &environment, by).map_err(|e| format!("{input}: {e}"))?;
+                rides.push((input.clone(), prediction));
+            }
+            if let [(_, only)] = &rides[..] {
+                return print_json(only, pretty);
+            }
+            let errors: Vec<f64> = rides.iter().map(|(_, p)| p.error_pct).collect();
+            let n = errors.len() as f64;
+            let report = serde_json::json!({
+                "rides": rides.iter().map(|(file, p)| {
+                    let mut v = serde_json::to_value(p).unwrap_or_default();
+                    v["file"] = file.as_str().into();
+                    v
+                }).collect::<Vec<_>>(),
+                "mean_error_pct": errors.iter().sum::<f64>() / n,
+                "mean_absolute_error_pct": errors.iter().map(|e| e.abs()).sum::<f64>() / n,
+            });
+            print_json(&report, pretty)
         }
     }
 }

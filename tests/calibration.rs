@@ -1,13 +1,14 @@
-//! CdA and Crr by virtual elevation: recovered from rides the engine itself
-//! rode with known values, and held back where a ride cannot tell them apart.
+//! Models from recorded rides: CdA and Crr by virtual elevation, recovered
+//! from rides the engine itself rode with known values and held back where
+//! a ride cannot tell them apart; and rides predicted from their own power.
 
 use serde_json::{Value, json};
 use velopace::course::formats::FileFormat;
-use velopace::ride::{CalibrationInputs, Recording, calibrate, read};
+use velopace::ride::{CalibrationInputs, PowerPlacement, Recording, calibrate, predict, read};
 
-/// A ride of `request` (a constant-power-by-distance evaluation) as the
-/// engine predicts it, written as a TCX activity (one trackpoint per
-/// integration step) and read back as a recording.
+/// A ride of `request` (an evaluation of given powers) as the engine
+/// predicts it, on a straight road north from (45°, 13°), written as a TCX
+/// activity (one trackpoint per integration step) and read back.
 fn ridden(request: Value) -> Recording {
     let problem = velopace::request::parse(&request.to_string()).unwrap().into_problem(&velopace::request::no_files).unwrap();
     let plan = serde_json::to_value(velopace::strategy::plan(&problem).unwrap()).unwrap();
@@ -20,12 +21,13 @@ fn ridden(request: Value) -> Recording {
         let power = w[(k + 1).min(d.len() - 1)];
         let ms = (t[k] * 1000.0).round() as u64;
         points.push_str(&format!(
-            "<Trackpoint><Time>2020-06-01T{:02}:{:02}:{:02}.{:03}Z</Time><AltitudeMeters>{}</AltitudeMeters><DistanceMeters>{}</DistanceMeters>\
-             <Extensions><TPX><Speed>{}</Speed><Watts>{power}</Watts></TPX></Extensions></Trackpoint>",
+            "<Trackpoint><Time>2020-06-01T{:02}:{:02}:{:02}.{:03}Z</Time><Position><LatitudeDegrees>{}</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position>\
+             <AltitudeMeters>{}</AltitudeMeters><DistanceMeters>{}</DistanceMeters><Extensions><TPX><Speed>{}</Speed><Watts>{power}</Watts></TPX></Extensions></Trackpoint>",
             8 + ms / 3_600_000,
             ms / 60_000 % 60,
             ms / 1000 % 60,
             ms % 1000,
+            45.0 + d[k] / METRES_PER_DEGREE,
             h[k],
             d[k],
             v[k]
@@ -36,6 +38,9 @@ fn ridden(request: Value) -> Recording {
     );
     read(FileFormat::Tcx, tcx.as_bytes()).unwrap()
 }
+
+/// Metres per degree of latitude on the sphere the course pipeline measures with.
+const METRES_PER_DEGREE: f64 = 6_371_008.8 * std::f64::consts::PI / 180.0;
 
 fn inputs(mass_kg: f64) -> CalibrationInputs {
     CalibrationInputs {
@@ -112,4 +117,47 @@ fn real_rides_calibrate_saying_what_was_used_and_left_out() {
     // A ride without power cannot be used, and says which.
     let err = calibrate(&[ride("edge810-vector-2013-08-16.fit"), ride("gc-road-2012-01-11.fit")], &given).unwrap_err();
     assert_eq!(err.to_string(), "ride 1: it records no power");
+}
+
+#[test]
+fn a_ride_the_engine_rode_is_predicted_from_its_own_power() {
+    let rider = json!({"mass_kg": 78, "cda_m2": 0.27, "crr": 0.005});
+    let air = json!({"air_density_kg_m3": 1.2});
+    // On a flat road the replay is the ride, to rounding.
+    let mut flat = rolling(0.27, 0.005);
+    for segment in flat["course"]["segments"].as_array_mut().unwrap() {
+        segment["grade"] = json!(0.0);
+    }
+    let p = predict(&ridden(flat), &rider, &air, PowerPlacement::Distance).unwrap();
+    assert!(p.error_pct.abs() < 1e-3 && p.speed_rmse_mps < 1e-3, "{p:?}");
+    // On the rolling road the course pipeline's 50 m smoothing of a GPS
+    // track's elevation rounds its crests and dips: that alone parts them.
+    let ride = ridden(rolling(0.27, 0.005));
+    let p = predict(&ride, &rider, &air, PowerPlacement::Distance).unwrap();
+    assert!(p.error_pct.abs() < 1.0, "{p:?}");
+    assert!(p.speed_rmse_mps < 0.3, "{}", p.speed_rmse_mps);
+    let (actual, predicted): (f64, f64) = (p.splits.iter().map(|s| s.actual_s).sum(), p.splits.iter().map(|s| s.predicted_s).sum());
+    assert!((actual - p.actual_time_s).abs() < 1e-6 && (predicted - p.predicted_time_s).abs() < 1e-6);
+    assert_eq!(p.splits.len(), (p.distance_m / 1000.0).ceil() as usize);
+    // Placed by time, the same ride.
+    let by_time = predict(&ride, &rider, &air, PowerPlacement::Time).unwrap();
+    assert!(by_time.error_pct.abs() < 1.0, "{by_time:?}");
+    // A CdA 10 % high: slower, by about what the engine says.
+    let draggier = predict(&ride, &json!({"mass_kg": 78, "cda_m2": 0.297, "crr": 0.005}), &air, PowerPlacement::Distance).unwrap();
+    assert!(draggier.error_pct - p.error_pct > 2.0 && draggier.error_pct - p.error_pct < 5.0, "{}", draggier.error_pct);
+}
+
+#[test]
+fn a_recorded_ride_is_predicted_with_its_moving_time_and_splits() {
+    let path = format!("{}/tests/data/ardennes-4078723797.fit", env!("CARGO_MANIFEST_DIR"));
+    let ride = read(FileFormat::Fit, &std::fs::read(path).unwrap()).unwrap();
+    let summary = velopace::ride::RideReport::of(&ride, None, false);
+    let rider = json!({"mass_kg": 80, "cda_m2": 0.35});
+    let p = predict(&ride, &rider, &json!({"air_density_kg_m3": 1.164}), PowerPlacement::Distance).unwrap();
+    assert_eq!(p.actual_time_s, summary.moving_time_s);
+    assert!(p.predicted_time_s > 0.5 * p.actual_time_s && p.predicted_time_s < 1.5 * p.actual_time_s, "{p:?}");
+    assert_eq!(p.splits.len(), 58);
+    // Out-of-range riders are the request's own refusals, by member.
+    let err = predict(&ride, &json!({"mass_kg": 5, "cda_m2": 0.35}), &json!({}), PowerPlacement::Distance).unwrap_err();
+    assert!(err.to_string().contains("/rider/mass_kg"), "{err}");
 }

@@ -312,7 +312,28 @@ fn a_recorded_ride_reads_and_calibrates_from_the_command_line() {
     let found: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(found["cda_m2"].as_f64().unwrap() > 0.2 && found["cda_sd_m2"].as_f64().unwrap() > 0.0, "{found}");
     assert_eq!(found["rides"][0]["trace"]["virtual_elevation_m"].as_array().unwrap().len(), 4700);
+    // Two rides predicted from their own power: each, and the errors over both.
+    let out = velopace(
+        &[
+            "ride",
+            "predict",
+            "tests/data/ardennes-4078723797.fit",
+            "tests/data/edge810-vector-2013-08-16.fit",
+            "--mass-kg",
+            "80",
+            "--cda-m2",
+            "0.35",
+        ],
+        "",
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let errors: Vec<f64> = report["rides"].as_array().unwrap().iter().map(|r| r["error_pct"].as_f64().unwrap()).collect();
+    assert_eq!(report["rides"][1]["file"], "tests/data/edge810-vector-2013-08-16.fit");
+    assert!((report["mean_absolute_error_pct"].as_f64().unwrap() - (errors[0].abs() + errors[1].abs()) / 2.0).abs() < 1e-9);
     for (args, names) in [
+        (vec!["ride", "predict", "tests/data/gc-road-2012-01-11.fit", "--mass-kg", "80", "--cda-m2", "0.3"], "records no power"),
+        (vec!["ride", "predict", "tests/data/edge810-vector-2013-08-16.fit", "--mass-kg", "80", "--cda-m2", "3"], "/rider/cda_m2"),
         (vec!["ride", "summary", "tests/data/README.md"], "a .fit, .tcx or .gpx"),
         (vec!["ride", "summary", "tests/data/no-such-ride.fit"], "cannot read"),
         (vec!["ride", "summary", "tests/data/gc-road-2012-01-11.fit", "--cp-w", "20", "--w-prime-j", "18000"], "--cp-w"),

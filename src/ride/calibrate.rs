@@ -119,8 +119,8 @@ pub enum CalibrationError {
 }
 
 /// The air density of a ride: from its mean temperature (15 °C without one)
-/// and the pressure at its mean altitude (ICAO), dry air.
-fn air_density(recording: &Recording) -> (f64, String) {
+/// and the pressure at its mean altitude (ICAO), dry air; and where it came from.
+pub fn air_density(recording: &Recording) -> (f64, String) {
     let mean = |f: &dyn Fn(&super::Sample) -> Option<f64>| {
         let values: Vec<f64> = recording.samples.iter().filter_map(f).collect();
         (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)

@@ -9,11 +9,13 @@
 mod analysis;
 mod calibrate;
 mod fit;
+mod predict;
 mod time;
 mod xml;
 
 pub use analysis::{Figures, Interval, RideReport};
-pub use calibrate::{Calibration, CalibrationError, CalibrationInputs, calibrate};
+pub use calibrate::{Calibration, CalibrationError, CalibrationInputs, air_density, calibrate};
+pub use predict::{PowerPlacement, Prediction, PredictionError, Split, predict};
 
 use crate::course::formats::FileFormat;
 use crate::course::geo::haversine_m;
