@@ -303,18 +303,11 @@ enum RideCommand {
         /// The ride files (.fit, .tcx, .gpx, each also .gz), of one rider and bike
         #[arg(required = true)]
         inputs: Vec<String>,
-        /// Rider + bike mass, kg
-        #[arg(long)]
-        mass_kg: f64,
+        #[command(flatten)]
+        day: RideDay,
         /// The Crr to hold when the rides cannot tell it from CdA
         #[arg(long, default_value_t = 0.004)]
         crr: f64,
-        /// Drivetrain efficiency
-        #[arg(long, default_value_t = 0.976)]
-        drivetrain_efficiency: f64,
-        /// Air density, kg/m³ (default: from each ride's temperature and altitude)
-        #[arg(long)]
-        air_density_kg_m3: Option<f64>,
         /// Indent the JSON output
         #[arg(long)]
         pretty: bool,
@@ -325,21 +318,14 @@ enum RideCommand {
         /// The ride files (.fit, .tcx, .gpx, each also .gz)
         #[arg(required = true)]
         inputs: Vec<String>,
-        /// Rider + bike mass, kg
-        #[arg(long)]
-        mass_kg: f64,
+        #[command(flatten)]
+        day: RideDay,
         /// Drag area, m²
         #[arg(long)]
         cda_m2: f64,
         /// Rolling resistance coefficient
         #[arg(long, default_value_t = 0.004)]
         crr: f64,
-        /// Drivetrain efficiency
-        #[arg(long, default_value_t = 0.976)]
-        drivetrain_efficiency: f64,
-        /// Air density, kg/m³ (default: from each ride's temperature and altitude)
-        #[arg(long)]
-        air_density_kg_m3: Option<f64>,
         /// Wind speed, m/s (with --wind-from-deg)
         #[arg(long, requires = "wind_from_deg")]
         wind_speed_mps: Option<f64>,
@@ -353,6 +339,20 @@ enum RideCommand {
         #[arg(long)]
         pretty: bool,
     },
+}
+
+/// The rider and day of the rides, as `ride calibrate` and `ride predict` take them.
+#[derive(clap::Args)]
+struct RideDay {
+    /// Rider + bike mass, kg
+    #[arg(long)]
+    mass_kg: f64,
+    /// Drivetrain efficiency
+    #[arg(long, default_value_t = 0.976)]
+    drivetrain_efficiency: f64,
+    /// Air density, kg/m³ (default: from each ride's temperature and altitude)
+    #[arg(long)]
+    air_density_kg_m3: Option<f64>,
 }
 
 /// `--by` of `velopace ride predict`.
@@ -400,7 +400,7 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             let recording = read_ride(&input)?;
             print_json(&velopace::ride::RideReport::of(&recording, w_prime, series), pretty)
         }
-        RideCommand::Calibrate { inputs, mass_kg, crr, drivetrain_efficiency, air_density_kg_m3, pretty } => {
+        RideCommand::Calibrate { inputs, day: RideDay { mass_kg, drivetrain_efficiency, air_density_kg_m3 }, crr, pretty } => {
             let defaults = velopace::physics::Rider::with_defaults(in_range("--mass-kg", mass_kg, 10.0, 500.0)?, 0.3);
             let calibration = velopace::ride::CalibrationInputs {
                 mass_kg,
@@ -419,11 +419,9 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
         }
         RideCommand::Predict {
             inputs,
-            mass_kg,
+            day: RideDay { mass_kg, drivetrain_efficiency, air_density_kg_m3 },
             cda_m2,
             crr,
-            drivetrain_efficiency,
-            air_density_kg_m3,
             wind_speed_mps,
             wind_from_deg,
             by,

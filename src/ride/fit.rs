@@ -3,13 +3,8 @@
 //! temperature). Streamed message by message, only these fields kept.
 
 use super::{RideError, Sample, time::FIT_EPOCH_UNIX_S};
-use crate::course::formats::fit::DEG_PER_SEMICIRCLE;
-use fitparser::Value;
-use fitparser::de::{FitDataMessage, FitObject, FitStreamProcessor};
-
-const RECORD: u16 = 20;
-const FIELD_DESCRIPTION: u16 = 206;
-const DEVELOPER_DATA_ID: u16 = 207;
+use crate::course::formats::fit::{DEG_PER_SEMICIRCLE, for_each_record, raw};
+use fitparser::de::FitDataMessage;
 
 /// Field numbers of `record` in the FIT profile, with their scales:
 /// altitude (raw / 5) − 500 m, distance cm, speed mm/s.
@@ -25,19 +20,6 @@ const POWER: u8 = 7;
 const TEMPERATURE: u8 = 13;
 const ENHANCED_SPEED: u8 = 73;
 const ENHANCED_ALTITUDE: u8 = 78;
-
-/// A field's raw value as a number (fitparser has dropped the "invalid" values).
-fn raw(message: &FitDataMessage, field: u8) -> Option<f64> {
-    match message.fields().get(&field)? {
-        Value::SInt8(v) => Some(f64::from(*v)),
-        Value::UInt8(v) => Some(f64::from(*v)),
-        Value::SInt16(v) => Some(f64::from(*v)),
-        Value::UInt16(v) => Some(f64::from(*v)),
-        Value::SInt32(v) => Some(f64::from(*v)),
-        Value::UInt32(v) => Some(f64::from(*v)),
-        _ => None,
-    }
-}
 
 fn sample(message: &FitDataMessage) -> Option<Sample> {
     let time_unix_s = raw(message, TIMESTAMP)? + FIT_EPOCH_UNIX_S;
@@ -57,31 +39,20 @@ fn sample(message: &FitDataMessage) -> Option<Sample> {
 }
 
 /// The samples, or an error past `max_samples` of them.
-pub(crate) fn read(mut bytes: &[u8], max_samples: usize) -> Result<Vec<Sample>, RideError> {
-    let unreadable = |e: fitparser::Error| RideError::Unreadable(format!("FIT: {e}"));
-    let mut processor = FitStreamProcessor::new();
+pub(crate) fn read(bytes: &[u8], max_samples: usize) -> Result<Vec<Sample>, RideError> {
     let mut samples = Vec::new();
-    while !bytes.is_empty() {
-        let (rest, object) = processor.deserialize_next(bytes).map_err(unreadable)?;
-        bytes = rest;
-        match object {
-            FitObject::Crc(_) => processor.reset(),
-            FitObject::DataMessage(message) => match message.global_message_number() {
-                RECORD => {
-                    if let Some(s) = sample(&message) {
-                        if samples.len() == max_samples {
-                            return Err(RideError::TooManySamples { limit: max_samples });
-                        }
-                        samples.push(s);
-                    }
+    for_each_record(
+        bytes,
+        |e| RideError::Unreadable(format!("FIT: {e}")),
+        |message| {
+            if let Some(s) = sample(message) {
+                if samples.len() == max_samples {
+                    return Err(RideError::TooManySamples { limit: max_samples });
                 }
-                FIELD_DESCRIPTION | DEVELOPER_DATA_ID => {
-                    processor.decode_message(message).map_err(unreadable)?;
-                }
-                _ => {}
-            },
-            FitObject::Header(_) | FitObject::DefinitionMessage(_) => {}
-        }
-    }
+                samples.push(s);
+            }
+            Ok(())
+        },
+    )?;
     Ok(samples)
 }

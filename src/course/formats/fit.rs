@@ -30,11 +30,14 @@ const ENHANCED_ALTITUDE: u8 = 78;
 
 /// A field's raw value as a number (the parser has already dropped the
 /// FIT "invalid" values).
-fn raw(message: &FitDataMessage, field: u8) -> Option<f64> {
+pub(crate) fn raw(message: &FitDataMessage, field: u8) -> Option<f64> {
     match message.fields().get(&field)? {
+        Value::SInt8(v) => Some(f64::from(*v)),
+        Value::UInt8(v) => Some(f64::from(*v)),
+        Value::SInt16(v) => Some(f64::from(*v)),
+        Value::UInt16(v) => Some(f64::from(*v)),
         Value::SInt32(v) => Some(f64::from(*v)),
         Value::UInt32(v) => Some(f64::from(*v)),
-        Value::UInt16(v) => Some(f64::from(*v)),
         _ => None,
     }
 }
@@ -47,35 +50,51 @@ fn position(message: &FitDataMessage) -> Option<Recorded> {
     Some(Recorded { lat_deg: lat * DEG_PER_SEMICIRCLE, lon_deg: lon * DEG_PER_SEMICIRCLE, elevation_m })
 }
 
-/// The positioned records, or an error past `max_points` of them.
-pub(crate) fn read(mut bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
-    let unreadable = |e: fitparser::Error| CourseError::Unreadable(format!("FIT: {e}"));
+/// Streams the `record` messages of a FIT file (or of chained ones) to
+/// `take`, one at a time, decoding on the way the developer field
+/// definitions they may need; stops at `take`'s first error.
+pub(crate) fn for_each_record<E>(
+    mut bytes: &[u8],
+    unreadable: impl Fn(fitparser::Error) -> E,
+    mut take: impl FnMut(&FitDataMessage) -> Result<(), E>,
+) -> Result<(), E> {
     let mut processor = FitStreamProcessor::new();
-    let mut points = Vec::new();
     while !bytes.is_empty() {
-        let (rest, object) = processor.deserialize_next(bytes).map_err(unreadable)?;
+        let (rest, object) = processor.deserialize_next(bytes).map_err(&unreadable)?;
         bytes = rest;
         match object {
             // The end of one FIT file of a chained stream.
             FitObject::Crc(_) => processor.reset(),
             FitObject::DataMessage(message) => match message.global_message_number() {
-                RECORD => {
-                    if let Some(p) = position(&message) {
-                        if points.len() == max_points {
-                            return Err(CourseError::TooManyPoints { limit: max_points });
-                        }
-                        points.push(p);
-                    }
-                }
+                RECORD => take(&message)?,
                 // Developer field definitions: needed to read the fields they define.
                 FIELD_DESCRIPTION | DEVELOPER_DATA_ID => {
-                    processor.decode_message(message).map_err(unreadable)?;
+                    processor.decode_message(message).map_err(&unreadable)?;
                 }
                 _ => {}
             },
             FitObject::Header(_) | FitObject::DefinitionMessage(_) => {}
         }
     }
+    Ok(())
+}
+
+/// The positioned records, or an error past `max_points` of them.
+pub(crate) fn read(bytes: &[u8], max_points: usize) -> Result<Vec<Recorded>, CourseError> {
+    let mut points = Vec::new();
+    for_each_record(
+        bytes,
+        |e| CourseError::Unreadable(format!("FIT: {e}")),
+        |message| {
+            if let Some(p) = position(message) {
+                if points.len() == max_points {
+                    return Err(CourseError::TooManyPoints { limit: max_points });
+                }
+                points.push(p);
+            }
+            Ok(())
+        },
+    )?;
     Ok(points)
 }
 
