@@ -127,6 +127,9 @@ impl Client {
     }
 }
 
+/// The ride id the document's examples use.
+const EXAMPLE_RIDE_ID: &str = "d_5f0c2a9e81b34d77";
+
 /// Each request example, sent as a client would (to a resource of its own
 /// where the path names one), answers the operation's success status with
 /// a body that fits the documented schema.
@@ -144,7 +147,19 @@ async fn every_request_example_gets_the_documented_answer() {
     // A resource of each kind for the paths that name one.
     let rider = client.send("post", "/v1/riders", Some(&json!({"name": "r", "rider": {"mass_kg": 70, "cda_m2": 0.25}}))).await.1;
     let course = client.send("get", "/v1/courses", None).await.1;
-    let ids = [("/v1/riders/", rider["id"].clone()), ("/v1/courses/", course["courses"][0]["id"].clone())];
+    let gpx = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/urbanbiker-2019-04-18-first-400.gpx")).unwrap();
+    let upload = Request::builder()
+        .method(Method::POST)
+        .uri("/v1/rides")
+        .header(header::AUTHORIZATION, format!("Bearer {}", client.key))
+        .header(header::CONTENT_TYPE, "application/gpx+xml")
+        .body(Body::from(gpx))
+        .unwrap();
+    let uploaded = client.router.clone().oneshot(upload).await.unwrap();
+    let ride: Value = serde_json::from_slice(&axum::body::to_bytes(uploaded.into_body(), usize::MAX).await.unwrap()).unwrap();
+    let ride_id = ride["id"].as_str().unwrap().to_owned();
+    let ids =
+        [("/v1/riders/", rider["id"].clone()), ("/v1/courses/", course["courses"][0]["id"].clone()), ("/v1/rides/", ride["id"].clone())];
     let mut sent = 0;
     for (path, method, op) in operations(&doc) {
         let Some((example, _)) = request_example(&op) else { continue };
@@ -153,6 +168,8 @@ async fn every_request_example_gets_the_documented_answer() {
             _ => path.clone(),
         };
         assert!(!uri.contains('{'), "no resource for {path}");
+        // The examples' ride id stands for the ride uploaded here.
+        let example: Value = serde_json::from_str(&example.to_string().replace(EXAMPLE_RIDE_ID, &ride_id)).unwrap();
         let (status, body) = client.send(method, &uri, Some(&example)).await;
         let documented = &op["responses"][status.to_string()];
         assert!(status < 300 && documented.is_object(), "{method} {path}: {status} {body}");

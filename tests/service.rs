@@ -235,7 +235,7 @@ async fn every_endpoint_walked_as_a_client() {
     let first = spoken.lines().next().unwrap();
     assert_eq!(first, format!("0 m: {}", plan["cues"][0]["text"].as_str().unwrap()));
 
-    // Another account sees none of it.
+    // Deleted, it is gone.
     let store = velopace::service::store::Store::open(&db).await.unwrap();
     let other = velopace::service::auth::new_key();
     store.create_account_with_key("other", &velopace::service::auth::key_hash(&other)).await.unwrap();
@@ -789,4 +789,67 @@ async fn a_stored_plan_exports_for_trainers_and_spreadsheets() {
     problem_of(&get(&router, "/v1/plans/p_0000000000000000/export?format=erg", &key).await, StatusCode::NOT_FOUND);
     service.shutdown().await;
     let _ = std::fs::remove_dir_all(db.parent().unwrap());
+}
+
+/// Rides over HTTP: a real FIT uploaded and summarised, predicted from its
+/// own power, a stored rider calibrated on it (and the estimate applied),
+/// and what is refused, by name.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rides_are_uploaded_predicted_and_calibrate_a_rider() {
+    let (_db, service, key, router) = fresh("rides", 2, 8, 60).await;
+    let fit = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/edge810-vector-2013-08-16.fit")).unwrap();
+    let made = call(&router, Method::POST, "/v1/rides?name=Edge%20810", Some(&key), Some("application/vnd.ant.fit"), fit.clone()).await;
+    assert_eq!(made.status, StatusCode::CREATED, "{}", made.text());
+    let ride = made.json();
+    let id = ride["id"].as_str().unwrap().to_owned();
+    assert_eq!(made.headers[header::LOCATION], format!("/v1/rides/{id}").as_str());
+    assert_eq!((ride["name"].as_str(), ride["source"].as_str()), (Some("Edge 810"), Some("fit")));
+    assert_eq!(ride["summary"]["samples"], 4700);
+    assert!((ride["summary"]["figures"]["normalized_power_w"].as_f64().unwrap() - 300.5892).abs() < 1e-3);
+    conforms("RideReport", &ride["summary"]);
+    assert_eq!(get(&router, "/v1/rides", &key).await.json()["rides"][0]["id"], id.as_str());
+    assert_eq!(get(&router, &format!("/v1/rides/{id}"), &key).await.json(), ride);
+
+    // Predicted from its own power, for a rider given and for a stored one.
+    let given = post(&router, &format!("/v1/rides/{id}/prediction"), &key, &json!({"rider": {"mass_kg": 80, "cda_m2": 0.4}})).await;
+    assert_eq!(given.status, StatusCode::OK, "{}", given.text());
+    let p = given.json();
+    conforms("Prediction", &p);
+    assert_eq!(p["actual_time_s"], 4647.0);
+    assert_eq!(p["splits"].as_array().unwrap().len(), 42);
+    let rider = post(&router, "/v1/riders", &key, &json!({"name": "Edge rider", "rider": {"mass_kg": 80, "cda_m2": 0.3}})).await.json();
+    let rider_id = rider["id"].as_str().unwrap().to_owned();
+    let stored = post(&router, &format!("/v1/rides/{id}/prediction"), &key, &json!({"rider_id": rider_id, "by": "distance"})).await;
+    assert_eq!(stored.status, StatusCode::OK, "{}", stored.text());
+    assert!(stored.json()["predicted_time_s"].as_f64().unwrap() < p["predicted_time_s"].as_f64().unwrap(), "less drag, faster");
+
+    // The stored rider calibrated on the ride, and the estimate stored on it.
+    let calibrated = post(&router, &format!("/v1/riders/{rider_id}/calibrations"), &key, &json!({"ride_ids": [id], "apply": true})).await;
+    assert_eq!(calibrated.status, StatusCode::OK, "{}", calibrated.text());
+    let c = calibrated.json();
+    conforms("Calibration", &c);
+    assert_eq!(c["applied"], true);
+    let now = get(&router, &format!("/v1/riders/{rider_id}"), &key).await.json();
+    assert_eq!(now["rider"]["cda_m2"], c["cda_m2"]);
+    assert_eq!(now["rider"]["crr"], c["crr"]);
+
+    // Refused, by name.
+    let text = call(&router, Method::POST, "/v1/rides", Some(&key), Some("text/plain"), b"hello".to_vec()).await;
+    assert_eq!(text.status, StatusCode::UNSUPPORTED_MEDIA_TYPE);
+    let garbage = call(&router, Method::POST, "/v1/rides", Some(&key), Some("application/vnd.ant.fit"), b"not a fit file".to_vec()).await;
+    assert!(problem_of(&garbage, StatusCode::UNPROCESSABLE_ENTITY)["detail"].as_str().unwrap().starts_with("FIT:"));
+    let unknown = post(&router, &format!("/v1/riders/{rider_id}/calibrations"), &key, &json!({"ride_ids": [id, "d_nope"]})).await;
+    assert_eq!(problem_of(&unknown, StatusCode::UNPROCESSABLE_ENTITY)["pointer"], "/ride_ids/1");
+    let heavy = post(&router, &format!("/v1/rides/{id}/prediction"), &key, &json!({"rider": {"mass_kg": 900, "cda_m2": 0.3}})).await;
+    assert_eq!(problem_of(&heavy, StatusCode::UNPROCESSABLE_ENTITY)["pointer"], "/rider/mass_kg");
+    let both =
+        post(&router, &format!("/v1/rides/{id}/prediction"), &key, &json!({"rider_id": rider_id, "rider": {"mass_kg": 80, "cda_m2": 0.3}}))
+            .await;
+    assert_eq!(both.status, StatusCode::UNPROCESSABLE_ENTITY);
+    let missing = post(&router, "/v1/rides/d_nope/prediction", &key, &json!({"rider_id": rider_id})).await;
+    assert_eq!(missing.status, StatusCode::NOT_FOUND);
+    // Deleted, it is gone.
+    assert_eq!(call(&router, Method::DELETE, &format!("/v1/rides/{id}"), Some(&key), None, vec![]).await.status, StatusCode::NO_CONTENT);
+    assert_eq!(get(&router, &format!("/v1/rides/{id}"), &key).await.status, StatusCode::NOT_FOUND);
+    service.shutdown().await;
 }

@@ -15,7 +15,7 @@ pub const STOP_SPEED_MPS: f64 = 1.0;
 pub const STOP_MIN_S: f64 = 5.0;
 
 /// A span of the ride, in seconds from its first sample, and where it was.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Interval {
     pub start_s: f64,
     pub end_s: f64,
@@ -25,7 +25,7 @@ pub struct Interval {
 }
 
 /// The ride's power figures, as a plan's (docs/model.md).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Figures {
     /// Time with power: the recording less its pauses, s.
     pub duration_s: f64,
@@ -40,7 +40,7 @@ pub struct Figures {
 }
 
 /// The columns of the time series, for plotting (null where a sample lacks one).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Series {
     pub time_s: Vec<f64>,
     pub distance_m: Vec<Option<f64>>,
@@ -53,7 +53,7 @@ pub struct Series {
 }
 
 /// What `velopace ride` prints.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct RideReport {
     /// The first sample's time, UTC.
     pub start_utc: String,

@@ -57,7 +57,7 @@ struct Step {
 }
 
 /// Why steps were left out, in seconds of ride.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Serialize, schemars::JsonSchema)]
 pub struct Excluded {
     pub pauses_s: f64,
     pub stopped_s: f64,
@@ -70,7 +70,7 @@ pub struct Excluded {
 }
 
 /// One ride's part in a calibration.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct RideUse {
     pub air_density_kg_m3: f64,
     /// Where the density came from: `given`, or the ride's temperature (or 15 °C) and altitude.
@@ -83,7 +83,7 @@ pub struct RideUse {
     pub trace: Trace,
 }
 
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
 pub struct Trace {
     pub time_s: Vec<f64>,
     pub distance_m: Vec<Option<f64>>,
@@ -92,7 +92,7 @@ pub struct Trace {
 }
 
 /// The estimates.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Calibration {
     pub cda_m2: f64,
     /// Standard deviation over the bootstrap replicates.

@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 /// How the recorded power is laid on the model's ride.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum PowerPlacement {
     /// Each sample's power from where it was recorded on the road.
@@ -21,7 +21,7 @@ pub enum PowerPlacement {
 }
 
 /// One kilometre (the last one shorter) of the prediction.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, schemars::JsonSchema)]
 pub struct Split {
     pub end_m: f64,
     pub actual_s: f64,
@@ -30,7 +30,7 @@ pub struct Split {
 }
 
 /// The prediction of one ride.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Prediction {
     pub predicted_time_s: f64,
     /// The ride's moving time: elapsed less pauses and stops.

@@ -13,13 +13,17 @@ const DEFINITIONS: &str = "/components/schemas";
 
 /// Every generated component schema by name: the request document (as the
 /// CLI reads it, `PlanRequest`, and as `POST /v1/plans` reads it,
-/// `PlanRequestBody`), the plan, and the types they are made of.
+/// `PlanRequestBody`), the plan, a ride's summary, calibration and
+/// prediction, and the types they are made of.
 pub fn components() -> Map<String, Value> {
     let mut reading = generator(SchemaSettings::draft2020_12().for_deserialize());
     reading.subschema_for::<PlanRequest>();
     reading.subschema_for::<LimitsDoc>();
     let mut writing = generator(SchemaSettings::draft2020_12().for_serialize());
     writing.subschema_for::<Plan>();
+    writing.subschema_for::<crate::ride::RideReport>();
+    writing.subschema_for::<crate::ride::Calibration>();
+    writing.subschema_for::<crate::ride::Prediction>();
 
     let mut out = reading.take_definitions(true);
     for (name, schema) in writing.take_definitions(true) {

@@ -112,6 +112,16 @@ pub(crate) struct CourseRecord {
     pub(crate) created_at: String,
 }
 
+/// A stored ride: its name, format and summary (the file is read apart).
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub(crate) struct RideRecord {
+    pub(crate) id: String,
+    pub(crate) name: String,
+    pub(crate) source: String,
+    pub(crate) summary_json: String,
+    pub(crate) created_at: String,
+}
+
 /// A stored plan (lists leave `plan_json` empty).
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub(crate) struct PlanRecord {
@@ -388,6 +398,49 @@ impl Store {
 
     pub(crate) async fn delete_course(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
         let done = sqlx::query("DELETE FROM courses WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    pub(crate) async fn insert_ride(&self, account: i64, ride: &RideRecord, file: &[u8]) -> Result<(), sqlx::Error> {
+        sqlx::query("INSERT INTO rides (id, account_id, name, source, file, summary_json) VALUES (?, ?, ?, ?, ?, ?)")
+            .bind(&ride.id)
+            .bind(account)
+            .bind(&ride.name)
+            .bind(&ride.source)
+            .bind(file)
+            .bind(&ride.summary_json)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    pub(crate) async fn ride(&self, account: i64, id: &str) -> Result<Option<RideRecord>, sqlx::Error> {
+        sqlx::query_as("SELECT id, name, source, summary_json, created_at FROM rides WHERE account_id = ? AND id = ?")
+            .bind(account)
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// A ride's format and file as uploaded.
+    pub(crate) async fn ride_file(&self, account: i64, id: &str) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
+        sqlx::query_as("SELECT source, file FROM rides WHERE account_id = ? AND id = ?")
+            .bind(account)
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await
+    }
+
+    /// A page of the account's rides, oldest first.
+    pub(crate) async fn rides(&self, account: i64, page: &Page) -> Result<Vec<RideRecord>, sqlx::Error> {
+        let mut query = QueryBuilder::new("SELECT id, name, source, summary_json, created_at FROM rides WHERE account_id = ");
+        query.push_bind(account);
+        paged(&mut query, page, false);
+        query.build_query_as().fetch_all(&self.pool).await
+    }
+
+    pub(crate) async fn delete_ride(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
+        let done = sqlx::query("DELETE FROM rides WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
         Ok(done.rows_affected() == 1)
     }
 

@@ -3,7 +3,7 @@
 //! core's [`crate::plan::Plan`].) Stored documents are embedded as stored.
 
 use super::error::ApiError;
-use super::store::{BatchRecord, CourseRecord, ItemRecord, KeyRecord, PlanRecord, Record};
+use super::store::{BatchRecord, CourseRecord, ItemRecord, KeyRecord, PlanRecord, Record, RideRecord};
 use crate::course::Course;
 use serde::Serialize;
 use serde_json::Value;
@@ -122,6 +122,35 @@ impl Profile {
         let lon_deg = route.as_ref().map(|r| r.iter().map(|p| p.1).collect());
         Self { distance_m, elevation_m, gradient, lat_deg, lon_deg }
     }
+}
+
+/// A stored ride and its summary (`velopace ride summary`'s report).
+#[derive(Serialize)]
+pub(crate) struct RideView {
+    id: String,
+    name: String,
+    source: String,
+    created_at: String,
+    summary: Value,
+}
+
+impl From<&RideRecord> for RideView {
+    fn from(r: &RideRecord) -> Self {
+        Self {
+            id: r.id.clone(),
+            name: r.name.clone(),
+            source: r.source.clone(),
+            created_at: r.created_at.clone(),
+            summary: stored(&r.summary_json),
+        }
+    }
+}
+
+/// A page of rides.
+#[derive(Serialize)]
+pub(crate) struct RideList {
+    pub(crate) rides: Vec<RideView>,
+    pub(crate) next_cursor: Option<String>,
 }
 
 /// A page of courses.

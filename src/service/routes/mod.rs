@@ -9,6 +9,7 @@ mod keys;
 mod ops;
 mod plans;
 mod riders;
+mod rides;
 
 use super::App;
 use super::error::ApiError;
@@ -50,6 +51,10 @@ pub(crate) fn router(app: App) -> Router {
         .route("/v1/plans/{id}", get(plans::read).delete(plans::remove))
         .route("/v1/plans/{id}/cues", get(plans::cues))
         .route("/v1/plans/{id}/export", get(plans::export))
+        .route("/v1/riders/{id}/calibrations", axum::routing::post(rides::calibration))
+        .route("/v1/rides", get(rides::list).post(rides::create))
+        .route("/v1/rides/{id}", get(rides::read).delete(rides::remove))
+        .route("/v1/rides/{id}/prediction", axum::routing::post(rides::prediction))
         .route("/v1/batches", get(batches::list).post(batches::create))
         .route("/v1/batches/{id}", get(batches::read))
         .route("/v1/batches/{id}/cancel", axum::routing::post(batches::cancel))
