@@ -154,7 +154,13 @@ fn a_recorded_ride_is_predicted_with_its_moving_time_and_splits() {
     let summary = velopace::ride::RideReport::of(&ride, None, false);
     let rider = json!({"mass_kg": 80, "cda_m2": 0.35});
     let p = predict(&ride, &rider, &json!({"air_density_kg_m3": 1.164}), PowerPlacement::Distance).unwrap();
-    assert_eq!(p.actual_time_s, summary.moving_time_s);
+    // The moving time from setting off to the last movement: the summary's, less the roll to a halt.
+    assert!(
+        p.actual_time_s <= summary.moving_time_s && p.actual_time_s > summary.moving_time_s - 30.0,
+        "{} vs {}",
+        p.actual_time_s,
+        summary.moving_time_s
+    );
     assert!(p.predicted_time_s > 0.5 * p.actual_time_s && p.predicted_time_s < 1.5 * p.actual_time_s, "{p:?}");
     assert_eq!(p.splits.len(), 58);
     // Out-of-range riders are the request's own refusals, by member.

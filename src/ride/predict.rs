@@ -5,7 +5,7 @@
 //! time, per kilometre, and the speeds against the recorded ones.
 
 use super::Recording;
-use super::analysis::{PAUSE_GAP_S, RideReport};
+use super::analysis::{PAUSE_GAP_S, RideReport, STOP_SPEED_MPS};
 use crate::course::geo::haversine_m;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -33,7 +33,8 @@ pub struct Split {
 #[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Prediction {
     pub predicted_time_s: f64,
-    /// The ride's moving time: elapsed less pauses and stops.
+    /// The ride's moving time, from when the rider set off to when they last
+    /// moved, less pauses and stops.
     pub actual_time_s: f64,
     pub error_s: f64,
     pub error_pct: f64,
@@ -73,12 +74,23 @@ fn interp(xs: &[f64], ys: &[f64], x: f64) -> f64 {
 /// Predicts `recording` for a rider (`rider`, the request's rider member)
 /// in `environment` (the request's environment member).
 pub fn predict(recording: &Recording, rider: &Value, environment: &Value, by: PowerPlacement) -> Result<Prediction, PredictionError> {
-    let s = &recording.samples;
-    if s.iter().any(|x| x.position_deg.is_none()) {
+    if recording.samples.iter().any(|x| x.position_deg.is_none()) {
         return Err(PredictionError::NoPositions);
     }
-    if s.iter().all(|x| x.power_w.is_none()) {
+    if recording.samples.iter().all(|x| x.power_w.is_none()) {
         return Err(PredictionError::NoPower);
+    }
+    // The ride runs from when the rider set off to when they last moved:
+    // standing at the start (often at 0 W) and rolling to a halt at the end
+    // are not riding, and a model a little slower would stall on them.
+    let moving = |x: &super::Sample| x.speed_mps.is_some_and(|v| v >= STOP_SPEED_MPS);
+    let first = recording.samples.iter().position(moving).unwrap_or(0);
+    let last = recording.samples.iter().rposition(moving).unwrap_or(recording.samples.len() - 1).max(first + 1);
+    let trimmed = Recording { samples: recording.samples[first..=last.min(recording.samples.len() - 1)].to_vec(), ..recording.clone() };
+    let recording = &trimmed;
+    let s = &recording.samples;
+    if s.len() < 2 {
+        return Err(PredictionError::Engine("the ride never moves".into()));
     }
     let report = RideReport::of(recording, None, false);
     let t0 = s[0].time_unix_s;
