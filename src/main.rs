@@ -382,7 +382,7 @@ fn print_json(value: &impl serde::Serialize, pretty: bool) -> Result<(), String>
 }
 
 /// A number from the command line within its range, or the flag's one-line refusal.
-fn in_range(flag: &str, value: f64, low: f64, high: f64) -> Result<f64, String> {
+fn in_range(flag: &str, value: f64, (low, high): (f64, f64)) -> Result<f64, String> {
     if value.is_finite() && (low..=high).contains(&value) {
         Ok(value)
     } else {
@@ -394,21 +394,23 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
     match command {
         RideCommand::Summary { input, cp_w, w_prime_j, series, pretty } => {
             let w_prime = match cp_w.zip(w_prime_j) {
-                Some((cp, wp)) => Some((in_range("--cp-w", cp, 50.0, 1000.0)?, in_range("--w-prime-j", wp, 1000.0, 100_000.0)?)),
+                Some((cp, wp)) => Some((in_range("--cp-w", cp, (50.0, 1000.0))?, in_range("--w-prime-j", wp, (1000.0, 100_000.0))?)),
                 None => None,
             };
             let recording = read_ride(&input)?;
             print_json(&velopace::ride::RideReport::of(&recording, w_prime, series), pretty)
         }
         RideCommand::Calibrate { inputs, day: RideDay { mass_kg, drivetrain_efficiency, air_density_kg_m3 }, crr, pretty } => {
-            let defaults = velopace::physics::Rider::with_defaults(in_range("--mass-kg", mass_kg, 10.0, 500.0)?, 0.3);
+            let defaults = velopace::physics::Rider::with_defaults(in_range("--mass-kg", mass_kg, (10.0, 500.0))?, 0.3);
             let calibration = velopace::ride::CalibrationInputs {
                 mass_kg,
-                drivetrain_efficiency: in_range("--drivetrain-efficiency", drivetrain_efficiency, 0.5, 1.0)?,
+                drivetrain_efficiency: in_range("--drivetrain-efficiency", drivetrain_efficiency, (0.5, 1.0))?,
                 wheel_inertia_mass_kg: defaults.effective_mass_kg() - mass_kg,
                 bearing_losses: defaults.bearing_losses,
-                crr_prior: in_range("--crr", crr, 0.0005, 0.05)?,
-                air_density_kg_m3: air_density_kg_m3.map(|r| in_range("--air-density-kg-m3", r, 0.5, 1.5)).transpose()?,
+                crr_prior: in_range("--crr", crr, velopace::ride::CRR_PRIOR_RANGE)?,
+                air_density_kg_m3: air_density_kg_m3
+                    .map(|r| in_range("--air-density-kg-m3", r, velopace::ride::AIR_DENSITY_RANGE_KG_M3))
+                    .transpose()?,
             };
             let recordings = inputs.iter().map(|i| read_ride(i)).collect::<Result<Vec<_>, _>>()?;
             let found = velopace::ride::calibrate(&recordings, &calibration).map_err(|e| match e {

@@ -79,22 +79,19 @@ pub struct RideReport {
     pub series: Option<Series>,
 }
 
-impl RideReport {
-    /// The report of `recording`, with the W′ balance for `w_prime` and the
-    /// time series if `with_series`.
-    pub fn of(recording: &Recording, w_prime: Option<(f64, f64)>, with_series: bool) -> Self {
-        let s = &recording.samples;
-        let t0 = s[0].time_unix_s;
-        // Seconds from the first sample, to the microsecond (a file's times
-        // carry at most milliseconds; the rest is the epoch's rounding).
-        let t: Vec<f64> = s.iter().map(|x| ((x.time_unix_s - t0) * 1e6).round() / 1e6).collect();
-        let at = |k: usize| s[k].distance_m;
-        let pauses: Vec<Interval> = (1..s.len())
-            .filter(|&k| t[k] - t[k - 1] > PAUSE_GAP_S)
-            .map(|k| Interval { start_s: t[k - 1], end_s: t[k], at_m: at(k - 1) })
-            .collect();
-        // Stops: runs of slow samples within the recording, from the first
-        // slow sample to the next sample after the run.
+impl Recording {
+    /// Each sample's seconds from the first, to the microsecond (a file's
+    /// times carry at most milliseconds; the rest is the epoch's rounding).
+    pub(crate) fn offsets_s(&self) -> Vec<f64> {
+        let t0 = self.samples[0].time_unix_s;
+        self.samples.iter().map(|x| ((x.time_unix_s - t0) * 1e6).round() / 1e6).collect()
+    }
+
+    /// The stops: runs of samples slower than [`STOP_SPEED_MPS`], not
+    /// broken by a pause, lasting at least [`STOP_MIN_S`] — from the first
+    /// slow sample to the next sample after the run; `t` from [`Self::offsets_s`].
+    pub(crate) fn stops(&self, t: &[f64]) -> Vec<Interval> {
+        let s = &self.samples;
         let mut stops = Vec::new();
         let slow = |k: usize| s[k].speed_mps.is_some_and(|v| v < STOP_SPEED_MPS);
         let mut k = 0;
@@ -109,10 +106,27 @@ impl RideReport {
             }
             let end = if k + 1 < s.len() && t[k + 1] - t[k] <= PAUSE_GAP_S { t[k + 1] } else { t[k] };
             if end - t[first] >= STOP_MIN_S {
-                stops.push(Interval { start_s: t[first], end_s: end, at_m: at(first) });
+                stops.push(Interval { start_s: t[first], end_s: end, at_m: s[first].distance_m });
             }
             k += 1;
         }
+        stops
+    }
+}
+
+impl RideReport {
+    /// The report of `recording`, with the W′ balance for `w_prime` and the
+    /// time series if `with_series`.
+    pub fn of(recording: &Recording, w_prime: Option<(f64, f64)>, with_series: bool) -> Self {
+        let s = &recording.samples;
+        let t0 = s[0].time_unix_s;
+        let t = recording.offsets_s();
+        let at = |k: usize| s[k].distance_m;
+        let pauses: Vec<Interval> = (1..s.len())
+            .filter(|&k| t[k] - t[k - 1] > PAUSE_GAP_S)
+            .map(|k| Interval { start_s: t[k - 1], end_s: t[k], at_m: at(k - 1) })
+            .collect();
+        let stops = recording.stops(&t);
         let elapsed_s = t[t.len() - 1];
         let paused: f64 = pauses.iter().map(|p| p.end_s - p.start_s).sum();
         let stopped: f64 = stops.iter().map(|p| p.end_s - p.start_s).sum();

@@ -26,6 +26,10 @@ const COASTING_CDA_M2: f64 = 0.3;
 /// bicycle tyres on roads; otherwise it is held at its prior.
 pub const CRR_MAX_RELATIVE_SD: f64 = 0.25;
 pub const CRR_RANGE: (f64, f64) = (0.0015, 0.015);
+/// The Crr a calibration may hold, and the air density it may be given,
+/// kg/m³ (what the CLI and the API accept).
+pub const CRR_PRIOR_RANGE: (f64, f64) = (0.0005, 0.05);
+pub const AIR_DENSITY_RANGE_KG_M3: (f64, f64) = (0.5, 1.5);
 /// Bootstrap: replicates and block length (steps).
 const REPLICATES: usize = 200;
 const BLOCK_STEPS: usize = 60;

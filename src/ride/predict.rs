@@ -5,7 +5,7 @@
 //! time, per kilometre, and the speeds against the recorded ones.
 
 use super::Recording;
-use super::analysis::{PAUSE_GAP_S, RideReport, STOP_SPEED_MPS};
+use super::analysis::{PAUSE_GAP_S, STOP_SPEED_MPS};
 use crate::course::geo::haversine_m;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -92,11 +92,10 @@ pub fn predict(recording: &Recording, rider: &Value, environment: &Value, by: Po
     if s.len() < 2 {
         return Err(PredictionError::Engine("the ride never moves".into()));
     }
-    let report = RideReport::of(recording, None, false);
-    let t0 = s[0].time_unix_s;
-    let t: Vec<f64> = s.iter().map(|x| x.time_unix_s - t0).collect();
+    let t = recording.offsets_s();
+    let stops = recording.stops(&t);
     // The moving clock: time with pauses and stops taken out.
-    let stopped = |a: f64| report.stops.iter().any(|st| a >= st.start_s && a < st.end_s);
+    let stopped = |a: f64| stops.iter().any(|st| a >= st.start_s && a < st.end_s);
     let mut clock = vec![0.0; s.len()];
     for k in 1..s.len() {
         let dt = t[k] - t[k - 1];

@@ -2,7 +2,7 @@
 //! FIT file as the raw body. Files are kept as the track points read from
 //! them, so a stored course is always a course document.
 
-use super::{Id, PageQuery, body, check_name, document, json_body, page_of, paginate};
+use super::{Id, PageQuery, body, check_name, document, json_body, page_of, paginate, upload_format};
 use crate::course::CourseError;
 use crate::course::formats::FileFormat;
 use crate::request::{CourseDoc, PointDoc};
@@ -71,15 +71,7 @@ pub(crate) async fn create(
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
     let bytes = body(bytes)?;
-    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("(none)");
-    let media = content_type.split(';').next().unwrap_or_default().trim().to_ascii_lowercase();
-    let format = match media.as_str() {
-        "application/json" => None,
-        "application/gpx+xml" => Some((FileFormat::Gpx, "gpx")),
-        "application/vnd.garmin.tcx+xml" => Some((FileFormat::Tcx, "tcx")),
-        "application/vnd.ant.fit" => Some((FileFormat::Fit, "fit")),
-        other => return Err(ApiError::UnsupportedMediaType(other.to_owned())),
-    };
+    let format = upload_format(&headers)?;
     let query = query.map(|q| q.0);
     // Reading the file and building the course happen on a worker.
     let record = on_worker(&app, move || {

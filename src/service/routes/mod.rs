@@ -16,6 +16,7 @@ use super::error::ApiError;
 use super::limits::{BODY_LIMIT_BYTES, DEFAULT_PAGE, MAX_PAGE, name_problem};
 use super::metrics::track;
 use super::store::{After, Page};
+use crate::course::formats::FileFormat;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::DefaultBodyLimit;
@@ -135,6 +136,20 @@ fn json_body(headers: &HeaderMap, bytes: Result<Bytes, BytesRejection>) -> Resul
         return Err(ApiError::UnsupportedMediaType(given.unwrap_or("(none)").to_owned()));
     }
     body(bytes)
+}
+
+/// What an upload's Content-Type names: a JSON document (`None`) or a
+/// GPX, TCX or FIT file (its format and source name); 415 for anything else.
+fn upload_format(headers: &HeaderMap) -> Result<Option<(FileFormat, &'static str)>, ApiError> {
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("(none)");
+    let media = content_type.split(';').next().unwrap_or_default().trim().to_ascii_lowercase();
+    match media.as_str() {
+        "application/json" => Ok(None),
+        "application/gpx+xml" => Ok(Some((FileFormat::Gpx, "gpx"))),
+        "application/vnd.garmin.tcx+xml" => Ok(Some((FileFormat::Tcx, "tcx"))),
+        "application/vnd.ant.fit" => Ok(Some((FileFormat::Fit, "fit"))),
+        other => Err(ApiError::UnsupportedMediaType(other.to_owned())),
+    }
 }
 
 /// `?limit=&cursor=` of a list that has no filters.

@@ -2,10 +2,13 @@
 //! the file and its summary; a ride predicted from its own power; and
 //! `/v1/riders/{id}/calibrations`, the rider's CdA and Crr from rides.
 
-use super::{Id, PageQuery, body, check_name, document, json_body, page_of, paginate, query_of};
+use super::{Id, PageQuery, body, check_name, document, json_body, page_of, paginate, query_of, upload_format};
 use crate::course::formats::FileFormat;
 use crate::request::{EnvironmentDoc, RiderDoc};
-use crate::ride::{CalibrationError, CalibrationInputs, PowerPlacement, PredictionError, Recording, RideError, RideReport};
+use crate::ride::{
+    AIR_DENSITY_RANGE_KG_M3, CRR_PRIOR_RANGE, CalibrationError, CalibrationInputs, PowerPlacement, PredictionError, Recording, RideError,
+    RideReport,
+};
 use crate::service::App;
 use crate::service::auth::{Account, new_id};
 use crate::service::error::ApiError;
@@ -51,14 +54,8 @@ pub(crate) async fn create(
     bytes: Result<Bytes, BytesRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
     let bytes = body(bytes)?;
-    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("(none)");
-    let media = content_type.split(';').next().unwrap_or_default().trim().to_ascii_lowercase();
-    let (format, source) = match media.as_str() {
-        "application/gpx+xml" => (FileFormat::Gpx, "gpx"),
-        "application/vnd.garmin.tcx+xml" => (FileFormat::Tcx, "tcx"),
-        "application/vnd.ant.fit" => (FileFormat::Fit, "fit"),
-        other => return Err(ApiError::UnsupportedMediaType(other.to_owned())),
-    };
+    // A ride is a file; a JSON body is no ride.
+    let (format, source) = upload_format(&headers)?.ok_or_else(|| ApiError::UnsupportedMediaType("application/json".into()))?;
     let query = query_of(query)?;
     let name = query.name.unwrap_or_else(|| format!("uploaded {source} ride"));
     check_name(&name, "name")?;
@@ -96,18 +93,17 @@ pub(crate) async fn remove(State(app): State<App>, account: Account, Id(id): Id)
     if app.store.delete_ride(account.0, &id).await? { Ok(StatusCode::NO_CONTENT) } else { Err(ApiError::NotFound("ride")) }
 }
 
-/// The recordings of stored rides, each read again from its file on a worker.
-async fn recordings(app: &App, account: i64, ids: &[String], pointer: &str) -> Result<Vec<Recording>, ApiError> {
-    let mut files = Vec::with_capacity(ids.len());
-    for (k, id) in ids.iter().enumerate() {
-        let (source, file) = app
-            .store
-            .ride_file(account, id)
-            .await?
-            .ok_or_else(|| ApiError::invalid(format!("{pointer}/{k}"), format!("no ride {id:?} in this account")))?;
-        files.push((format_of(&source)?, file));
+/// A stored ride's file and format, if the account has the ride.
+async fn ride_file(app: &App, account: i64, id: &str) -> Result<Option<(FileFormat, Vec<u8>)>, ApiError> {
+    match app.store.ride_file(account, id).await? {
+        Some((source, file)) => Ok(Some((format_of(&source)?, file))),
+        None => Ok(None),
     }
-    on_worker(app, move || files.iter().map(|(format, file)| crate::ride::read(*format, file).map_err(ride_error)).collect()).await
+}
+
+/// The recording in a stored ride's file (CPU-bound: on a worker).
+fn recording((format, file): &(FileFormat, Vec<u8>)) -> Result<Recording, ApiError> {
+    crate::ride::read(*format, file).map_err(ride_error)
 }
 
 /// How a ride is predicted: the rider (stored or given), the day, where the power goes.
@@ -145,14 +141,12 @@ pub(crate) async fn prediction(
 ) -> Result<impl IntoResponse, ApiError> {
     let bytes = json_body(&headers, bytes)?;
     let body: PredictionBody = document(&bytes)?;
-    if app.store.ride(account.0, &id).await?.is_none() {
-        return Err(ApiError::NotFound("ride"));
-    }
+    let file = ride_file(&app, account.0, &id).await?.ok_or(ApiError::NotFound("ride"))?;
     let rider = rider_doc(&app, account.0, body.rider_id.as_deref(), body.rider).await?;
-    let recording = recordings(&app, account.0, std::slice::from_ref(&id), "").await?.remove(0);
     let given = body.environment.map(|e| serde_json::to_value(e).map_err(|e| ApiError::Internal(e.to_string()))).transpose()?;
     let by = body.by.unwrap_or(PowerPlacement::Distance);
     let prediction = on_worker(&app, move || {
+        let recording = recording(&file)?;
         // Without an environment, the ride's own air density.
         let environment = given.unwrap_or_else(|| serde_json::json!({"air_density_kg_m3": crate::ride::air_density(&recording).0}));
         crate::ride::predict(&recording, &rider, &environment, by).map_err(|e| match e {
@@ -193,13 +187,16 @@ pub(crate) async fn calibration(
         return Err(ApiError::invalid("/ride_ids", format!("give 1 to {MAX_CALIBRATION_RIDES} ride ids")));
     }
     let crr_prior = body.crr_prior.unwrap_or(crate::physics::rider::DEFAULT_CRR);
-    if !(crr_prior.is_finite() && (0.0005..=0.05).contains(&crr_prior)) {
-        return Err(ApiError::invalid("/crr_prior", format!("must be between 0.0005 and 0.05 (got {crr_prior})")));
-    }
-    if let Some(rho) = body.air_density_kg_m3 {
-        if !(rho.is_finite() && (0.5..=1.5).contains(&rho)) {
-            return Err(ApiError::invalid("/air_density_kg_m3", format!("must be between 0.5 and 1.5 (got {rho})")));
+    let within = |pointer: &str, value: f64, (low, high): (f64, f64)| {
+        if value.is_finite() && (low..=high).contains(&value) {
+            Ok(())
+        } else {
+            Err(ApiError::invalid(pointer, format!("must be between {low} and {high} (got {value})")))
         }
+    };
+    within("/crr_prior", crr_prior, CRR_PRIOR_RANGE)?;
+    if let Some(rho) = body.air_density_kg_m3 {
+        within("/air_density_kg_m3", rho, AIR_DENSITY_RANGE_KG_M3)?;
     }
     let mut doc: RiderDoc = serde_json::from_str(&stored.json).map_err(|e| ApiError::Internal(e.to_string()))?;
     let rider = doc.to_rider()?;
@@ -211,8 +208,13 @@ pub(crate) async fn calibration(
         crr_prior,
         air_density_kg_m3: body.air_density_kg_m3,
     };
-    let rides = recordings(&app, account.0, &body.ride_ids, "/ride_ids").await?;
+    let mut files = Vec::with_capacity(body.ride_ids.len());
+    for (k, ride) in body.ride_ids.iter().enumerate() {
+        let file = ride_file(&app, account.0, ride).await?;
+        files.push(file.ok_or_else(|| ApiError::invalid(format!("/ride_ids/{k}"), format!("no ride {ride:?} in this account")))?);
+    }
     let found = on_worker(&app, move || {
+        let rides = files.iter().map(recording).collect::<Result<Vec<_>, _>>()?;
         crate::ride::calibrate(&rides, &inputs).map_err(|e| match e {
             CalibrationError::Unusable { ride, what } => ApiError::invalid(format!("/ride_ids/{ride}"), what),
             CalibrationError::TooLittle => ApiError::invalid("/ride_ids", e.to_string()),
