@@ -9,7 +9,8 @@ const REQUEST_HELP: &str = "\
 THE REQUEST DOCUMENT (JSON; unknown fields are refused)
   rider        mass_kg (rider + bike), cda_m2 or cda_yaw_table [{yaw_deg, cda_m2}],
                crr 0.004, drivetrain_efficiency 0.976, wheel_inertia_kg_m2 0.14,
-               wheel_radius_m 0.311, bearing_losses true, max_lean_deg 40, max_brake_mps2 4
+               wheel_radius_m 0.311, bearing_losses true, max_lean_deg 40,
+               max_lateral_accel_mps2 1.27, max_brake_mps2 4
   course       exactly one of:
                  segments  [{length_m, grade, heading_deg?, crr?, corner_radius_m?}]
                  profile   [{distance_m, elevation_m, heading_deg?}]
@@ -339,6 +340,16 @@ enum RideCommand {
         #[arg(long)]
         pretty: bool,
     },
+    /// The sharp bends of rides (where, how sharp, how tight, how fast the
+    /// rider took them) and the lateral-acceleration limit fitted to them, as JSON
+    Corners {
+        /// The ride files (.fit, .tcx, .gpx, each also .gz), with positions and speeds
+        #[arg(required = true)]
+        inputs: Vec<String>,
+        /// Indent the JSON output
+        #[arg(long)]
+        pretty: bool,
+    },
 }
 
 /// The rider and day of the rides, as `ride calibrate` and `ride predict` take them.
@@ -464,6 +475,18 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
                 "mean_absolute_error_pct": errors.iter().map(|e| e.abs()).sum::<f64>() / n,
             });
             print_json(&report, pretty)
+        }
+        RideCommand::Corners { inputs, pretty } => {
+            let mut rides = Vec::new();
+            let mut all = Vec::new();
+            for input in &inputs {
+                let found = velopace::ride::corners::bends(&read_ride(input)?).map_err(|e| format!("{input}: {e}"))?;
+                all.extend_from_slice(&found.bends);
+                let mut v = serde_json::to_value(&found).unwrap_or_default();
+                v["file"] = input.as_str().into();
+                rides.push(v);
+            }
+            print_json(&serde_json::json!({"rides": rides, "fit": velopace::ride::corners::fit(&all)}), pretty)
         }
     }
 }

@@ -5,7 +5,8 @@
 use crate::course::CourseSummary;
 use crate::optimize::SolverReport;
 use crate::problem::{Limits, Problem};
-use crate::sim::{PowerTrace, Ride, RideMetrics};
+use crate::sim::{PowerProfile, PowerTrace, Ride, RideMetrics};
+use crate::strategy::Sensitivity;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -52,10 +53,18 @@ pub struct Plan {
     /// How the optimiser got there (optimal plans only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverReport>,
+    /// How the time moves with CdA, mass, Crr, wind and power, the powers
+    /// held (with `options.sensitivity: true`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensitivity: Option<Sensitivity>,
     /// What the user should know about this plan, in words (e.g. an
     /// optimiser that stopped short of a certified optimum).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+    /// The powers as ridden, each from where it began (for the sensitivity).
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub(crate) ridden: PowerProfile,
 }
 
 /// A baseline strategy's predicted time and what the plan saves on it.
@@ -167,9 +176,27 @@ impl Plan {
             cues,
             profile,
             solver: None,
+            sensitivity: None,
             warnings: course_warnings(problem),
+            ridden: ridden_powers(ride),
         }
     }
+}
+
+/// The ride's powers by distance: each step's power from its start, runs
+/// of equal powers merged.
+fn ridden_powers(ride: &Ride) -> PowerProfile {
+    let mut pieces: Vec<(f64, f64)> = Vec::new();
+    for step in &ride.steps {
+        if pieces.last().is_none_or(|&(_, w)| w != step.power_w) {
+            pieces.push((step.start_m, step.power_w));
+        }
+    }
+    if pieces.is_empty() {
+        pieces.push((0.0, 0.0));
+    }
+    pieces[0].0 = 0.0;
+    PowerProfile::ByDistance(pieces)
 }
 
 /// What the user should know about the course the plan rides.

@@ -64,6 +64,8 @@ pub struct PlanOptions {
     pub(crate) start_speed_mps: Option<f64>,
     pub(crate) max_step_m: f64,
     pub(crate) include_profile: bool,
+    /// Whether the plan reports its sensitivity (strategy/sensitivity.rs).
+    pub(crate) sensitivity: bool,
 }
 
 impl PlanOptions {

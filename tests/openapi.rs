@@ -231,7 +231,7 @@ fn the_schema_bounds_are_the_validators() {
                           {"length_m": 1000, "grade": 0, "heading_deg": 90}]);
     let bases = [
         json!({"rider": {"mass_kg": 75, "cda_m2": 0.25, "crr": 0.004, "drivetrain_efficiency": 0.97, "wheel_inertia_kg_m2": 0.1,
-                         "wheel_radius_m": 0.3, "max_lean_deg": 40, "max_brake_mps2": 4},
+                         "wheel_radius_m": 0.3, "max_lean_deg": 40, "max_lateral_accel_mps2": 1.5, "max_brake_mps2": 4},
                "course": {"segments": segments},
                "environment": {"air_density_kg_m3": 1.2, "wind_speed_mps": 2, "wind_from_deg": 90},
                "limits": {"mean_power_w": 250, "max_power_w": 400, "min_power_w": 0, "peak_30s_w": 500, "cp_w": 260, "w_prime_j": 20000,

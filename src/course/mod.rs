@@ -176,6 +176,15 @@ impl Course {
         self.route.as_deref()
     }
 
+    /// The same course with every segment's own Crr times `factor`.
+    pub(crate) fn with_crr_scaled(&self, factor: f64) -> Self {
+        let mut course = self.clone();
+        for sec in &mut course.sections {
+            sec.crr = sec.crr.map(|c| c * factor);
+        }
+        course
+    }
+
     pub fn sections(&self) -> &[Section] {
         &self.sections
     }

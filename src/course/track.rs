@@ -16,6 +16,10 @@ pub(crate) const DEFAULT_SMOOTHING_SIGMA_M: f64 = 50.0;
 /// Half-width of the window over which the heading change at a node is
 /// measured for its bend radius, m.
 pub(crate) const CURVATURE_HALF_WINDOW_M: f64 = 20.0;
+/// Half-width of the shorter window that sees a hairpin or U-turn within a
+/// few metres, m. Used only where the recorded points lie at most this far
+/// apart: between sparser points the shape of a turn is unknown.
+pub(crate) const TIGHT_HALF_WINDOW_M: f64 = 10.0;
 /// Bends wider than this are treated as straight road, m.
 pub(crate) const MAX_CORNER_RADIUS_M: f64 = 500.0;
 
@@ -88,7 +92,7 @@ pub(super) fn build(points: &[TrackPoint], options: &TrackOptions) -> Result<Cou
     let smoothed = gaussian_smooth(&elevations, step_m, options.smoothing_sigma_m);
     let headings: Vec<f64> =
         nodes.windows(2).map(|w| initial_bearing_deg(w[0].lat_deg, w[0].lon_deg, w[1].lat_deg, w[1].lon_deg)).collect();
-    let radii = bend_radii(&nodes, step_m);
+    let radii = bend_radii(&nodes, step_m, &kept, &cumulative_m);
 
     let mut sections = Vec::with_capacity(nodes.len() - 1);
     let mut elevation_m = smoothed[0];
@@ -136,6 +140,14 @@ fn resample(points: &[TrackPoint], cumulative_m: &[f64], step_m: f64) -> Vec<Tra
     out
 }
 
+/// The track's position `s_m` along it (clamped to its ends).
+fn position_at(points: &[TrackPoint], cumulative_m: &[f64], s_m: f64) -> (f64, f64) {
+    let j = cumulative_m.partition_point(|&c| c <= s_m).clamp(1, cumulative_m.len() - 1) - 1;
+    let (a, b) = (points[j], points[j + 1]);
+    let t = ((s_m - cumulative_m[j]) / (cumulative_m[j + 1] - cumulative_m[j])).clamp(0.0, 1.0);
+    (a.lat_deg + t * (b.lat_deg - a.lat_deg), a.lon_deg + t * (b.lon_deg - a.lon_deg))
+}
+
 /// Gaussian kernel smoothing of equally spaced values (spacing `step_m`)
 /// with standard deviation `sigma_m`, truncated at 3σ and renormalised at
 /// the ends of the course.
@@ -161,24 +173,56 @@ pub(crate) fn gaussian_smooth(values: &[f64], step_m: f64, sigma_m: f64) -> Vec<
         .collect()
 }
 
+/// R = w / |Δψ| for the change of heading Δψ between the chords from
+/// `b` to the points `a` and `c` a half-window w behind and ahead.
+fn chord_radius(a: (f64, f64), b: (f64, f64), c: (f64, f64), w_m: f64) -> Option<f64> {
+    let back = initial_bearing_deg(a.0, a.1, b.0, b.1);
+    let ahead = initial_bearing_deg(b.0, b.1, c.0, c.1);
+    let turn = heading_change_deg(back, ahead).abs().to_radians();
+    (turn > 0.0).then(|| w_m / turn)
+}
+
 /// Plan-view bend radius at every node: R = arc / |Δψ|, where Δψ is the
-/// change of heading between the chords from the node
-/// [`CURVATURE_HALF_WINDOW_M`] back and forward, and arc that half-window.
-/// A reversal (U-turn) gives Δψ = π. `None` at the ends and on straights.
-fn bend_radii(nodes: &[TrackPoint], step_m: f64) -> Vec<Option<f64>> {
-    let w = ((CURVATURE_HALF_WINDOW_M / step_m).round() as usize).max(1);
+/// change of heading between the chords from the node a half-window back
+/// and forward, and arc that half-window. Over [`CURVATURE_HALF_WINDOW_M`]
+/// a reversal gives at best 20 m / π ≈ 6.4 m, however tight it is. Where
+/// the recorded points lie at most [`TIGHT_HALF_WINDOW_M`] apart, the
+/// [`TIGHT_HALF_WINDOW_M`] window is measured too, on the recorded track at
+/// metre spacing around the node (a turn shorter than the resampling step
+/// falls between nodes), and the smaller radius kept: a U-turn a few
+/// metres across comes out a few metres. `None` at the ends and on
+/// straights.
+fn bend_radii(nodes: &[TrackPoint], step_m: f64, track: &[TrackPoint], cumulative_m: &[f64]) -> Vec<Option<f64>> {
+    let wide = ((CURVATURE_HALF_WINDOW_M / step_m).round() as usize).max(1);
     let n = nodes.len();
+    let at = |s_m: f64| position_at(track, cumulative_m, s_m);
+    let node = |p: TrackPoint| (p.lat_deg, p.lon_deg);
+    let tight = |s_m: f64| {
+        let (lo, hi) = (s_m - step_m / 2.0 - TIGHT_HALF_WINDOW_M, s_m + step_m / 2.0 + TIGHT_HALF_WINDOW_M);
+        let first = cumulative_m.partition_point(|&c| c <= lo).saturating_sub(1);
+        let dense = cumulative_m[first..].windows(2).take_while(|w| w[0] < hi).all(|w| w[1] - w[0] <= TIGHT_HALF_WINDOW_M);
+        if !dense {
+            return None;
+        }
+        let probes = (step_m.ceil() as usize).max(1);
+        (0..=probes)
+            .filter_map(|k| {
+                let s = s_m - step_m / 2.0 + step_m * k as f64 / probes as f64;
+                chord_radius(at(s - TIGHT_HALF_WINDOW_M), at(s), at(s + TIGHT_HALF_WINDOW_M), TIGHT_HALF_WINDOW_M)
+            })
+            .reduce(f64::min)
+    };
     (0..n)
         .map(|i| {
-            if i < w || i + w >= n {
+            if i < wide || i + wide >= n {
                 return None;
             }
-            let (a, b, c) = (nodes[i - w], nodes[i], nodes[i + w]);
-            let back = initial_bearing_deg(a.lat_deg, a.lon_deg, b.lat_deg, b.lon_deg);
-            let ahead = initial_bearing_deg(b.lat_deg, b.lon_deg, c.lat_deg, c.lon_deg);
-            let turn = heading_change_deg(back, ahead).abs().to_radians();
-            let radius = w as f64 * step_m / turn;
-            (turn > 0.0 && radius < MAX_CORNER_RADIUS_M).then_some(radius)
+            let wide_radius = chord_radius(node(nodes[i - wide]), node(nodes[i]), node(nodes[i + wide]), wide as f64 * step_m);
+            let r = match (wide_radius, tight(i as f64 * step_m)) {
+                (Some(a), Some(b)) => a.min(b),
+                (a, b) => a.or(b)?,
+            };
+            (r < MAX_CORNER_RADIUS_M).then_some(r)
         })
         .collect()
 }
@@ -232,6 +276,59 @@ mod tests {
         let r = course.summary().min_corner_radius_m.unwrap();
         assert!(r < 10.0, "{r}");
         assert!((course.distance_m() - 580.0).abs() < 0.1);
+    }
+
+    /// A semicircular U-turn of `radius_m` between two 200 m legs, points
+    /// `spacing_m` apart along the path.
+    fn hairpin(radius_m: f64, spacing_m: f64) -> Vec<TrackPoint> {
+        let m_per_deg = EARTH_RADIUS_M.to_radians();
+        let arc = std::f64::consts::PI * radius_m;
+        let total = 400.0 + arc;
+        let n = (total / spacing_m).round() as usize;
+        (0..=n)
+            .map(|k| {
+                let s = k as f64 * total / n as f64;
+                // Up the east leg, round the top, down the west leg (x east, y north).
+                let (x, y) = if s < 200.0 {
+                    (radius_m, s)
+                } else if s < 200.0 + arc {
+                    let a = (s - 200.0) / radius_m;
+                    (radius_m * a.cos(), 200.0 + radius_m * a.sin())
+                } else {
+                    (-radius_m, 200.0 - (s - 200.0 - arc))
+                };
+                TrackPoint { lat_deg: 45.0 + y / m_per_deg, lon_deg: 13.0 + x / (m_per_deg * 45f64.to_radians().cos()), elevation_m: 0.0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_densely_recorded_u_turn_is_seen_a_few_metres_across() {
+        let options = TrackOptions { resample_m: 10.0, smoothing_sigma_m: 0.0 };
+        let dense = Course::from_track(&hairpin(4.0, 3.0), &options).unwrap();
+        let r = dense.summary().min_corner_radius_m.unwrap();
+        assert!((2.5..5.0).contains(&r), "{r}");
+        // Between points 30 m apart only the wide window is trusted.
+        let sparse = Course::from_track(&hairpin(4.0, 30.0), &options).unwrap();
+        let r = sparse.summary().min_corner_radius_m.unwrap();
+        assert!(r > 6.0 && r < 10.0, "{r}");
+    }
+
+    #[test]
+    fn a_wide_bend_keeps_its_radius_at_both_windows() {
+        let m_per_deg = EARTH_RADIUS_M.to_radians();
+        let radius_m: f64 = 120.0;
+        let pts: Vec<TrackPoint> = (0..=200)
+            .map(|k| {
+                let a = k as f64 * 2.0 / radius_m;
+                let (x, y) = (radius_m * (1.0 - a.cos()), radius_m * a.sin());
+                TrackPoint { lat_deg: 45.0 + y / m_per_deg, lon_deg: 13.0 + x / (m_per_deg * 45f64.to_radians().cos()), elevation_m: 0.0 }
+            })
+            .collect();
+        let course = Course::from_track(&pts, &TrackOptions { resample_m: 10.0, smoothing_sigma_m: 0.0 }).unwrap();
+        let radii: Vec<f64> = course.sections().iter().filter_map(|s| s.end_corner_radius_m).collect();
+        assert!(radii.len() > 30);
+        assert!(radii.iter().all(|r| (r - radius_m).abs() < 0.02 * radius_m), "{radii:?}");
     }
 
     #[test]

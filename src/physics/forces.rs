@@ -94,6 +94,16 @@ impl ForceModel {
         self.effective_mass_kg
     }
 
+    /// Rider + bicycle mass, kg.
+    pub(crate) fn mass_kg(&self) -> f64 {
+        self.mass_kg
+    }
+
+    /// ½ρ, kg/m³.
+    pub(crate) fn half_rho(&self) -> f64 {
+        self.half_rho
+    }
+
     /// Every resistive force at ground speed `v_mps` in `road`.
     #[inline]
     pub fn resistance(&self, v_mps: f64, road: &RoadConditions) -> ForceBreakdown {

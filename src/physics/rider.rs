@@ -10,6 +10,11 @@ pub(crate) const DEFAULT_WHEEL_INERTIA_KG_M2: f64 = 0.14;
 pub(crate) const DEFAULT_WHEEL_RADIUS_M: f64 = 0.311;
 /// Default largest lean angle in corners, degrees.
 pub(crate) const DEFAULT_MAX_LEAN_DEG: f64 = 40.0;
+/// Default practical limit on lateral acceleration in a bend, m/s²: the
+/// least-squares fit of the corner model's speed to the speeds recorded
+/// riders held through junctions, hairpins and U-turns (docs/corners.md;
+/// `tests/corners.rs` derives it again from the rides in `tests/data`).
+pub(crate) const DEFAULT_MAX_LATERAL_ACCEL_MPS2: f64 = 1.27;
 /// Default largest braking deceleration before a corner, m/s².
 pub(crate) const DEFAULT_MAX_BRAKE_MPS2: f64 = 4.0;
 
@@ -79,8 +84,11 @@ pub struct Rider {
     pub(crate) wheel_radius_m: f64,
     /// Whether the wheel-bearing friction term of docs/model.md is included.
     pub bearing_losses: bool,
-    /// Largest lean angle in a corner, degrees (sets corner speed limits).
+    /// Largest lean angle in a corner, degrees: the physical bound on the
+    /// lateral acceleration, g · tan φ.
     pub(crate) max_lean_deg: f64,
+    /// The practical limit on lateral acceleration in a bend, m/s².
+    pub(crate) max_lateral_accel_mps2: f64,
     /// Largest braking deceleration ahead of a corner, m/s².
     pub(crate) max_brake_mps2: f64,
 }
@@ -97,6 +105,7 @@ impl Rider {
             wheel_radius_m: DEFAULT_WHEEL_RADIUS_M,
             bearing_losses: true,
             max_lean_deg: DEFAULT_MAX_LEAN_DEG,
+            max_lateral_accel_mps2: DEFAULT_MAX_LATERAL_ACCEL_MPS2,
             max_brake_mps2: DEFAULT_MAX_BRAKE_MPS2,
         }
     }
@@ -106,10 +115,16 @@ impl Rider {
         self.mass_kg + self.wheel_inertia_kg_m2 / (self.wheel_radius_m * self.wheel_radius_m)
     }
 
+    /// The lateral acceleration a bend may ask of the rider, m/s²: the
+    /// smaller of the lean angle's g · tan φ_max and the practical limit.
+    pub fn lateral_accel_limit_mps2(&self) -> f64 {
+        (crate::G_MPS2 * self.max_lean_deg.to_radians().tan()).min(self.max_lateral_accel_mps2)
+    }
+
     /// Highest speed (m/s) through a bend of plan-view radius `radius_m`:
-    /// v = sqrt(g · R · tan φ_max).
+    /// v = sqrt(R · a_lat).
     pub fn corner_speed_limit_mps(&self, radius_m: f64) -> f64 {
-        (crate::G_MPS2 * radius_m * self.max_lean_deg.to_radians().tan()).sqrt()
+        (radius_m * self.lateral_accel_limit_mps2()).sqrt()
     }
 }
 
@@ -134,9 +149,18 @@ mod tests {
 
     #[test]
     fn corner_limit_at_40_degrees_lean() {
-        let r = Rider::with_defaults(80.0, 0.25);
+        let r = Rider { max_lateral_accel_mps2: 100.0, ..Rider::with_defaults(80.0, 0.25) };
         let v = r.corner_speed_limit_mps(10.0);
         assert!((v - (9.80665 * 10.0 * 40f64.to_radians().tan()).sqrt()).abs() < 1e-12);
         assert!((v - 9.0712).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_smaller_of_lean_and_practical_limit_sets_the_corner_speed() {
+        let r = Rider::with_defaults(80.0, 0.25);
+        assert_eq!(r.lateral_accel_limit_mps2(), DEFAULT_MAX_LATERAL_ACCEL_MPS2);
+        assert!((r.corner_speed_limit_mps(4.0) - (4.0 * DEFAULT_MAX_LATERAL_ACCEL_MPS2).sqrt()).abs() < 1e-12);
+        let upright = Rider { max_lean_deg: 5.0, ..r };
+        assert!((upright.lateral_accel_limit_mps2() - 9.80665 * 5f64.to_radians().tan()).abs() < 1e-12);
     }
 }

@@ -56,6 +56,24 @@ impl Wind {
     }
 
     /// Whether any wind blows at all.
+    /// The same wind with every speed times `factor`.
+    pub(crate) fn scaled(&self, factor: f64) -> Self {
+        Self { pieces: self.pieces.iter().map(|p| WindPiece { speed_mps: p.speed_mps * factor, ..*p }).collect() }
+    }
+
+    /// The same wind with every direction turned by `deg` (clockwise).
+    pub(crate) fn rotated(&self, deg: f64) -> Self {
+        Self { pieces: self.pieces.iter().map(|p| WindPiece { from_deg: (p.from_deg + deg).rem_euclid(360.0), ..*p }).collect() }
+    }
+
+    /// Speed and direction when one wind blows over the whole course.
+    pub(crate) fn as_constant(&self) -> Option<(f64, f64)> {
+        match self.pieces.as_slice() {
+            [only] if only.start_m == 0.0 => Some((only.speed_mps, only.from_deg)),
+            _ => None,
+        }
+    }
+
     pub(crate) fn is_calm(&self) -> bool {
         self.pieces.iter().all(|p| p.speed_mps == 0.0)
     }

@@ -52,9 +52,15 @@ pub(crate) struct RiderDoc {
     pub(crate) wheel_radius_m: Option<f64>,
     /// Whether wheel-bearing friction is modelled (default true).
     pub(crate) bearing_losses: Option<bool>,
-    /// Steepest lean in a bend, degrees (default 40): sets corner speeds.
+    /// Steepest lean in a bend, degrees (default 40): the physical bound on
+    /// corner speeds, g · tan(lean).
     #[schemars(range(max = 60.0), extend("exclusiveMinimum" = 0.0))]
     pub(crate) max_lean_deg: Option<f64>,
+    /// Practical limit on lateral acceleration in a bend, m/s² (default
+    /// 1.27, fitted on recorded rides); the smaller of it and the lean's
+    /// bound sets corner speeds.
+    #[schemars(range(max = 20.0), extend("exclusiveMinimum" = 0.0))]
+    pub(crate) max_lateral_accel_mps2: Option<f64>,
     /// Hardest braking before a bend, m/s² (default 4).
     #[schemars(range(max = 10.0), extend("exclusiveMinimum" = 0.0))]
     pub(crate) max_brake_mps2: Option<f64>,
@@ -231,6 +237,9 @@ pub(crate) struct OptionsDoc {
     pub(crate) max_step_m: Option<f64>,
     /// Whether the plan carries the per-step profile (default true).
     pub(crate) include_profile: Option<bool>,
+    /// Whether the plan reports how its time moves with CdA, mass, Crr,
+    /// wind and power, its powers held (default false).
+    pub(crate) sensitivity: Option<bool>,
 }
 
 /// Exactly one way of giving the power to evaluate.

@@ -146,6 +146,10 @@ fn rider(doc: &RiderDoc) -> Result<Rider, RequestError> {
             Some(v) => above("/rider/max_lean_deg", v, 0.0, 60.0)?,
             None => DEFAULT_MAX_LEAN_DEG,
         },
+        max_lateral_accel_mps2: match doc.max_lateral_accel_mps2 {
+            Some(v) => above("/rider/max_lateral_accel_mps2", v, 0.0, 20.0)?,
+            None => DEFAULT_MAX_LATERAL_ACCEL_MPS2,
+        },
         max_brake_mps2: match doc.max_brake_mps2 {
             Some(v) => above("/rider/max_brake_mps2", v, 0.0, 10.0)?,
             None => DEFAULT_MAX_BRAKE_MPS2,
@@ -375,6 +379,7 @@ fn options(doc: &OptionsDoc) -> Result<PlanOptions, RequestError> {
             None => 10.0,
         },
         include_profile: doc.include_profile.unwrap_or(true),
+        sensitivity: doc.sensitivity.unwrap_or(false),
     })
 }
 

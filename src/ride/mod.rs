@@ -8,6 +8,7 @@
 
 mod analysis;
 mod calibrate;
+pub mod corners;
 mod fit;
 mod predict;
 mod time;

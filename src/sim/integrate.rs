@@ -14,7 +14,7 @@ use thiserror::Error;
 /// Speed at which the rider is taken to have stalled (docs/model.md).
 pub(crate) const STALL_SPEED_MPS: f64 = 0.5;
 /// Below this start speed the first metres are integrated in time.
-const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
+pub(super) const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
 /// Time step of the standing-start phase, s.
 const START_TIME_STEP_S: f64 = 0.02;
 const EPS_M: f64 = 1e-9;
@@ -131,16 +131,16 @@ impl Ride {
 pub(super) struct Span {
     pub(super) start_m: f64,
     pub(super) end_m: f64,
-    road: RoadConditions,
+    pub(super) road: RoadConditions,
     grade: f64,
     section_start_m: f64,
     section_start_elevation_m: f64,
     /// Distance-based power here (None for a time-based profile).
     pub(super) power_w: Option<f64>,
     /// Braking envelope at the span end, as u = v²/2 (∞: no bend ahead).
-    end_envelope_u: f64,
+    pub(super) end_envelope_u: f64,
     /// The corner limit of a bend at the span end, as u = v²/2 (∞: none).
-    end_corner_u: f64,
+    pub(super) end_corner_u: f64,
 }
 
 impl Span {

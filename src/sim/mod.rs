@@ -4,6 +4,7 @@
 
 pub(crate) mod integrate;
 pub(crate) mod metrics;
+pub(crate) mod sensitivity;
 pub(crate) mod shooting;
 
 pub use integrate::{CORNER_BLEND_U, Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};

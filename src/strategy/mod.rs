@@ -8,10 +8,12 @@ mod constant;
 mod evaluate;
 mod optimal;
 mod search;
+mod sensitivity;
 mod steady_speed;
 
 pub use constant::constant_power_w;
 pub use evaluate::{evaluate, evaluate_near};
+pub use sensitivity::{Change, ParameterSensitivity, Sensitivity};
 
 use crate::plan::Plan;
 use crate::problem::{Problem, StrategyName, Task};
@@ -41,6 +43,14 @@ pub enum PlanError {
 
 /// Computes the plan the problem asks for.
 pub fn plan(problem: &Problem) -> Result<Plan, PlanError> {
+    let mut plan = plan_without_sensitivity(problem)?;
+    if problem.options.sensitivity {
+        plan.sensitivity = sensitivity::of(problem, &plan);
+    }
+    Ok(plan)
+}
+
+fn plan_without_sensitivity(problem: &Problem) -> Result<Plan, PlanError> {
     match &problem.task {
         Task::Evaluate(profile) => {
             let (ride, start) = evaluate(problem, profile)?;

@@ -48,6 +48,9 @@ class Model:
         self.meff = self.m + r.get('wheel_inertia_kg_m2', 0.14) / r.get('wheel_radius_m', 0.311) ** 2
         self.bearing = r.get('bearing_losses', True)
         lean = math.radians(r.get('max_lean_deg', 40.0))
+        # The bend's lateral acceleration: the lean's bound or the practical
+        # limit (docs/corners.md), whichever is smaller.
+        a_lat = min(G * math.tan(lean), r.get('max_lateral_accel_mps2', 1.27))
         self.brake = r.get('max_brake_mps2', 4.0)
         segs = req['course']['segments']
         self.segs = []
@@ -65,7 +68,7 @@ class Model:
         for sg in segs:
             s += sg['length_m']
             if 'corner_radius_m' in sg:
-                self.corners.append((s, math.sqrt(G * sg['corner_radius_m'] * math.tan(lean))))
+                self.corners.append((s, math.sqrt(sg['corner_radius_m'] * a_lat)))
         env = req.get('environment', {})
         self.rho = density(env, area / self.length)
         if 'wind_by_distance' in env:
