@@ -309,6 +309,9 @@ enum RideCommand {
         /// The Crr to hold when the rides cannot tell it from CdA
         #[arg(long, default_value_t = 0.004)]
         crr: f64,
+        /// Estimate a constant wind (speed and direction) as well
+        #[arg(long)]
+        wind: bool,
         /// Indent the JSON output
         #[arg(long)]
         pretty: bool,
@@ -321,12 +324,12 @@ enum RideCommand {
         inputs: Vec<String>,
         #[command(flatten)]
         day: RideDay,
-        /// Drag area, m²
+        /// Drag area, m² (or rider.cda_m2 or cda_yaw_table in --with)
         #[arg(long)]
-        cda_m2: f64,
-        /// Rolling resistance coefficient
-        #[arg(long, default_value_t = 0.004)]
-        crr: f64,
+        cda_m2: Option<f64>,
+        /// Rolling resistance coefficient (default 0.004)
+        #[arg(long)]
+        crr: Option<f64>,
         /// Wind speed, m/s (with --wind-from-deg)
         #[arg(long, requires = "wind_from_deg")]
         wind_speed_mps: Option<f64>,
@@ -355,15 +358,83 @@ enum RideCommand {
 /// The rider and day of the rides, as `ride calibrate` and `ride predict` take them.
 #[derive(clap::Args)]
 struct RideDay {
-    /// Rider + bike mass, kg
+    /// Rider + bike mass, kg (or rider.mass_kg in --with)
     #[arg(long)]
-    mass_kg: f64,
-    /// Drivetrain efficiency
-    #[arg(long, default_value_t = 0.976)]
-    drivetrain_efficiency: f64,
-    /// Air density, kg/m³ (default: from each ride's temperature and altitude)
+    mass_kg: Option<f64>,
+    /// Drivetrain efficiency (default 0.976)
+    #[arg(long)]
+    drivetrain_efficiency: Option<f64>,
+    /// Air density, kg/m³ (default: the --with environment's, else from each ride's temperature and altitude)
     #[arg(long)]
     air_density_kg_m3: Option<f64>,
+    /// A JSON document (a file, or - for standard input) with `rider` and
+    /// `environment` members as a plan request has them; the options here
+    /// override its members
+    #[arg(long, value_name = "FILE|-")]
+    with: Option<String>,
+}
+
+/// The members of an environment that set the air density.
+const DENSITY_MEMBERS: [&str; 5] = ["air_density_kg_m3", "temperature_c", "pressure_hpa", "altitude_m", "relative_humidity_pct"];
+
+impl RideDay {
+    /// The rider and environment documents: those of `--with`, with the
+    /// options laid over them.
+    fn documents(&self) -> Result<(serde_json::Value, serde_json::Value), String> {
+        let mut doc = match &self.with {
+            Some(input) => {
+                let text = read_input(input)?;
+                serde_json::from_str::<serde_json::Value>(&text).map_err(|e| format!("--with: not JSON: {e}"))?
+            }
+            None => serde_json::json!({}),
+        };
+        let members = doc.as_object_mut().ok_or("--with: must be a JSON object")?;
+        if let Some(other) = members.keys().find(|k| *k != "rider" && *k != "environment") {
+            return Err(format!("--with: /{other}: only rider and environment are read"));
+        }
+        let mut rider = members.remove("rider").unwrap_or_else(|| serde_json::json!({}));
+        let mut environment = members.remove("environment").unwrap_or_else(|| serde_json::json!({}));
+        if !rider.is_object() || !environment.is_object() {
+            return Err("--with: rider and environment must be objects".into());
+        }
+        if let Some(m) = self.mass_kg {
+            rider["mass_kg"] = in_range("--mass-kg", m, (10.0, 500.0))?.into();
+        }
+        if rider.get("mass_kg").is_none() {
+            return Err("--mass-kg (or rider.mass_kg in --with) is needed".into());
+        }
+        if let Some(e) = self.drivetrain_efficiency {
+            rider["drivetrain_efficiency"] = in_range("--drivetrain-efficiency", e, (0.5, 1.0))?.into();
+        }
+        if let Some(rho) = self.air_density_kg_m3 {
+            let env = environment.as_object_mut().ok_or("--with: environment must be an object")?;
+            env.retain(|k, _| !DENSITY_MEMBERS.contains(&k.as_str()));
+            env.insert("air_density_kg_m3".into(), rho.into());
+        }
+        Ok((rider, environment))
+    }
+}
+
+/// Whether `environment` says what the air density is.
+fn sets_density(environment: &serde_json::Value) -> bool {
+    DENSITY_MEMBERS.iter().any(|m| environment.get(m).is_some())
+}
+
+/// The rider and environment documents checked as a plan request checks
+/// them (an out-of-range member is refused by name).
+fn checked_day(rider: &serde_json::Value, environment: &serde_json::Value) -> Result<velopace::problem::Problem, String> {
+    let mut rider = rider.clone();
+    if rider.get("cda_m2").is_none() && rider.get("cda_yaw_table").is_none() {
+        // Calibration finds CdA: any valid one stands in for the check.
+        rider["cda_m2"] = 0.3.into();
+    }
+    let request = serde_json::json!({
+        "rider": rider,
+        "environment": environment,
+        "course": {"segments": [{"length_m": 100, "grade": 0, "heading_deg": 0}]},
+        "power": {"constant_w": 100},
+    });
+    velopace::request::parse(&request.to_string()).and_then(|r| r.into_problem(&velopace::request::no_files)).map_err(|e| e.to_string())
 }
 
 /// `--by` of `velopace ride predict`.
@@ -411,17 +482,23 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             let recording = read_ride(&input)?;
             print_json(&velopace::ride::RideReport::of(&recording, w_prime, series), pretty)
         }
-        RideCommand::Calibrate { inputs, day: RideDay { mass_kg, drivetrain_efficiency, air_density_kg_m3 }, crr, pretty } => {
-            let defaults = velopace::physics::Rider::with_defaults(in_range("--mass-kg", mass_kg, (10.0, 500.0))?, 0.3);
+        RideCommand::Calibrate { inputs, day, crr, wind, pretty } => {
+            if let Some(rho) = day.air_density_kg_m3 {
+                in_range("--air-density-kg-m3", rho, velopace::ride::AIR_DENSITY_RANGE_KG_M3)?;
+            }
+            let (rider, environment) = day.documents()?;
+            let problem = checked_day(&rider, &environment)?;
+            let rider = &problem.rider;
             let calibration = velopace::ride::CalibrationInputs {
-                mass_kg,
-                drivetrain_efficiency: in_range("--drivetrain-efficiency", drivetrain_efficiency, (0.5, 1.0))?,
-                wheel_inertia_mass_kg: defaults.effective_mass_kg() - mass_kg,
-                bearing_losses: defaults.bearing_losses,
+                mass_kg: rider.mass_kg,
+                drivetrain_efficiency: rider.drivetrain_efficiency(),
+                wheel_inertia_mass_kg: rider.effective_mass_kg() - rider.mass_kg,
+                bearing_losses: rider.bearing_losses,
                 crr_prior: in_range("--crr", crr, velopace::ride::CRR_PRIOR_RANGE)?,
-                air_density_kg_m3: air_density_kg_m3
-                    .map(|r| in_range("--air-density-kg-m3", r, velopace::ride::AIR_DENSITY_RANGE_KG_M3))
+                air_density_kg_m3: sets_density(&environment)
+                    .then(|| in_range("air density", problem.environment.air_density_kg_m3, velopace::ride::AIR_DENSITY_RANGE_KG_M3))
                     .transpose()?,
+                fit_wind: wind,
             };
             let recordings = inputs.iter().map(|i| read_ride(i)).collect::<Result<Vec<_>, _>>()?;
             let found = velopace::ride::calibrate(&recordings, &calibration).map_err(|e| match e {
@@ -430,18 +507,20 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             })?;
             print_json(&found, pretty)
         }
-        RideCommand::Predict {
-            inputs,
-            day: RideDay { mass_kg, drivetrain_efficiency, air_density_kg_m3 },
-            cda_m2,
-            crr,
-            wind_speed_mps,
-            wind_from_deg,
-            by,
-            pretty,
-        } => {
-            let rider =
-                serde_json::json!({"mass_kg": mass_kg, "cda_m2": cda_m2, "crr": crr, "drivetrain_efficiency": drivetrain_efficiency});
+        RideCommand::Predict { inputs, day, cda_m2, crr, wind_speed_mps, wind_from_deg, by, pretty } => {
+            let (mut rider, given_environment) = day.documents()?;
+            if let Some(cda) = cda_m2 {
+                rider["cda_m2"] = cda.into();
+                if let Some(r) = rider.as_object_mut() {
+                    r.remove("cda_yaw_table");
+                }
+            }
+            if rider.get("cda_m2").is_none() && rider.get("cda_yaw_table").is_none() {
+                return Err("--cda-m2 (or rider.cda_m2 in --with) is needed".into());
+            }
+            if let Some(c) = crr {
+                rider["crr"] = c.into();
+            }
             let by = match by {
                 Placement::Distance => velopace::ride::PowerPlacement::Distance,
                 Placement::Time => velopace::ride::PowerPlacement::Time,
@@ -449,9 +528,14 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             let mut rides = Vec::new();
             for input in &inputs {
                 let recording = read_ride(input)?;
-                let rho = air_density_kg_m3.unwrap_or_else(|| velopace::ride::air_density(&recording).0);
-                let mut environment = serde_json::json!({"air_density_kg_m3": rho});
+                let mut environment = given_environment.clone();
+                if !sets_density(&environment) {
+                    environment["air_density_kg_m3"] = velopace::ride::air_density(&recording).0.into();
+                }
                 if let (Some(speed), Some(from)) = (wind_speed_mps, wind_from_deg) {
+                    if let Some(env) = environment.as_object_mut() {
+                        env.remove("wind_by_distance");
+                    }
                     environment["wind_speed_mps"] = speed.into();
                     environment["wind_from_deg"] = from.into();
                 }

@@ -10,24 +10,34 @@ use velopace::ride::{CalibrationInputs, PowerPlacement, Recording, calibrate, pr
 /// predicts it, on a straight road north from (45°, 13°), written as a TCX
 /// activity (one trackpoint per integration step) and read back.
 fn ridden(request: Value) -> Recording {
+    ridden_along(request, |_| 0.0)
+}
+
+/// [`ridden`], the road heading `heading_deg(distance)` from (45°, 13°).
+fn ridden_along(request: Value, heading_deg: impl Fn(f64) -> f64) -> Recording {
     let problem = velopace::request::parse(&request.to_string()).unwrap().into_problem(&velopace::request::no_files).unwrap();
     let plan = serde_json::to_value(velopace::strategy::plan(&problem).unwrap()).unwrap();
     let p = &plan["profile"];
     let column = |name: &str| -> Vec<f64> { p[name].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
     let (d, h, v, t, w) = (column("distance_m"), column("elevation_m"), column("speed_mps"), column("elapsed_s"), column("power_w"));
     let mut points = String::new();
+    let (mut lat, mut lon) = (45.0_f64, 13.0_f64);
     for k in 0..d.len() {
+        if k > 0 {
+            let (step, heading) = (d[k] - d[k - 1], heading_deg(0.5 * (d[k] + d[k - 1])).to_radians());
+            lat += step * heading.cos() / METRES_PER_DEGREE;
+            lon += step * heading.sin() / (METRES_PER_DEGREE * lat.to_radians().cos());
+        }
         // The profile's power is that of the step ending at each row; a sample's holds until the next.
         let power = w[(k + 1).min(d.len() - 1)];
         let ms = (t[k] * 1000.0).round() as u64;
         points.push_str(&format!(
-            "<Trackpoint><Time>2020-06-01T{:02}:{:02}:{:02}.{:03}Z</Time><Position><LatitudeDegrees>{}</LatitudeDegrees><LongitudeDegrees>13</LongitudeDegrees></Position>\
+            "<Trackpoint><Time>2020-06-01T{:02}:{:02}:{:02}.{:03}Z</Time><Position><LatitudeDegrees>{lat}</LatitudeDegrees><LongitudeDegrees>{lon}</LongitudeDegrees></Position>\
              <AltitudeMeters>{}</AltitudeMeters><DistanceMeters>{}</DistanceMeters><Extensions><TPX><Speed>{}</Speed><Watts>{power}</Watts></TPX></Extensions></Trackpoint>",
             8 + ms / 3_600_000,
             ms / 60_000 % 60,
             ms / 1000 % 60,
             ms % 1000,
-            45.0 + d[k] / METRES_PER_DEGREE,
             h[k],
             d[k],
             v[k]
@@ -50,6 +60,7 @@ fn inputs(mass_kg: f64) -> CalibrationInputs {
         bearing_losses: true,
         crr_prior: 0.004,
         air_density_kg_m3: Some(1.2),
+        fit_wind: false,
     }
 }
 
@@ -76,6 +87,40 @@ fn known_cda_and_crr_are_recovered_from_a_ride_the_engine_rode() {
         assert!(found.rms_elevation_error_m < 0.05, "{}", found.rms_elevation_error_m);
         assert!(found.cda_sd_m2 < 0.01 * cda, "a clean ride's estimate is tight: ±{}", found.cda_sd_m2);
     }
+}
+
+#[test]
+fn a_constant_wind_is_recovered_with_cda_and_crr() {
+    // Round a 2 km square four times: every heading, into and with the wind.
+    let grades = [0.02, -0.03, 0.04, 0.0, -0.02, 0.03, -0.04, 0.01];
+    let heading = |s: f64| 90.0 * ((s / 500.0).floor() % 4.0);
+    let segments: Vec<Value> =
+        (0..16).map(|k| json!({"length_m": 500.0, "grade": grades[k % 8], "heading_deg": heading(500.0 * k as f64 + 1.0)})).collect();
+    let powers: Vec<Value> = (0..27).map(|k| json!([f64::from(k) * 300.0, 150.0 + 40.0 * f64::from((k * 7) % 9)])).collect();
+    let request = json!({"rider": {"mass_kg": 78, "cda_m2": 0.27, "crr": 0.005},
+                         "course": {"segments": segments},
+                         "environment": {"air_density_kg_m3": 1.2, "wind_speed_mps": 4, "wind_from_deg": 60},
+                         "options": {"start_speed_mps": 9},
+                         "power": {"by_distance_w": powers}});
+    let ride = ridden_along(request, heading);
+    let mut given = inputs(78.0);
+    given.fit_wind = true;
+    let found = calibrate(std::slice::from_ref(&ride), &given).unwrap();
+    let wind = found.wind.expect("asked for");
+    assert!((wind.wind_speed_mps - 4.0).abs() < 0.1 && (wind.wind_from_deg - 60.0).abs() < 2.0, "{wind:?}");
+    assert!(wind.wind_speed_sd_mps < 0.2 && wind.wind_from_sd_deg < 5.0, "{wind:?}");
+    assert!(found.separable, "{:?}", found.notes);
+    assert!((found.cda_m2 / 0.27 - 1.0).abs() < 0.01, "CdA {}", found.cda_m2);
+    assert!((found.crr / 0.005 - 1.0).abs() < 0.02, "Crr {}", found.crr);
+    // Taken as still air, the same ride fits worse.
+    let still = calibrate(&[ride], &inputs(78.0)).unwrap();
+    assert!(still.wind.is_none());
+    assert!(
+        still.rms_elevation_error_m > 5.0 * found.rms_elevation_error_m,
+        "{} against {}",
+        still.rms_elevation_error_m,
+        found.rms_elevation_error_m
+    );
 }
 
 #[test]

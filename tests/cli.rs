@@ -342,8 +342,43 @@ fn a_recorded_ride_reads_and_calibrates_from_the_command_line() {
             "tests/data/gc-road-2012-01-11.fit: it records no power",
         ),
         (vec!["ride", "calibrate", "tests/data/edge810-vector-2013-08-16.fit", "--mass-kg", "8"], "--mass-kg"),
+        (vec!["ride", "calibrate", "tests/data/edge810-vector-2013-08-16.fit"], "--mass-kg (or rider.mass_kg in --with) is needed"),
+        (vec!["ride", "predict", "tests/data/edge810-vector-2013-08-16.fit", "--mass-kg", "80"], "--cda-m2"),
     ] {
         let line = refusal(&velopace(&args, ""));
         assert!(line.contains(names), "{args:?}: {line}");
+    }
+}
+
+#[test]
+fn ride_commands_take_the_rider_and_the_day_as_a_document() {
+    let ride = "tests/data/edge810-vector-2013-08-16.fit";
+    let json = |out: Output| -> serde_json::Value {
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    // The same rider and day by options and by a document on stdin.
+    let by_options = json(velopace(
+        &["ride", "predict", ride, "--mass-kg", "80", "--cda-m2", "0.4", "--crr", "0.005", "--air-density-kg-m3", "1.18"],
+        "",
+    ));
+    let day = r#"{"rider": {"mass_kg": 80, "cda_m2": 0.4, "crr": 0.005}, "environment": {"air_density_kg_m3": 1.18}}"#;
+    let by_document = json(velopace(&["ride", "predict", ride, "--with", "-"], day));
+    assert_eq!(by_options["predicted_time_s"], by_document["predicted_time_s"]);
+    // Options override the document's members; the document's weather sets the density.
+    let heavier = json(velopace(&["ride", "predict", ride, "--with", "-", "--mass-kg", "90"], day));
+    assert!(heavier["predicted_time_s"].as_f64() > by_document["predicted_time_s"].as_f64());
+    let warm = r#"{"rider": {"mass_kg": 80, "wheel_inertia_kg_m2": 0.2}, "environment": {"temperature_c": 30, "altitude_m": 1500}}"#;
+    let calibrated = json(velopace(&["ride", "calibrate", ride, "--with", "-"], warm));
+    let rho = calibrated["rides"][0]["air_density_kg_m3"].as_f64().unwrap();
+    assert!(rho > 0.95 && rho < 1.05 && calibrated["rides"][0]["air_density_from"] == "given", "{rho}");
+    // Refused with one line naming what is wrong.
+    for (stdin, names) in [
+        (r#"{"rider": {"mass_kg": 80}, "limits": {}}"#, "--with: /limits"),
+        (r#"{"rider": {"mass_kg": 800}}"#, "/rider/mass_kg"),
+        ("not json", "--with: not JSON"),
+    ] {
+        let line = refusal(&velopace(&["ride", "calibrate", ride, "--with", "-"], stdin));
+        assert!(line.contains(names), "{stdin}: {line}");
     }
 }

@@ -824,11 +824,13 @@ async fn rides_are_uploaded_predicted_and_calibrate_a_rider() {
     assert!(stored.json()["predicted_time_s"].as_f64().unwrap() < p["predicted_time_s"].as_f64().unwrap(), "less drag, faster");
 
     // The stored rider calibrated on the ride, and the estimate stored on it.
-    let calibrated = post(&router, &format!("/v1/riders/{rider_id}/calibrations"), &key, &json!({"ride_ids": [id], "apply": true})).await;
+    let calibrated =
+        post(&router, &format!("/v1/riders/{rider_id}/calibrations"), &key, &json!({"ride_ids": [id], "wind": true, "apply": true})).await;
     assert_eq!(calibrated.status, StatusCode::OK, "{}", calibrated.text());
     let c = calibrated.json();
     conforms("Calibration", &c);
     assert_eq!(c["applied"], true);
+    assert!(c["wind"]["wind_speed_mps"].as_f64().is_some(), "{c}");
     let now = get(&router, &format!("/v1/riders/{rider_id}"), &key).await.json();
     assert_eq!(now["rider"]["cda_m2"], c["cda_m2"]);
     assert_eq!(now["rider"]["crr"], c["crr"]);

@@ -110,6 +110,11 @@ impl Rider {
         }
     }
 
+    /// Share of crank power reaching the rear wheel.
+    pub fn drivetrain_efficiency(&self) -> f64 {
+        self.drivetrain_efficiency
+    }
+
     /// Effective inertial mass m + I_w / r_w², kg.
     pub fn effective_mass_kg(&self) -> f64 {
         self.mass_kg + self.wheel_inertia_kg_m2 / (self.wheel_radius_m * self.wheel_radius_m)

@@ -5,11 +5,16 @@
 //! recorded elevation best (least squares, one free offset per stretch) are
 //! the estimates. Uncertainty by a block bootstrap; a ride whose speed
 //! hardly varies cannot tell drag from rolling resistance, and then Crr is
-//! held at its prior.
+//! held at its prior. Optionally a constant wind too: the air speed along
+//! each step is then the ground speed plus the wind's component against the
+//! step's heading, and the wind is the one whose best fit leaves the least
+//! squared elevation error (a grid search refined twice, with Crr at its
+//! prior), each bootstrap replicate searching again near it.
 
 use super::Recording;
 use super::analysis::{PAUSE_GAP_S, STOP_SPEED_MPS};
 use crate::G_MPS2;
+use crate::course::geo::initial_bearing_deg;
 use crate::physics::air::{icao_pressure_pa, moist_air_density_kg_m3};
 use serde::Serialize;
 
@@ -33,6 +38,11 @@ pub const AIR_DENSITY_RANGE_KG_M3: (f64, f64) = (0.5, 1.5);
 /// Bootstrap: replicates and block length (steps).
 const REPLICATES: usize = 200;
 const BLOCK_STEPS: usize = 60;
+/// The wind search: speeds up to this, m/s, on a 0.5 m/s × 10° grid, then
+/// refined twice (±0.5 m/s, ±10° by 0.1 m/s, 2°; then ±0.1 m/s, ±2° by
+/// 0.02 m/s, 0.4°). Each bootstrap replicate searches ±2 m/s, ±40° of the
+/// estimate by 0.5 m/s, 10°, and then ±0.5 m/s, ±10° by 0.25 m/s, 5°.
+pub const MAX_WIND_MPS: f64 = 12.0;
 
 /// What the rider and the day were.
 #[derive(Debug, Clone, Copy)]
@@ -47,17 +57,45 @@ pub struct CalibrationInputs {
     pub crr_prior: f64,
     /// Given: every ride's air density; else from each ride's temperature and altitude.
     pub air_density_kg_m3: Option<f64>,
+    /// Whether a constant wind is estimated too (else the air is still).
+    pub fit_wind: bool,
 }
 
+/// A constant wind: its speed and where it blows from (degrees clockwise from north).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct WindGuess {
+    speed_mps: f64,
+    from_deg: f64,
+}
+
+const CALM: WindGuess = WindGuess { speed_mps: 0.0, from_deg: 0.0 };
+
 /// One step of a ride between consecutive samples, in the linear form
-/// Δh = a − CdA·b − Crr·c.
+/// Δh = a − CdA·b(wind) − Crr·c.
 #[derive(Debug, Clone, Copy)]
 struct Step {
     a: f64,
-    b: f64,
+    /// ½ρ·ds / (m·g): b is this times the mean of (v + h)·|v + h| at the
+    /// step's two ends, h the wind against the rider.
+    air: f64,
+    v0: f64,
+    v1: f64,
+    /// Direction of travel (none where the positions do not say: no wind).
+    heading_deg: Option<f64>,
     c: f64,
     /// The recorded elevation change.
     dh: f64,
+}
+
+impl Step {
+    fn b(&self, wind: WindGuess) -> f64 {
+        let h = match self.heading_deg {
+            Some(heading) if wind.speed_mps != 0.0 => wind.speed_mps * (wind.from_deg - heading).to_radians().cos(),
+            _ => 0.0,
+        };
+        let (a0, a1) = (self.v0 + h, self.v1 + h);
+        self.air * 0.5 * (a0 * a0.abs() + a1 * a1.abs())
+    }
 }
 
 /// Why steps were left out, in seconds of ride.
@@ -106,10 +144,24 @@ pub struct Calibration {
     pub crr_sd: Option<f64>,
     /// Whether the rides could tell CdA from Crr; when not, Crr is `crr_prior`.
     pub separable: bool,
+    /// The constant wind estimated with them (when asked for).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind: Option<WindEstimate>,
     /// Root mean square of recorded − virtual elevation, m.
     pub rms_elevation_error_m: f64,
     pub notes: Vec<String>,
     pub rides: Vec<RideUse>,
+}
+
+/// A constant wind estimated from the rides, with its bootstrap spread.
+#[derive(Debug, Clone, Copy, Serialize, schemars::JsonSchema)]
+pub struct WindEstimate {
+    pub wind_speed_mps: f64,
+    pub wind_speed_sd_mps: f64,
+    /// Where it blows from, degrees clockwise from north.
+    pub wind_from_deg: f64,
+    /// The replicates' spread of direction about the estimate, degrees.
+    pub wind_from_sd_deg: f64,
 }
 
 /// Why a calibration cannot be made.
@@ -167,6 +219,8 @@ fn stretches(recording: &Recording, inputs: &CalibrationInputs, rho: f64) -> (Ve
             _ => 0.0,
         }
     };
+    // The last heading seen (a rider standing still keeps it).
+    let mut heading: Option<f64> = None;
     for k in 0..s.len().saturating_sub(1) {
         let (x, y) = (&s[k], &s[k + 1]);
         let dt = y.time_unix_s - x.time_unix_s;
@@ -191,9 +245,17 @@ fn stretches(recording: &Recording, inputs: &CalibrationInputs, rho: f64) -> (Ve
                         };
                         let bearing = if inputs.bearing_losses { (0.091 + 0.0087 * v) * ds } else { 0.0 };
                         let kinetic = 0.5 * m_eff * (v1 * v1 - v0 * v0);
+                        if let (Some(a), Some(b)) = (x.position_deg, y.position_deg) {
+                            if a != b {
+                                heading = Some(initial_bearing_deg(a.0, a.1, b.0, b.1));
+                            }
+                        }
                         let step = Step {
                             a: (inputs.drivetrain_efficiency * p * dt - kinetic - bearing) / weight,
-                            b: 0.5 * rho * 0.5 * (v0 * v0 + v1 * v1) * ds / weight,
+                            air: 0.5 * rho * ds / weight,
+                            v0,
+                            v1,
+                            heading_deg: heading,
                             c: ds,
                             dh: h1 - h0,
                         };
@@ -215,13 +277,13 @@ fn stretches(recording: &Recording, inputs: &CalibrationInputs, rho: f64) -> (Ve
 
 /// Per stretch, at every sample from its start: the recorded elevation
 /// change and the cumulative a, b, c terms, each demeaned over the
-/// stretch (the free offset).
-fn columns(stretch: &[Step]) -> Vec<[f64; 4]> {
+/// stretch (the free offset), in `wind`.
+fn columns(stretch: &[Step], wind: WindGuess) -> Vec<[f64; 4]> {
     let mut rows = Vec::with_capacity(stretch.len() + 1);
     let mut acc = [0.0; 4];
     rows.push(acc);
     for st in stretch {
-        acc = [acc[0] + st.dh, acc[1] + st.a, acc[2] + st.b, acc[3] + st.c];
+        acc = [acc[0] + st.dh, acc[1] + st.a, acc[2] + st.b(wind), acc[3] + st.c];
         rows.push(acc);
     }
     let n = rows.len() as f64;
@@ -232,7 +294,13 @@ fn columns(stretch: &[Step]) -> Vec<[f64; 4]> {
 /// Least squares of y = h − A on x1 = −B, x2 = −C over the demeaned rows:
 /// (CdA, Crr), or CdA alone with Crr held at `held_crr`.
 fn fit(rows: &[[f64; 4]], held_crr: Option<f64>) -> (f64, f64) {
-    let (mut s11, mut s12, mut s22, mut s1y, mut s2y) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let f = fit_with_residual(rows, held_crr);
+    (f.0, f.1)
+}
+
+/// [`fit`] and the sum of squared elevation residuals it leaves, m².
+fn fit_with_residual(rows: &[[f64; 4]], held_crr: Option<f64>) -> (f64, f64, f64) {
+    let (mut s11, mut s12, mut s22, mut s1y, mut s2y, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for r in rows {
         let (x1, x2) = (-r[2], -r[3]);
         let y = r[0] - r[1] - held_crr.map_or(0.0, |c| c * x2);
@@ -241,14 +309,62 @@ fn fit(rows: &[[f64; 4]], held_crr: Option<f64>) -> (f64, f64) {
         s22 += x2 * x2;
         s1y += x1 * y;
         s2y += x2 * y;
+        syy += y * y;
     }
     match held_crr {
-        Some(crr) => (if s11 > 0.0 { s1y / s11 } else { f64::NAN }, crr),
+        Some(crr) => {
+            let cda = if s11 > 0.0 { s1y / s11 } else { f64::NAN };
+            (cda, crr, syy - cda * s1y)
+        }
         None => {
             let det = s11 * s22 - s12 * s12;
-            ((s22 * s1y - s12 * s2y) / det, (s11 * s2y - s12 * s1y) / det)
+            let (cda, crr) = ((s22 * s1y - s12 * s2y) / det, (s11 * s2y - s12 * s1y) / det);
+            (cda, crr, syy - cda * s1y - crr * s2y)
         }
     }
+}
+
+/// The wind, among `speeds` × `directions`, whose fit with Crr held at
+/// `crr` leaves the least residual over `stretches`.
+fn best_wind(stretches: &[Vec<Step>], crr: f64, speeds: &[f64], directions: &[f64]) -> WindGuess {
+    let mut best = (f64::INFINITY, CALM);
+    for &speed_mps in speeds.iter().filter(|&&v| (0.0..=MAX_WIND_MPS).contains(&v)) {
+        // Still air has one direction.
+        let dirs: &[f64] = if speed_mps == 0.0 { &[0.0] } else { directions };
+        for &from_deg in dirs {
+            let wind = WindGuess { speed_mps, from_deg: from_deg.rem_euclid(360.0) };
+            let rows: Vec<[f64; 4]> = stretches.iter().flat_map(|st| columns(st, wind)).collect();
+            let (_, _, rss) = fit_with_residual(&rows, Some(crr));
+            if rss < best.0 {
+                best = (rss, wind);
+            }
+        }
+    }
+    best.1
+}
+
+/// `centre` ± `half` in steps of `step`.
+fn around(centre: f64, half: f64, step: f64) -> Vec<f64> {
+    let n = (half / step).round() as i64;
+    (-n..=n).map(|k| centre + k as f64 * step).collect()
+}
+
+/// The wind searched on ever finer grids from `start` (see [`MAX_WIND_MPS`]).
+fn search_wind(stretches: &[Vec<Step>], crr: f64, start: Option<WindGuess>) -> WindGuess {
+    let passes: &[(f64, f64, f64, f64)] = match start {
+        None => &[(6.0, 6.0, 0.5, 10.0), (0.5, 10.0, 0.1, 2.0), (0.1, 2.0, 0.02, 0.4)],
+        Some(_) => &[(2.0, 40.0, 0.5, 10.0), (0.5, 10.0, 0.25, 5.0)],
+    };
+    let mut wind = start.unwrap_or(WindGuess { speed_mps: 6.0, from_deg: 180.0 });
+    for (i, &(half_speed, half_deg, speed_step, deg_step)) in passes.iter().enumerate() {
+        let directions: Vec<f64> = if i == 0 && start.is_none() {
+            (0..36).map(|k| f64::from(k) * 10.0).collect()
+        } else {
+            around(wind.from_deg, half_deg, deg_step)
+        };
+        wind = best_wind(stretches, crr, &around(wind.speed_mps, half_speed, speed_step), &directions);
+    }
+    wind
 }
 
 /// A small deterministic generator for the bootstrap (xorshift64*), so that
@@ -264,28 +380,40 @@ impl Draws {
     }
 }
 
+/// The bootstrap replicates' estimates.
+#[derive(Default)]
+struct Replicates {
+    cda: Vec<f64>,
+    crr: Vec<f64>,
+    wind: Vec<WindGuess>,
+}
+
 /// Block bootstrap over the steps: blocks of consecutive steps drawn with
-/// replacement, strung into stretches of the original lengths, refitted;
-/// the replicates' CdA and Crr.
-fn bootstrap(stretches: &[Vec<Step>], held_crr: Option<f64>) -> (Vec<f64>, Vec<f64>) {
+/// replacement, strung into stretches of the original lengths, refitted
+/// in `wind` (or, with `search` = Some(crr prior), in the wind each
+/// replicate finds near it); the replicates' estimates.
+fn bootstrap(stretches: &[Vec<Step>], held_crr: Option<f64>, wind: WindGuess, search: Option<f64>) -> Replicates {
     let blocks: Vec<&[Step]> = stretches.iter().flat_map(|st| st.chunks(BLOCK_STEPS)).collect();
     let mut draws = Draws(0x9E37_79B9_7F4A_7C15);
-    let (mut cdas, mut crrs) = (Vec::with_capacity(REPLICATES), Vec::with_capacity(REPLICATES));
+    let mut out = Replicates::default();
     for _ in 0..REPLICATES {
-        let mut rows = Vec::new();
+        let mut sample: Vec<Vec<Step>> = Vec::with_capacity(stretches.len());
         for st in stretches {
             let mut steps: Vec<Step> = Vec::with_capacity(st.len() + BLOCK_STEPS);
             while steps.len() < st.len() {
                 steps.extend_from_slice(blocks[draws.below(blocks.len())]);
             }
             steps.truncate(st.len());
-            rows.extend(columns(&steps));
+            sample.push(steps);
         }
+        let w = search.map_or(wind, |crr| search_wind(&sample, crr, Some(wind)));
+        let rows: Vec<[f64; 4]> = sample.iter().flat_map(|st| columns(st, w)).collect();
         let (c, r) = fit(&rows, held_crr);
-        cdas.push(c);
-        crrs.push(r);
+        out.cda.push(c);
+        out.crr.push(r);
+        out.wind.push(w);
     }
-    (cdas, crrs)
+    out
 }
 
 /// Calibrates CdA and Crr on `recordings` for the rider and day of `inputs`.
@@ -321,18 +449,21 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
     if all_stretches.is_empty() {
         return Err(CalibrationError::TooLittle);
     }
-    let rows: Vec<[f64; 4]> = all_stretches.iter().flat_map(|st| columns(st)).collect();
+    let wind = if inputs.fit_wind { search_wind(&all_stretches, inputs.crr_prior, None) } else { CALM };
+    let search = inputs.fit_wind.then_some(inputs.crr_prior);
+    let rows: Vec<[f64; 4]> = all_stretches.iter().flat_map(|st| columns(st, wind)).collect();
     let sd = |v: &[f64]| {
         let m = v.iter().sum::<f64>() / v.len() as f64;
         (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
     };
     let (cda, crr) = fit(&rows, None);
-    let (cdas, crrs) = bootstrap(&all_stretches, None);
+    let replicates = bootstrap(&all_stretches, None, wind, search);
+    let (cdas, crrs) = (replicates.cda, replicates.crr);
     let crr_sd = sd(&crrs);
     let separable = crr.is_finite() && (CRR_RANGE.0..=CRR_RANGE.1).contains(&crr) && crr_sd < CRR_MAX_RELATIVE_SD * crr;
     let mut notes = Vec::new();
-    let (cda, crr, cdas, held) = if separable {
-        (cda, crr, cdas, None)
+    let (cda, crr, cdas, winds, held) = if separable {
+        (cda, crr, cdas, replicates.wind, None)
     } else {
         notes.push(format!(
             "the rides cannot tell CdA from Crr (fitted together: CdA {cda:.4} m², Crr {crr:.5} ± {crr_sd:.5}, outside {}–{} or not within ±{:.0} %): Crr is held at {} and only CdA is fitted",
@@ -343,8 +474,20 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
         ));
         let held = Some(inputs.crr_prior);
         let (cda, _) = fit(&rows, held);
-        (cda, inputs.crr_prior, bootstrap(&all_stretches, held).0, held)
+        let replicates = bootstrap(&all_stretches, held, wind, search);
+        (cda, inputs.crr_prior, replicates.cda, replicates.wind, held)
     };
+    let wind_estimate = inputs.fit_wind.then(|| {
+        let speeds: Vec<f64> = winds.iter().map(|w| w.speed_mps).collect();
+        let turns: Vec<f64> = winds.iter().map(|w| (w.from_deg - wind.from_deg + 180.0).rem_euclid(360.0) - 180.0).collect();
+        let spread = (turns.iter().map(|t| t * t).sum::<f64>() / (turns.len() - 1) as f64).sqrt();
+        WindEstimate {
+            wind_speed_mps: wind.speed_mps,
+            wind_speed_sd_mps: sd(&speeds),
+            wind_from_deg: wind.from_deg,
+            wind_from_sd_deg: spread,
+        }
+    });
     // The trace: virtual elevation along each stretch, offset to the recorded mean.
     let mut squares = (0.0, 0usize);
     let mut stretch_index = 0;
@@ -358,7 +501,7 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
             let mut h = 0.0;
             let mut points = vec![(indices[0], 0.0)];
             for (k, step) in indices.iter().zip(st) {
-                h += step.a - cda * step.b - crr * step.c;
+                h += step.a - cda * step.b(wind) - crr * step.c;
                 points.push((k + 1, h));
             }
             let recorded_mean = points.iter().map(|(k, _)| s[*k].altitude_m.unwrap_or_default()).sum::<f64>() / points.len() as f64;
@@ -383,6 +526,7 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
         crr,
         crr_sd: held.is_none().then_some(crr_sd),
         separable,
+        wind: wind_estimate,
         rms_elevation_error_m: (squares.0 / squares.1.max(1) as f64).sqrt(),
         notes,
         rides: uses,

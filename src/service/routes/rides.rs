@@ -170,6 +170,7 @@ struct CalibrationBody {
     ride_ids: Vec<String>,
     crr_prior: Option<f64>,
     air_density_kg_m3: Option<f64>,
+    wind: Option<bool>,
     apply: Option<bool>,
 }
 
@@ -207,6 +208,7 @@ pub(crate) async fn calibration(
         bearing_losses: rider.bearing_losses,
         crr_prior,
         air_density_kg_m3: body.air_density_kg_m3,
+        fit_wind: body.wind.unwrap_or(false),
     };
     let mut files = Vec::with_capacity(body.ride_ids.len());
     for (k, ride) in body.ride_ids.iter().enumerate() {
