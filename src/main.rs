@@ -372,12 +372,31 @@ struct RideDay {
     /// override its members
     #[arg(long, value_name = "FILE|-")]
     with: Option<String>,
+    /// Use each ride from this many seconds after its first sample
+    #[arg(long, value_name = "S")]
+    from_s: Option<f64>,
+    /// Use each ride up to this many seconds after its first sample
+    #[arg(long, value_name = "S")]
+    to_s: Option<f64>,
 }
 
 /// The members of an environment that set the air density.
 const DENSITY_MEMBERS: [&str; 5] = ["air_density_kg_m3", "temperature_c", "pressure_hpa", "altitude_m", "relative_humidity_pct"];
 
 impl RideDay {
+    /// The ride in `input`, cut to `--from-s`..`--to-s`.
+    fn ride(&self, input: &str) -> Result<velopace::ride::Recording, String> {
+        let recording = read_ride(input)?;
+        if self.from_s.is_none() && self.to_s.is_none() {
+            return Ok(recording);
+        }
+        let (from, to) = (self.from_s.unwrap_or(0.0), self.to_s.unwrap_or(f64::INFINITY));
+        if !(from.is_finite() && from >= 0.0 && to > from) {
+            return Err(format!("--from-s, --to-s: need 0 <= from < to (got {from} and {to})"));
+        }
+        recording.window(from, to).map_err(|e| format!("{input}: {e}"))
+    }
+
     /// The rider and environment documents: those of `--with`, with the
     /// options laid over them.
     fn documents(&self) -> Result<(serde_json::Value, serde_json::Value), String> {
@@ -500,7 +519,7 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
                     .transpose()?,
                 fit_wind: wind,
             };
-            let recordings = inputs.iter().map(|i| read_ride(i)).collect::<Result<Vec<_>, _>>()?;
+            let recordings = inputs.iter().map(|i| day.ride(i)).collect::<Result<Vec<_>, _>>()?;
             let found = velopace::ride::calibrate(&recordings, &calibration).map_err(|e| match e {
                 velopace::ride::CalibrationError::Unusable { ride, what } => format!("{}: {what}", inputs[ride]),
                 other => other.to_string(),
@@ -527,7 +546,7 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             };
             let mut rides = Vec::new();
             for input in &inputs {
-                let recording = read_ride(input)?;
+                let recording = day.ride(input)?;
                 let mut environment = given_environment.clone();
                 if !sets_density(&environment) {
                     environment["air_density_kg_m3"] = velopace::ride::air_density(&recording).0.into();

@@ -372,6 +372,15 @@ fn ride_commands_take_the_rider_and_the_day_as_a_document() {
     let calibrated = json(velopace(&["ride", "calibrate", ride, "--with", "-"], warm));
     let rho = calibrated["rides"][0]["air_density_kg_m3"].as_f64().unwrap();
     assert!(rho > 0.95 && rho < 1.05 && calibrated["rides"][0]["air_density_from"] == "given", "{rho}");
+    // A part of the ride: its own distance, time and fit.
+    let half = json(velopace(&["ride", "predict", ride, "--with", "-", "--from-s", "2349", "--to-s", "4699"], day));
+    let (d_half, d_all) = (half["distance_m"].as_f64().unwrap(), by_document["distance_m"].as_f64().unwrap());
+    assert!(d_half > 0.3 * d_all && d_half < 0.7 * d_all, "{d_half} of {d_all}");
+    assert!(half["actual_time_s"].as_f64().unwrap() < 0.6 * by_document["actual_time_s"].as_f64().unwrap());
+    let first = json(velopace(&["ride", "calibrate", ride, "--mass-kg", "80", "--to-s", "2349"], ""));
+    assert!(first["rides"][0]["used_s"].as_f64().unwrap() < 2349.0);
+    assert!(refusal(&velopace(&["ride", "calibrate", ride, "--mass-kg", "80", "--from-s", "9000"], "")).contains("fewer than two samples"));
+    assert!(refusal(&velopace(&["ride", "calibrate", ride, "--mass-kg", "80", "--from-s", "50", "--to-s", "10"], "")).contains("--from-s"));
     // Refused with one line naming what is wrong.
     for (stdin, names) in [
         (r#"{"rider": {"mass_kg": 80}, "limits": {}}"#, "--with: /limits"),

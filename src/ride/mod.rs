@@ -33,6 +33,8 @@ pub enum RideError {
     TooManySamples { limit: usize },
     #[error("the file has no samples with a time")]
     NoSamples,
+    #[error("the ride has fewer than two samples from {from_s} s to {to_s} s")]
+    EmptyWindow { from_s: f64, to_s: f64 },
 }
 
 /// One sample of a recording, as the file gives it (times in UTC seconds
@@ -63,6 +65,20 @@ pub struct Recording {
     /// Where distance and speed came from: the file, or derived.
     pub(crate) distance_source: &'static str,
     pub(crate) speed_source: &'static str,
+}
+
+impl Recording {
+    /// The part of the ride from `from_s` to `to_s` seconds after its first
+    /// sample (both ends included), e.g. to calibrate on one part of a ride
+    /// and predict another.
+    pub fn window(&self, from_s: f64, to_s: f64) -> Result<Recording, RideError> {
+        let t0 = self.samples.first().map_or(0.0, |s| s.time_unix_s);
+        let samples: Vec<Sample> = self.samples.iter().filter(|s| (from_s..=to_s).contains(&(s.time_unix_s - t0))).copied().collect();
+        if samples.len() < 2 {
+            return Err(RideError::EmptyWindow { from_s, to_s });
+        }
+        Ok(Recording { samples, ..self.clone() })
+    }
 }
 
 /// Reads a ride from a file of `format` (gzip-compressed or not).
