@@ -180,6 +180,7 @@ fn a_coach_goes_from_a_gpx_file_to_a_plan_a_fit_file_and_a_ride() {
     let typo = browser.wait_for("the typo refused", "return document.querySelector('#f-max_power_w-error').textContent");
     assert_eq!(typo, "not a number: 4OO");
     browser.fill("#f-max_power_w", "400");
+    browser.click("#f-sensitivity");
     browser.click("form button[value=plan]");
     browser.wait_for("the plan page", "return document.querySelector('#predicted-time') !== null");
     let plan_id = browser.run("return location.hash.split('/')[2]", json!([])).as_str().unwrap().to_owned();
@@ -201,6 +202,27 @@ fn a_coach_goes_from_a_gpx_file_to_a_plan_a_fit_file_and_a_ride() {
     let steps = browser.run("return document.querySelector('.cue-steps').getAttribute('d').split('V').length - 1", json!([]));
     assert_eq!(steps, json!(cues.len()));
     assert_eq!(browser.run("return document.querySelectorAll('#baselines tbody tr').length", json!([])), json!(3));
+    // What moves the time: a row per parameter, the API's derivative in each.
+    let parameters = plan["sensitivity"]["parameters"].as_array().expect("asked for with the checkbox");
+    assert_eq!(parameters.len(), 6, "wind given: every parameter");
+    for p in parameters {
+        let per = p["per_percent_s"].as_f64().unwrap();
+        let shown = browser.run(
+            "return document.querySelector(`#sensitivity tr[data-parameter=${arguments[0]}] .per-percent`).textContent",
+            json!([p["parameter"]]),
+        );
+        let sign = if per > 0.0 {
+            "+"
+        } else if per < 0.0 {
+            "−"
+        } else {
+            ""
+        };
+        assert_eq!(shown, json!(format!("{sign}{:.2} s", per.abs())), "{}", p["parameter"]);
+    }
+    browser.run("document.querySelector('#sensitivity').scrollIntoView()", json!([]));
+    browser.screenshot(&shots.join("plan-sensitivity.png"));
+    browser.run("window.scrollTo(0, 0)", json!([]));
     browser.screenshot(&shots.join("plan.png"));
 
     // The FIT workout, downloaded as a user would and decoded independently.

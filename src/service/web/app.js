@@ -635,7 +635,9 @@ async function planForm(query) {
       LIMIT_FIELDS.map(([label, name, o]) => field(label, name, { ...o, pointer: `/limits/${name}` })))),
     h("fieldset", {}, h("legend", {}, "Cues"), h("div", { class: "fields" },
       field("Cue interval (m)", "cue_interval_m", { pointer: "/options/cue_interval_m", value: 80 }),
-      field("Compare mean powers (W)", "batch_means", { type: "text", pointer: "batch_means", placeholder: "e.g. 230, 240, 250", hint: "to plan several mean powers as one batch" }))),
+      field("Compare mean powers (W)", "batch_means", { type: "text", pointer: "batch_means", placeholder: "e.g. 230, 240, 250", hint: "to plan several mean powers as one batch" }),
+      h("div", { class: "field check" }, h("input", { id: "f-sensitivity", name: "sensitivity", type: "checkbox" }),
+        h("label", { for: "f-sensitivity" }, "Show what moves the time (CdA, mass, Crr, wind, power)")))),
     alertBox(),
     h("div", { class: "actions" },
       h("button", { type: "submit", value: "plan" }, "Make plan"),
@@ -665,7 +667,7 @@ async function planForm(query) {
     course: { course_id: form.elements.course_id.value },
     environment: defined({ temperature_c: number(form, "temperature_c"), wind_speed_mps: number(form, "wind_speed_mps"), wind_from_deg: number(form, "wind_from_deg") }),
     limits: defined({ ...Object.fromEntries(LIMIT_FIELDS.map(([, name]) => [name, number(form, name)])), ...(mean !== undefined ? { mean_power_w: mean } : {}) }),
-    options: defined({ strategy: form.elements.strategy.value, cue_interval_m: number(form, "cue_interval_m") }),
+    options: defined({ strategy: form.elements.strategy.value, cue_interval_m: number(form, "cue_interval_m"), sensitivity: form.elements.sensitivity.checked || undefined }),
   });
   onSubmit(form, async (button) => {
     if (button && button.value === "batch") {
@@ -767,12 +769,37 @@ async function planView(id) {
         h("table", {}, h("thead", {}, h("tr", {}, h("th", {}, "Limit"), h("th", { class: "num" }, "Value"), h("th", { class: "num" }, "Plan"), h("th", {}, "Kept"))),
           h("tbody", {}, plan.limits.map((l) => h("tr", {}, h("td", {}, LIMIT_NAMES[l.limit] || l.limit), h("td", { class: "num" }, l.value.toFixed(0)), h("td", { class: "num" }, l.actual.toFixed(1)), h("td", {}, l.satisfied ? "yes" : "NO"))))),
         plan.solver ? h("p", { class: "muted" }, `Solver: ${plan.solver.termination}, ${plan.solver.iterations} iterations, KKT residual ${plan.solver.kkt_residual.toExponential(1)}.`) : null)),
+    plan.sensitivity ? sensitivityTable(plan.sensitivity) : null,
     h("h2", {}, "Downloads"), downloads,
     h("h2", { id: "cues-title" }, `Cues (${plan.cues.length})`),
     h("div", { class: "table-wrap" }, h("table", { id: "cues", "aria-labelledby": "cues-title" },
       h("thead", {}, h("tr", {}, h("th", { class: "num wide" }, "#"), h("th", { class: "num" }, "From km"), h("th", { class: "num wide" }, "Spoken at m"), h("th", { class: "num" }, "Target W"), h("th", { class: "num" }, "At"), h("th", {}, "Cue"))),
       h("tbody", {}, plan.cues.map((c, i) => h("tr", {}, h("td", { class: "num wide" }, i + 1), h("td", { class: "num" }, fmt.km(c.start_m)), h("td", { class: "num wide" }, Math.round(c.announce_at_m)),
         h("td", { class: "num" }, c.target_w), h("td", { class: "num" }, fmt.time(c.expected_elapsed_s)), h("td", {}, c.text)))))));
+}
+
+/** The sensitivity's parameters as a coach reads them: label, unit of a change. */
+const SENSITIVITY_NAMES = {
+  cda_m2: ["CdA (m²)", "%"], mass_kg: ["Mass (kg)", "%"], crr: ["Crr", "%"], wind_speed_mps: ["Wind speed (m/s)", "%"],
+  wind_from_deg: ["Wind direction (° from)", "°"], power_w: ["Power (W, the plan's mean)", "%"],
+};
+
+/** How the plan's time moves with each parameter, its powers held. */
+function sensitivityTable(sensitivity) {
+  const signed = (x, digits) => `${x > 0 ? "+" : x < 0 ? "−" : ""}${Math.abs(x).toFixed(digits)}`;
+  return h("section", { "aria-labelledby": "sensitivity-title" },
+    h("h2", { id: "sensitivity-title" }, "What moves the time"),
+    h("p", { class: "muted" }, "The plan's powers held: the change in time for a 1 % rise of each (1° for the wind's direction), and ridden again at larger changes."),
+    h("div", { class: "table-wrap" }, h("table", { id: "sensitivity" },
+      h("thead", {}, h("tr", {}, h("th", {}, "Parameter"), h("th", { class: "num" }, "In the plan"), h("th", { class: "num" }, "+1 % (+1°)"), h("th", {}, "Ridden again"))),
+      h("tbody", {}, sensitivity.parameters.map((p) => {
+        const [label, unit] = SENSITIVITY_NAMES[p.parameter] || [p.parameter, "%"];
+        return h("tr", { "data-parameter": p.parameter },
+          h("td", {}, label),
+          h("td", { class: "num" }, p.base === null ? "–" : String(Number(p.base.toPrecision(4)))),
+          h("td", { class: "num per-percent" }, `${signed(p.per_percent_s, 2)} s`),
+          h("td", {}, p.changes.map((c) => `${signed(c.change, 0)} ${unit}: ${c.delta_s === null ? "stalls" : `${signed(c.delta_s, 1)} s`}`).join(" · ")));
+      })))));
 }
 
 /** The plan's limits as a coach reads them, with the way each binds. */
