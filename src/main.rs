@@ -25,7 +25,8 @@ THE REQUEST DOCUMENT (JSON; unknown fields are refused)
                peak_30s_w, cp_w + w_prime_j, max_step_w
   options      cue_interval_m (80), start_speed_mps (default: steady flat speed at the
                mean power; 0 = standing start), strategy (optimal | steady_speed | constant),
-               max_step_m (10), include_profile (true)
+               max_step_m (10), include_profile (true), sensitivity (false: how the time
+               moves with CdA, mass, Crr, wind and power, the powers held)
   power        evaluate a given plan instead of computing one: {constant_w}, {per_interval_w: [..]},
                {by_distance_w: [[m, W], ..]} or {by_time_w: [[s, W], ..]}
 
@@ -306,9 +307,9 @@ enum RideCommand {
         inputs: Vec<String>,
         #[command(flatten)]
         day: RideDay,
-        /// The Crr to hold when the rides cannot tell it from CdA
-        #[arg(long, default_value_t = 0.004)]
-        crr: f64,
+        /// The Crr to hold when the rides cannot tell it from CdA (default: rider.crr in --with, else 0.004)
+        #[arg(long)]
+        crr: Option<f64>,
         /// Estimate a constant wind (speed and direction) as well
         #[arg(long)]
         wind: bool,
@@ -426,6 +427,7 @@ impl RideDay {
             rider["drivetrain_efficiency"] = in_range("--drivetrain-efficiency", e, (0.5, 1.0))?.into();
         }
         if let Some(rho) = self.air_density_kg_m3 {
+            in_range("--air-density-kg-m3", rho, velopace::ride::AIR_DENSITY_RANGE_KG_M3)?;
             let env = environment.as_object_mut().ok_or("--with: environment must be an object")?;
             env.retain(|k, _| !DENSITY_MEMBERS.contains(&k.as_str()));
             env.insert("air_density_kg_m3".into(), rho.into());
@@ -502,22 +504,46 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             print_json(&velopace::ride::RideReport::of(&recording, w_prime, series), pretty)
         }
         RideCommand::Calibrate { inputs, day, crr, wind, pretty } => {
-            if let Some(rho) = day.air_density_kg_m3 {
-                in_range("--air-density-kg-m3", rho, velopace::ride::AIR_DENSITY_RANGE_KG_M3)?;
-            }
             let (rider, environment) = day.documents()?;
             let problem = checked_day(&rider, &environment)?;
+            let has = |m: &str| environment.get(m).is_some();
+            if has("wind_by_distance") {
+                return Err("--with: /environment/wind_by_distance: a calibration takes one constant wind".into());
+            }
+            let known_wind = match (environment.get("wind_speed_mps"), environment.get("wind_from_deg")) {
+                (Some(speed), Some(from)) => Some((speed.as_f64().unwrap_or(0.0), from.as_f64().unwrap_or(0.0))),
+                _ => None,
+            };
+            if wind && known_wind.is_some() {
+                return Err("--wind: the --with environment gives the wind already; give one or the other".into());
+            }
+            // The day's density: given, or from weather with a pressure or an
+            // altitude; from a temperature alone, at each ride's own altitude.
+            let (air_density_kg_m3, air_density_from, weather) = if has("air_density_kg_m3") {
+                (Some(problem.environment.air_density_kg_m3), None, None)
+            } else if has("pressure_hpa") || has("altitude_m") {
+                (Some(problem.environment.air_density_kg_m3), Some("the given weather".to_owned()), None)
+            } else if has("temperature_c") || has("relative_humidity_pct") {
+                let number = |m: &str, default: f64| environment.get(m).and_then(|v| v.as_f64()).unwrap_or(default);
+                (None, None, Some((number("temperature_c", 15.0), number("relative_humidity_pct", 0.0) / 100.0)))
+            } else {
+                (None, None, None)
+            };
+            let rider_crr = rider.get("crr").and_then(|c| c.as_f64());
             let rider = &problem.rider;
             let calibration = velopace::ride::CalibrationInputs {
                 mass_kg: rider.mass_kg,
                 drivetrain_efficiency: rider.drivetrain_efficiency(),
                 wheel_inertia_mass_kg: rider.effective_mass_kg() - rider.mass_kg,
                 bearing_losses: rider.bearing_losses,
-                crr_prior: in_range("--crr", crr, velopace::ride::CRR_PRIOR_RANGE)?,
-                air_density_kg_m3: sets_density(&environment)
-                    .then(|| in_range("air density", problem.environment.air_density_kg_m3, velopace::ride::AIR_DENSITY_RANGE_KG_M3))
+                crr_prior: in_range("--crr", crr.or(rider_crr).unwrap_or(0.004), velopace::ride::CRR_PRIOR_RANGE)?,
+                air_density_kg_m3: air_density_kg_m3
+                    .map(|r| in_range("air density", r, velopace::ride::AIR_DENSITY_RANGE_KG_M3))
                     .transpose()?,
+                air_density_from,
+                weather,
                 fit_wind: wind,
+                known_wind,
             };
             let recordings = inputs.iter().map(|i| day.ride(i)).collect::<Result<Vec<_>, _>>()?;
             let found = velopace::ride::calibrate(&recordings, &calibration).map_err(|e| match e {
@@ -540,6 +566,8 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             if let Some(c) = crr {
                 rider["crr"] = c.into();
             }
+            // Checked before any ride is read, so that a fault is the document's, not a ride's.
+            checked_day(&rider, &given_environment)?;
             let by = match by {
                 Placement::Distance => velopace::ride::PowerPlacement::Distance,
                 Placement::Time => velopace::ride::PowerPlacement::Time,

@@ -60,7 +60,10 @@ fn inputs(mass_kg: f64) -> CalibrationInputs {
         bearing_losses: true,
         crr_prior: 0.004,
         air_density_kg_m3: Some(1.2),
+        air_density_from: None,
+        weather: None,
         fit_wind: false,
+        known_wind: None,
     }
 }
 

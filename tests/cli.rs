@@ -371,7 +371,15 @@ fn ride_commands_take_the_rider_and_the_day_as_a_document() {
     let warm = r#"{"rider": {"mass_kg": 80, "wheel_inertia_kg_m2": 0.2}, "environment": {"temperature_c": 30, "altitude_m": 1500}}"#;
     let calibrated = json(velopace(&["ride", "calibrate", ride, "--with", "-"], warm));
     let rho = calibrated["rides"][0]["air_density_kg_m3"].as_f64().unwrap();
-    assert!(rho > 0.95 && rho < 1.05 && calibrated["rides"][0]["air_density_from"] == "given", "{rho}");
+    assert!(rho > 0.95 && rho < 1.05 && calibrated["rides"][0]["air_density_from"] == "the given weather", "{rho}");
+    // A temperature alone is taken at the ride's own altitude, as a prediction takes it.
+    let cold =
+        json(velopace(&["ride", "calibrate", ride, "--with", "-"], r#"{"rider": {"mass_kg": 80}, "environment": {"temperature_c": 0}}"#));
+    let from = cold["rides"][0]["air_density_from"].as_str().unwrap();
+    assert!(from.contains("0.0 °C") && from.contains("the ride's mean altitude"), "{from}");
+    // The document's Crr is the prior the calibration holds.
+    let held = json(velopace(&["ride", "calibrate", ride, "--with", "-"], r#"{"rider": {"mass_kg": 80, "crr": 0.008}}"#));
+    assert_eq!(held["crr"], 0.008);
     // A part of the ride: its own distance, time and fit.
     let half = json(velopace(&["ride", "predict", ride, "--with", "-", "--from-s", "2349", "--to-s", "4699"], day));
     let (d_half, d_all) = (half["distance_m"].as_f64().unwrap(), by_document["distance_m"].as_f64().unwrap());

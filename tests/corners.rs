@@ -127,6 +127,13 @@ fn ride_corners_prints_the_bends_and_the_fit() {
         assert!(b["turn_deg"].as_f64().unwrap() >= 45.0);
         assert!((a - speed * speed / r).abs() < 1e-9);
     }
+    // A drawn course's made-up times are no rider's speeds: its bends are left out.
+    let out = Command::new(env!("CARGO_BIN_EXE_velopace")).args(["ride", "corners", &path("porec-70.3-bike.gpx")]).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["rides"][0]["implausible_speed"].as_u64().unwrap() >= 2, "{}", v["rides"][0]);
+    for b in v["rides"][0]["bends"].as_array().unwrap() {
+        assert!(b["min_speed_mps"].as_f64().unwrap() <= 30.0 && b["lateral_accel_mps2"].as_f64().unwrap() <= 9.80665, "{b}");
+    }
     // A file without positions is refused with one line and exit 2.
     let out = Command::new(env!("CARGO_BIN_EXE_velopace")).args(["ride", "corners", &path("reference-times.txt")]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));

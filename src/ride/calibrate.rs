@@ -45,7 +45,7 @@ const BLOCK_STEPS: usize = 60;
 pub const MAX_WIND_MPS: f64 = 12.0;
 
 /// What the rider and the day were.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct CalibrationInputs {
     /// Rider + bike, kg.
     pub mass_kg: f64,
@@ -57,8 +57,17 @@ pub struct CalibrationInputs {
     pub crr_prior: f64,
     /// Given: every ride's air density; else from each ride's temperature and altitude.
     pub air_density_kg_m3: Option<f64>,
-    /// Whether a constant wind is estimated too (else the air is still).
+    /// Where a given density came from (default "given").
+    pub air_density_from: Option<String>,
+    /// Without a given density: the day's temperature (°C) and relative
+    /// humidity (0–1), taken at each ride's own mean altitude instead of
+    /// the temperature the ride recorded.
+    pub weather: Option<(f64, f64)>,
+    /// Whether a constant wind is estimated too.
     pub fit_wind: bool,
+    /// Otherwise, a known constant wind: speed (m/s) and where it blows from
+    /// (degrees); none is still air.
+    pub known_wind: Option<(f64, f64)>,
 }
 
 /// A constant wind: its speed and where it blows from (degrees clockwise from north).
@@ -177,12 +186,22 @@ pub enum CalibrationError {
 /// The air density of a ride: from its mean temperature (15 °C without one)
 /// and the pressure at its mean altitude (ICAO), dry air; and where it came from.
 pub fn air_density(recording: &Recording) -> (f64, String) {
+    air_density_in(recording, None)
+}
+
+/// [`air_density`], or with `weather` (temperature °C, relative humidity
+/// 0–1) in place of the ride's recorded temperature, at its mean altitude.
+pub fn air_density_in(recording: &Recording, weather: Option<(f64, f64)>) -> (f64, String) {
     let mean = |f: &dyn Fn(&super::Sample) -> Option<f64>| {
         let values: Vec<f64> = recording.samples.iter().filter_map(f).collect();
         (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
     };
-    let temperature = mean(&|s| s.temperature_c);
     let altitude = mean(&|s| s.altitude_m).unwrap_or(0.0);
+    if let Some((t, rh)) = weather {
+        let from = format!("the given temperature {t:.1} °C and humidity {:.0} % at the ride's mean altitude {altitude:.0} m", rh * 100.0);
+        return (moist_air_density_kg_m3(t, icao_pressure_pa(altitude), rh), from);
+    }
+    let temperature = mean(&|s| s.temperature_c);
     let t = temperature.unwrap_or(15.0);
     let from = match temperature {
         Some(t) => format!("the ride's mean temperature {t:.1} °C at its mean altitude {altitude:.0} m"),
@@ -429,8 +448,8 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
             return Err(CalibrationError::Unusable { ride, what: "it records no elevation".into() });
         }
         let (rho, from) = match inputs.air_density_kg_m3 {
-            Some(rho) => (rho, "given".to_owned()),
-            None => air_density(recording),
+            Some(rho) => (rho, inputs.air_density_from.clone().unwrap_or_else(|| "given".to_owned())),
+            None => air_density_in(recording, inputs.weather),
         };
         let (found, excluded) = stretches(recording, inputs, rho);
         let used_s: f64 =
@@ -449,7 +468,11 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
     if all_stretches.is_empty() {
         return Err(CalibrationError::TooLittle);
     }
-    let wind = if inputs.fit_wind { search_wind(&all_stretches, inputs.crr_prior, None) } else { CALM };
+    let wind = match (inputs.fit_wind, inputs.known_wind) {
+        (true, _) => search_wind(&all_stretches, inputs.crr_prior, None),
+        (false, Some((speed_mps, from_deg))) => WindGuess { speed_mps, from_deg },
+        (false, None) => CALM,
+    };
     let search = inputs.fit_wind.then_some(inputs.crr_prior);
     let rows: Vec<[f64; 4]> = all_stretches.iter().flat_map(|st| columns(st, wind)).collect();
     let sd = |v: &[f64]| {
@@ -462,6 +485,11 @@ pub fn calibrate(recordings: &[Recording], inputs: &CalibrationInputs) -> Result
     let crr_sd = sd(&crrs);
     let separable = crr.is_finite() && (CRR_RANGE.0..=CRR_RANGE.1).contains(&crr) && crr_sd < CRR_MAX_RELATIVE_SD * crr;
     let mut notes = Vec::new();
+    if inputs.fit_wind && wind.speed_mps >= MAX_WIND_MPS - 1e-9 {
+        notes.push(format!(
+            "the wind search stopped at its {MAX_WIND_MPS} m/s bound: no constant wind explains these rides, and the estimates are doubtful"
+        ));
+    }
     let (cda, crr, cdas, winds, held) = if separable {
         (cda, crr, cdas, replicates.wind, None)
     } else {

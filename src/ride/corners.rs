@@ -22,6 +22,12 @@ pub const BEND_REACH_M: f64 = 25.0;
 /// the median, so that the model takes each class of bend at about the
 /// speed the median recorded rider held (docs/corners.md).
 pub const LIMIT_QUANTILE: f64 = 0.5;
+/// A lowest speed through a bend above this, or a lateral acceleration
+/// above [`MAX_PLAUSIBLE_ACCEL_MPS2`], is no rider's: the file's times are
+/// not a ride's (a drawn course's made-up times), m/s.
+pub const MAX_PLAUSIBLE_SPEED_MPS: f64 = 30.0;
+/// 1 g, a 45° lean: more than any rider holds through a bend, m/s².
+pub const MAX_PLAUSIBLE_ACCEL_MPS2: f64 = crate::G_MPS2;
 /// Turn classes the fit reports separately, degrees.
 const TURN_CLASSES_DEG: [(f64, f64); 3] = [(45.0, 90.0), (90.0, 135.0), (135.0, 180.0)];
 
@@ -47,6 +53,10 @@ pub struct RideBends {
     /// Sharp bends where the rider stopped (below 1 m/s) or the recording
     /// paused, which say nothing about cornering.
     pub stopped_or_paused: usize,
+    /// Sharp bends taken faster than 30 m/s, or at more than 1 g, by the
+    /// file's times: not a rider's speeds (a drawn course's made-up
+    /// times), left out.
+    pub implausible_speed: usize,
 }
 
 /// One class of turn in the fit: what riders held and what the fitted
@@ -109,7 +119,7 @@ pub fn bends(recording: &Recording) -> Result<RideBends, CornerError> {
     let nodes = course.route().unwrap_or_default();
     let n = nodes.len();
     if n < 3 {
-        return Ok(RideBends { bends: Vec::new(), stopped_or_paused: 0 });
+        return Ok(RideBends { bends: Vec::new(), stopped_or_paused: 0, implausible_speed: 0 });
     }
     let step_m = course.distance_m() / (n - 1) as f64;
     let w = ((CURVATURE_HALF_WINDOW_M / step_m).round() as usize).max(1);
@@ -127,7 +137,7 @@ pub fn bends(recording: &Recording) -> Result<RideBends, CornerError> {
     // Nodes within BEND_REACH_M of the apex (by distance, not rounded steps).
     let apart = (BEND_REACH_M / step_m + 1e-9).floor() as usize;
     let reach = (CURVATURE_HALF_WINDOW_M / step_m).round() as usize;
-    let mut found = RideBends { bends: Vec::new(), stopped_or_paused: 0 };
+    let mut found = RideBends { bends: Vec::new(), stopped_or_paused: 0, implausible_speed: 0 };
     for i in 0..n {
         let t = turn_deg[i];
         let (lo, hi) = (i.saturating_sub(apart), (i + apart).min(n - 1));
@@ -147,6 +157,10 @@ pub fn bends(recording: &Recording) -> Result<RideBends, CornerError> {
         };
         if paused || min_speed_mps < STOP_SPEED_MPS {
             found.stopped_or_paused += 1;
+            continue;
+        }
+        if min_speed_mps > MAX_PLAUSIBLE_SPEED_MPS || min_speed_mps * min_speed_mps / radius_m > MAX_PLAUSIBLE_ACCEL_MPS2 {
+            found.implausible_speed += 1;
             continue;
         }
         found.bends.push(Bend { at_m, turn_deg: t, radius_m, min_speed_mps, lateral_accel_mps2: min_speed_mps * min_speed_mps / radius_m });

@@ -15,7 +15,9 @@ mod time;
 mod xml;
 
 pub use analysis::{Figures, Interval, RideReport};
-pub use calibrate::{AIR_DENSITY_RANGE_KG_M3, CRR_PRIOR_RANGE, Calibration, CalibrationError, CalibrationInputs, air_density, calibrate};
+pub use calibrate::{
+    AIR_DENSITY_RANGE_KG_M3, CRR_PRIOR_RANGE, Calibration, CalibrationError, CalibrationInputs, air_density, air_density_in, calibrate,
+};
 pub use predict::{PowerPlacement, Prediction, PredictionError, Split, predict};
 
 use crate::course::formats::FileFormat;

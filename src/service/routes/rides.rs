@@ -208,7 +208,10 @@ pub(crate) async fn calibration(
         bearing_losses: rider.bearing_losses,
         crr_prior,
         air_density_kg_m3: body.air_density_kg_m3,
+        air_density_from: None,
+        weather: None,
         fit_wind: body.wind.unwrap_or(false),
+        known_wind: None,
     };
     let mut files = Vec::with_capacity(body.ride_ids.len());
     for (k, ride) in body.ride_ids.iter().enumerate() {
