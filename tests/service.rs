@@ -810,6 +810,17 @@ async fn rides_are_uploaded_predicted_and_calibrate_a_rider() {
     assert_eq!(get(&router, "/v1/rides", &key).await.json()["rides"][0]["id"], id.as_str());
     assert_eq!(get(&router, &format!("/v1/rides/{id}"), &key).await.json(), ride);
 
+    // Its bends as the rider took them: the same as `velopace ride corners` finds.
+    let corners = get(&router, &format!("/v1/rides/{id}/corners"), &key).await;
+    assert_eq!(corners.status, StatusCode::OK, "{}", corners.text());
+    let c = corners.json();
+    conforms("Corners", &c);
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/edge810-vector-2013-08-16.fit")).unwrap();
+    let local = velopace::ride::corners::of(&velopace::ride::read(velopace::course::formats::FileFormat::Fit, &bytes).unwrap()).unwrap();
+    assert_eq!(c["bends"].as_array().unwrap().len(), local.bends.len());
+    assert_eq!(c["fit"]["max_lateral_accel_mps2"].as_f64(), local.fit.map(|f| f.max_lateral_accel_mps2));
+    assert_eq!(get(&router, "/v1/rides/d_nope/corners", &key).await.status, StatusCode::NOT_FOUND);
+
     // Predicted from its own power, for a rider given and for a stored one.
     let given = post(&router, &format!("/v1/rides/{id}/prediction"), &key, &json!({"rider": {"mass_kg": 80, "cda_m2": 0.4}})).await;
     assert_eq!(given.status, StatusCode::OK, "{}", given.text());

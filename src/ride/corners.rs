@@ -85,6 +85,26 @@ pub struct CornerFit {
     pub by_turn: Vec<TurnClass>,
 }
 
+/// One ride's sharp bends and the limit fitted to them (what
+/// `GET /v1/rides/{id}/corners` answers).
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+pub struct Corners {
+    pub bends: Vec<Bend>,
+    /// Sharp bends where the rider stopped or the recording paused.
+    pub stopped_or_paused: usize,
+    /// Sharp bends whose speeds are no rider's (past 30 m/s or 1 g).
+    pub implausible_speed: usize,
+    /// The median lateral acceleration and its classes; null without bends.
+    pub fit: Option<CornerFit>,
+}
+
+/// The sharp bends of `recording` and the limit they fit.
+pub fn of(recording: &Recording) -> Result<Corners, CornerError> {
+    let found = bends(recording)?;
+    let fit = fit(&found.bends);
+    Ok(Corners { bends: found.bends, stopped_or_paused: found.stopped_or_paused, implausible_speed: found.implausible_speed, fit })
+}
+
 /// Why a ride's bends cannot be measured.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CornerError {

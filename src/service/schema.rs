@@ -24,6 +24,7 @@ pub fn components() -> Map<String, Value> {
     writing.subschema_for::<crate::ride::RideReport>();
     writing.subschema_for::<crate::ride::Calibration>();
     writing.subschema_for::<crate::ride::Prediction>();
+    writing.subschema_for::<crate::ride::corners::Corners>();
 
     let mut out = reading.take_definitions(true);
     for (name, schema) in writing.take_definitions(true) {

@@ -56,6 +56,7 @@ pub(crate) fn router(app: App) -> Router {
         .route("/v1/rides", get(rides::list).post(rides::create))
         .route("/v1/rides/{id}", get(rides::read).delete(rides::remove))
         .route("/v1/rides/{id}/prediction", axum::routing::post(rides::prediction))
+        .route("/v1/rides/{id}/corners", get(rides::corners))
         .route("/v1/batches", get(batches::list).post(batches::create))
         .route("/v1/batches/{id}", get(batches::read))
         .route("/v1/batches/{id}/cancel", axum::routing::post(batches::cancel))

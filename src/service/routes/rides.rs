@@ -106,6 +106,18 @@ fn recording((format, file): &(FileFormat, Vec<u8>)) -> Result<Recording, ApiErr
     crate::ride::read(*format, file).map_err(ride_error)
 }
 
+/// The ride's sharp bends, how its rider took them, and the lateral
+/// acceleration they fit (docs/corners.md).
+pub(crate) async fn corners(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
+    let file = ride_file(&app, account.0, &id).await?.ok_or(ApiError::NotFound("ride"))?;
+    let found = on_worker(&app, move || {
+        let recording = recording(&file)?;
+        crate::ride::corners::of(&recording).map_err(|e| ApiError::invalid("", e.to_string()))
+    })
+    .await?;
+    Ok(Json(found))
+}
+
 /// How a ride is predicted: the rider (stored or given), the day, where the power goes.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
