@@ -173,12 +173,18 @@ pub(crate) fn gaussian_smooth(values: &[f64], step_m: f64, sigma_m: f64) -> Vec<
         .collect()
 }
 
+/// |Δψ|, degrees: the change of heading from the chord `a`→`b` to the
+/// chord `b`→`c` (positions as (lat, lon) in degrees).
+pub(crate) fn chord_turn_deg(a: (f64, f64), b: (f64, f64), c: (f64, f64)) -> f64 {
+    let back = initial_bearing_deg(a.0, a.1, b.0, b.1);
+    let ahead = initial_bearing_deg(b.0, b.1, c.0, c.1);
+    heading_change_deg(back, ahead).abs()
+}
+
 /// R = w / |Δψ| for the change of heading Δψ between the chords from
 /// `b` to the points `a` and `c` a half-window w behind and ahead.
 fn chord_radius(a: (f64, f64), b: (f64, f64), c: (f64, f64), w_m: f64) -> Option<f64> {
-    let back = initial_bearing_deg(a.0, a.1, b.0, b.1);
-    let ahead = initial_bearing_deg(b.0, b.1, c.0, c.1);
-    let turn = heading_change_deg(back, ahead).abs().to_radians();
+    let turn = chord_turn_deg(a, b, c).to_radians();
     (turn > 0.0).then(|| w_m / turn)
 }
 

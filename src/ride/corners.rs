@@ -6,8 +6,8 @@
 
 use super::Recording;
 use super::analysis::{PAUSE_GAP_S, STOP_SPEED_MPS};
-use crate::course::geo::{haversine_m, heading_change_deg, initial_bearing_deg};
-use crate::course::track::CURVATURE_HALF_WINDOW_M;
+use crate::course::geo::haversine_m;
+use crate::course::track::{CURVATURE_HALF_WINDOW_M, chord_turn_deg};
 use crate::course::{Course, TrackOptions, TrackPoint};
 use serde::Serialize;
 
@@ -148,8 +148,7 @@ pub fn bends(recording: &Recording) -> Result<RideBends, CornerError> {
             if i < w || i + w >= n {
                 return 0.0;
             }
-            let (a, b, c) = (nodes[i - w], nodes[i], nodes[i + w]);
-            heading_change_deg(initial_bearing_deg(a.0, a.1, b.0, b.1), initial_bearing_deg(b.0, b.1, c.0, c.1)).abs()
+            chord_turn_deg(nodes[i - w], nodes[i], nodes[i + w])
         })
         .collect();
     // Node i's radius is that at the end of section i − 1.
