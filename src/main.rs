@@ -531,12 +531,8 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
             };
             let rider_crr = rider.get("crr").and_then(|c| c.as_f64());
             let rider = &problem.rider;
+            let crr_prior = in_range("--crr", crr.or(rider_crr).unwrap_or(0.004), velopace::ride::CRR_PRIOR_RANGE)?;
             let calibration = velopace::ride::CalibrationInputs {
-                mass_kg: rider.mass_kg,
-                drivetrain_efficiency: rider.drivetrain_efficiency(),
-                wheel_inertia_mass_kg: rider.effective_mass_kg() - rider.mass_kg,
-                bearing_losses: rider.bearing_losses,
-                crr_prior: in_range("--crr", crr.or(rider_crr).unwrap_or(0.004), velopace::ride::CRR_PRIOR_RANGE)?,
                 air_density_kg_m3: air_density_kg_m3
                     .map(|r| in_range("air density", r, velopace::ride::AIR_DENSITY_RANGE_KG_M3))
                     .transpose()?,
@@ -544,6 +540,7 @@ fn run_ride(command: RideCommand) -> Result<(), String> {
                 weather,
                 fit_wind: wind,
                 known_wind,
+                ..velopace::ride::CalibrationInputs::for_rider(rider, crr_prior)
             };
             let recordings = inputs.iter().map(|i| day.ride(i)).collect::<Result<Vec<_>, _>>()?;
             let found = velopace::ride::calibrate(&recordings, &calibration).map_err(|e| match e {

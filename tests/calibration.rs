@@ -54,16 +54,8 @@ const METRES_PER_DEGREE: f64 = 6_371_008.8 * std::f64::consts::PI / 180.0;
 
 fn inputs(mass_kg: f64) -> CalibrationInputs {
     CalibrationInputs {
-        mass_kg,
-        drivetrain_efficiency: 0.976,
-        wheel_inertia_mass_kg: 0.14 / (0.311 * 0.311),
-        bearing_losses: true,
-        crr_prior: 0.004,
         air_density_kg_m3: Some(1.2),
-        air_density_from: None,
-        weather: None,
-        fit_wind: false,
-        known_wind: None,
+        ..CalibrationInputs::for_rider(&velopace::physics::Rider::with_defaults(mass_kg, 0.3), 0.004)
     }
 }
 

@@ -70,6 +70,25 @@ pub struct CalibrationInputs {
     pub known_wind: Option<(f64, f64)>,
 }
 
+impl CalibrationInputs {
+    /// The inputs for `rider` (mass, drivetrain, wheels, bearings) holding
+    /// `crr_prior`, in still air of each ride's own density, no wind fitted.
+    pub fn for_rider(rider: &crate::physics::Rider, crr_prior: f64) -> Self {
+        Self {
+            mass_kg: rider.mass_kg,
+            drivetrain_efficiency: rider.drivetrain_efficiency(),
+            wheel_inertia_mass_kg: rider.effective_mass_kg() - rider.mass_kg,
+            bearing_losses: rider.bearing_losses,
+            crr_prior,
+            air_density_kg_m3: None,
+            air_density_from: None,
+            weather: None,
+            fit_wind: false,
+            known_wind: None,
+        }
+    }
+}
+
 /// A constant wind: its speed and where it blows from (degrees clockwise from north).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct WindGuess {

@@ -214,16 +214,9 @@ pub(crate) async fn calibration(
     let mut doc: RiderDoc = serde_json::from_str(&stored.json).map_err(|e| ApiError::Internal(e.to_string()))?;
     let rider = doc.to_rider()?;
     let inputs = CalibrationInputs {
-        mass_kg: rider.mass_kg,
-        drivetrain_efficiency: rider.drivetrain_efficiency,
-        wheel_inertia_mass_kg: rider.effective_mass_kg() - rider.mass_kg,
-        bearing_losses: rider.bearing_losses,
-        crr_prior,
         air_density_kg_m3: body.air_density_kg_m3,
-        air_density_from: None,
-        weather: None,
         fit_wind: body.wind.unwrap_or(false),
-        known_wind: None,
+        ..CalibrationInputs::for_rider(&rider, crr_prior)
     };
     let mut files = Vec::with_capacity(body.ride_ids.len());
     for (k, ride) in body.ride_ids.iter().enumerate() {
