@@ -61,10 +61,11 @@ pub struct Plan {
     /// optimiser that stopped short of a certified optimum).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
-    /// The powers as ridden, each from where it began (for the sensitivity).
+    /// The powers as ridden, each from where it began: kept only when the
+    /// request asks for the sensitivity, which rides them again.
     #[serde(skip)]
     #[schemars(skip)]
-    pub(crate) ridden: PowerProfile,
+    pub(crate) ridden: Option<PowerProfile>,
 }
 
 /// A baseline strategy's predicted time and what the plan saves on it.
@@ -178,7 +179,7 @@ impl Plan {
             solver: None,
             sensitivity: None,
             warnings: course_warnings(problem),
-            ridden: ridden_powers(ride),
+            ridden: problem.options.sensitivity.then(|| ridden_powers(ride)),
         }
     }
 }

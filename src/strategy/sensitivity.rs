@@ -78,18 +78,20 @@ fn name_of(parameter: Parameter) -> &'static str {
     }
 }
 
-/// The sensitivity of `plan`, a plan of `problem`; `None` when its powers
-/// cannot be ridden again (they were: this does not happen).
+/// The sensitivity of `plan`, a plan of `problem`; `None` when the plan
+/// kept no powers (the request did not ask) or they cannot be ridden again
+/// (they were: this does not happen).
 pub(crate) fn of(problem: &Problem, plan: &Plan) -> Option<Sensitivity> {
-    let PowerProfile::ByDistance(powers) = &plan.ridden else { return None };
+    let ridden = plan.ridden.as_ref()?;
+    let PowerProfile::ByDistance(powers) = ridden else { return None };
     let course = &problem.course;
     let breaks = problem.options.interval_breaks_m(course.distance_m());
     let options = sim_options(problem, plan.start_speed_mps);
     let env = &problem.environment;
     let rider = &problem.rider;
-    let ride = simulate(course, rider, env, &plan.ridden, &breaks, &options).ok()?;
+    let ride = simulate(course, rider, env, ridden, &breaks, &options).ok()?;
     let base_time_s = ride.time_s();
-    let gradient = time_gradient(course, rider, env, &plan.ridden, &breaks, &options, &ride);
+    let gradient = time_gradient(course, rider, env, ridden, &breaks, &options, &ride);
     let windy = !env.wind.is_calm() && course.has_headings();
     let wind = env.wind.as_constant();
     let mut parameters = Vec::new();
@@ -118,7 +120,7 @@ pub(crate) fn of(problem: &Problem, plan: &Plan) -> Option<Sensitivity> {
             .iter()
             .map(|&change| {
                 let factor = 1.0 + change / 100.0;
-                let (mut r, mut e, mut c, mut p) = (rider.clone(), env.clone(), None, plan.ridden.clone());
+                let (mut r, mut e, mut c, mut p) = (rider.clone(), env.clone(), None, ridden.clone());
                 let value = match parameter {
                     Parameter::CdaScale => {
                         r.drag = scaled_drag(&rider.drag, factor);
