@@ -28,6 +28,48 @@ impl Parameter {
         [Self::CdaScale, Self::MassKg, Self::CrrScale, Self::WindScale, Self::WindRotationRad, Self::PowerScale];
 }
 
+/// The inputs of a ride with one parameter moved ([`moved`]).
+pub(crate) struct Moved {
+    pub(crate) rider: Rider,
+    pub(crate) env: Environment,
+    /// A course of its own only where the course's Crr moved.
+    pub(crate) course: Option<Course>,
+    pub(crate) power: PowerProfile,
+}
+
+/// The ride's inputs with `parameter` moved by `by`, in the parameter's own
+/// unit: a fraction of itself for the scales, kg for mass, radians for the
+/// wind's turn — what [`time_gradient`] differentiates in.
+pub(crate) fn moved(parameter: Parameter, by: f64, course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile) -> Moved {
+    let factor = 1.0 + by;
+    let mut out = Moved { rider: rider.clone(), env: env.clone(), course: None, power: power.clone() };
+    match parameter {
+        Parameter::CdaScale => {
+            out.rider.drag = match &rider.drag {
+                DragModel::Constant { cda_m2 } => DragModel::Constant { cda_m2: cda_m2 * factor },
+                DragModel::YawTable { points } => DragModel::YawTable { points: points.iter().map(|&(y, c)| (y, c * factor)).collect() },
+            }
+        }
+        Parameter::MassKg => out.rider.mass_kg += by,
+        Parameter::CrrScale => {
+            out.rider.crr *= factor;
+            out.course = Some(course.with_crr_scaled(factor));
+        }
+        Parameter::WindScale => out.env.wind = env.wind.scaled(factor),
+        Parameter::WindRotationRad => out.env.wind = env.wind.rotated(by.to_degrees()),
+        Parameter::PowerScale => {
+            let pieces = match power {
+                PowerProfile::ByDistance(p) | PowerProfile::ByTime(p) => p.iter().map(|&(at, w)| (at, w * factor)).collect(),
+            };
+            out.power = match power {
+                PowerProfile::ByDistance(_) => PowerProfile::ByDistance(pieces),
+                PowerProfile::ByTime(_) => PowerProfile::ByTime(pieces),
+            };
+        }
+    }
+    out
+}
+
 const N: usize = Parameter::ALL.len();
 type Columns = [f64; N];
 
@@ -191,30 +233,9 @@ mod tests {
     }
 
     /// The time with parameter `i` moved by `d` (a scale's fraction, kg, or radians).
-    fn moved(i: usize, d: f64, course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, options: &SimOptions) -> f64 {
-        let (mut r, mut e, mut c, mut p) = (rider.clone(), env.clone(), course.clone(), power.clone());
-        match Parameter::ALL[i] {
-            Parameter::CdaScale => {
-                r.drag = match &rider.drag {
-                    DragModel::Constant { cda_m2 } => DragModel::Constant { cda_m2: cda_m2 * (1.0 + d) },
-                    DragModel::YawTable { points } => {
-                        DragModel::YawTable { points: points.iter().map(|&(y, x)| (y, x * (1.0 + d))).collect() }
-                    }
-                }
-            }
-            Parameter::MassKg => r.mass_kg += d,
-            Parameter::CrrScale => {
-                r.crr *= 1.0 + d;
-                c = course.with_crr_scaled(1.0 + d);
-            }
-            Parameter::WindScale => e.wind = env.wind.scaled(1.0 + d),
-            Parameter::WindRotationRad => e.wind = env.wind.rotated(d.to_degrees()),
-            Parameter::PowerScale => {
-                let PowerProfile::ByDistance(pieces) = power else { unreachable!() };
-                p = PowerProfile::ByDistance(pieces.iter().map(|&(s, w)| (s, w * (1.0 + d))).collect());
-            }
-        }
-        time(&c, &r, &e, &p, options)
+    fn moved_time(i: usize, d: f64, course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, options: &SimOptions) -> f64 {
+        let m = moved(Parameter::ALL[i], d, course, rider, env, power);
+        time(m.course.as_ref().unwrap_or(course), &m.rider, &m.env, &m.power, options)
     }
 
     fn check(rider: Rider, env: Environment, start_speed_mps: f64) {
@@ -225,8 +246,8 @@ mod tests {
         let exact = time_gradient(&course, &rider, &env, &power, &[], &options, &ride);
         for i in 0..N {
             let d = if Parameter::ALL[i] == Parameter::MassKg { 1e-3 } else { 1e-5 };
-            let plus = moved(i, d, &course, &rider, &env, &power, &options);
-            let minus = moved(i, -d, &course, &rider, &env, &power, &options);
+            let plus = moved_time(i, d, &course, &rider, &env, &power, &options);
+            let minus = moved_time(i, -d, &course, &rider, &env, &power, &options);
             let fd = (plus - minus) / (2.0 * d);
             let scale = exact.iter().map(|x| x.abs()).fold(0.0, f64::max);
             assert!((exact[i] - fd).abs() < 1e-4 * fd.abs() + 1e-6 * scale, "{:?}: exact {} fd {fd}", Parameter::ALL[i], exact[i]);

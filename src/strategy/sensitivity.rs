@@ -5,11 +5,11 @@
 //! at set changes of each.
 
 use super::evaluate::sim_options;
-use crate::physics::{DragModel, Environment};
+use crate::physics::DragModel;
 use crate::plan::Plan;
 use crate::problem::Problem;
-use crate::sim::sensitivity::{Parameter, time_gradient};
-use crate::sim::{PowerProfile, simulate};
+use crate::sim::sensitivity::{Parameter, moved, time_gradient};
+use crate::sim::simulate;
 use schemars::JsonSchema;
 use serde::Serialize;
 
@@ -83,7 +83,6 @@ fn name_of(parameter: Parameter) -> &'static str {
 /// (they were: this does not happen).
 pub(crate) fn of(problem: &Problem, plan: &Plan) -> Option<Sensitivity> {
     let ridden = plan.ridden.as_ref()?;
-    let PowerProfile::ByDistance(powers) = ridden else { return None };
     let course = &problem.course;
     let breaks = problem.options.interval_breaks_m(course.distance_m());
     let options = sim_options(problem, plan.start_speed_mps);
@@ -120,35 +119,16 @@ pub(crate) fn of(problem: &Problem, plan: &Plan) -> Option<Sensitivity> {
             .iter()
             .map(|&change| {
                 let factor = 1.0 + change / 100.0;
-                let (mut r, mut e, mut c, mut p) = (rider.clone(), env.clone(), None, ridden.clone());
-                let value = match parameter {
-                    Parameter::CdaScale => {
-                        r.drag = scaled_drag(&rider.drag, factor);
-                        base.map(|b| b * factor)
-                    }
-                    Parameter::MassKg => {
-                        r.mass_kg *= factor;
-                        Some(r.mass_kg)
-                    }
-                    Parameter::CrrScale => {
-                        r.crr *= factor;
-                        c = Some(course.with_crr_scaled(factor));
-                        Some(r.crr)
-                    }
-                    Parameter::WindScale => {
-                        e = Environment { wind: env.wind.scaled(factor), ..e };
-                        base.map(|b| b * factor)
-                    }
-                    Parameter::WindRotationRad => {
-                        e = Environment { wind: env.wind.rotated(change), ..e };
-                        base.map(|b| (b + change).rem_euclid(360.0))
-                    }
-                    Parameter::PowerScale => {
-                        p = PowerProfile::ByDistance(powers.iter().map(|&(s, w)| (s, w * factor)).collect());
-                        base.map(|b| b * factor)
-                    }
+                let (by, value) = match parameter {
+                    Parameter::MassKg => (rider.mass_kg * change / 100.0, Some(rider.mass_kg * factor)),
+                    Parameter::CrrScale => (change / 100.0, Some(rider.crr * factor)),
+                    Parameter::WindRotationRad => (change.to_radians(), base.map(|b| (b + change).rem_euclid(360.0))),
+                    _ => (change / 100.0, base.map(|b| b * factor)),
                 };
-                let time_s = simulate(c.as_ref().unwrap_or(course), &r, &e, &p, &breaks, &options).ok().map(|ride| ride.time_s());
+                let m = moved(parameter, by, course, rider, env, ridden);
+                let time_s = simulate(m.course.as_ref().unwrap_or(course), &m.rider, &m.env, &m.power, &breaks, &options)
+                    .ok()
+                    .map(|ride| ride.time_s());
                 Change {
                     change,
                     value,
@@ -167,12 +147,4 @@ pub(crate) fn of(problem: &Problem, plan: &Plan) -> Option<Sensitivity> {
         });
     }
     Some(Sensitivity { base_time_s, parameters })
-}
-
-/// Every CdA of `drag` times `factor`.
-fn scaled_drag(drag: &DragModel, factor: f64) -> DragModel {
-    match drag {
-        DragModel::Constant { cda_m2 } => DragModel::Constant { cda_m2: cda_m2 * factor },
-        DragModel::YawTable { points } => DragModel::YawTable { points: points.iter().map(|&(y, c)| (y, c * factor)).collect() },
-    }
 }
