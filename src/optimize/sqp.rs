@@ -496,6 +496,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                 stand_in = used_stand_in,
                 partly,
                 step = qp.step.iter().fold(0.0_f64, |m, d| m.max(d.abs())),
+                step_at = %nlp.var_label(qp.step.iter().enumerate().fold((0, 0.0_f64), |m, (i, d)| if d.abs() > m.1 { (i, d.abs()) } else { m }).0),
                 proximal = if rescue > 0 { RESCUE[rescue - 1] } else { f64::NAN },
                 alpha,
                 stretch,
