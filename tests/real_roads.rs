@@ -10,7 +10,7 @@ use std::path::Path;
 use velopace::plan::Plan;
 use velopace::problem::Problem;
 use velopace::request::parse;
-use velopace::sim::{PowerProfile, PowerTrace, RideMetrics, SimOptions, simulate};
+use velopace::sim::{PowerProfile, PowerTrace, RideMetrics};
 use velopace::strategy::{evaluate, plan};
 
 const RIDER: &str = r#"{"mass_kg": 78, "cda_m2": 0.27}"#;
@@ -153,26 +153,6 @@ const PAIRS: usize = 6;
 /// Relative time a shift may gain: the KKT residual's worth (10⁻⁸ of the
 /// time, 40 µs on the 41 km ride), far inside the required 0.05 %.
 const SLACK: f64 = 1e-8;
-
-/// The corner blend the optimiser needs changes the model of corners
-/// (min(arrival, limit)) by far less than the required 0.05 % on every real road:
-/// at constant power, and at a plan that surges into and out of bends.
-#[test]
-fn the_corner_blend_keeps_the_engine_within_spec() {
-    for file in [POREC, ARDENNES, EDGE] {
-        let p = problem(file, MEAN, WINDY);
-        let surging = PowerProfile::ByDistance((0..2_000).map(|k| (k as f64 * 45.0, if k % 2 == 0 { 380.0 } else { 150.0 })).collect());
-        for power in [PowerProfile::constant(230.0), surging] {
-            let time = |corner_blend_u: f64| {
-                let options = SimOptions { corner_blend_u, ..SimOptions::with_start_speed(9.0) };
-                simulate(&p.course, &p.rider, &p.environment, &power, &[], &options).unwrap().time_s()
-            };
-            let (blended, spec) = (time(SimOptions::with_start_speed(9.0).corner_blend_u), time(0.0));
-            assert!(blended > 0.0 && (blended - spec).abs() < 5e-4 * spec, "{file}: {blended} s blended, {spec} s as the model's");
-            assert!((blended - spec).abs() < 1e-4 * spec, "{file}: {blended} s blended, {spec} s as the model's");
-        }
-    }
-}
 
 /// A 23.6 km road ride whose optimum under a 30 s limit, as the SQP meets
 /// its rows (to ~10⁻⁵ W), lies 3·10⁻⁶ W over the limit: lowered by that

@@ -3,7 +3,7 @@
 use velopace::G_MPS2;
 use velopace::course::{Course, SegmentSpec};
 use velopace::physics::{Environment, ForceModel, Rider, RoadConditions, Wind, WindVector};
-use velopace::sim::{CORNER_BLEND_U, PowerProfile, SimError, SimOptions, simulate};
+use velopace::sim::{PowerProfile, SimError, SimOptions, simulate};
 
 fn seg(length_m: f64, grade: f64, heading_deg: f64) -> SegmentSpec {
     SegmentSpec { length_m, grade, heading_deg: Some(heading_deg), crr: None, corner_radius_m: None }
@@ -136,15 +136,12 @@ fn a_u_turn_costs_time_through_braking_and_reacceleration() {
     assert!((apex.end_speed_mps - limit).abs() < 1e-9, "{} vs {limit}", apex.end_speed_mps);
     let braking: Vec<_> = turned.steps.iter().filter(|s| s.braking).collect();
     let first = braking.first().unwrap();
-    // The rider brakes for the limit plus the corner blend's width, which
-    // the corner itself sheds.
-    let expected_start = 5000.0 - (0.5 * first.start_speed_mps.powi(2) - (0.5 * limit * limit + CORNER_BLEND_U)) / 4.0;
+    // The rider brakes at 4 m/s² to arrive at the limit.
+    let expected_start = 5000.0 - (0.5 * first.start_speed_mps.powi(2) - 0.5 * limit * limit) / 4.0;
     assert!((first.start_m - expected_start).abs() < 1e-6, "{} vs {expected_start}", first.start_m);
-    // Time on the braking envelope: (v_entry − v_braked) / a, v_braked the
-    // limit's speed plus the blend.
+    // Time on the braking envelope: (v_entry − v_limit) / a.
     let t_brake: f64 = braking.iter().map(|s| s.duration_s()).sum();
-    let braked = (limit * limit + 2.0 * CORNER_BLEND_U).sqrt();
-    assert!((t_brake - (first.start_speed_mps - braked) / 4.0).abs() < 1e-6);
+    assert!((t_brake - (first.start_speed_mps - limit) / 4.0).abs() < 1e-6);
 }
 
 #[test]

@@ -19,28 +19,13 @@ pub(super) const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
 const START_TIME_STEP_S: f64 = 0.02;
 const EPS_M: f64 = 1e-9;
 
-/// Width of the corner blend, as u = v²/2 (m²/s²): a rider who reaches a
-/// corner within this of its limit leaves it at [`corner_exit_u`], a once
-/// differentiable blend between riding through untouched and leaving at
-/// the limit, instead of at min(arrival, limit), whose kink the optimiser
-/// cannot step across. At a 5 m/s corner it is 0.02 m/s of speed.
-pub const CORNER_BLEND_U: f64 = 0.1;
-
 /// The speed (as u = v²/2) at which a rider who arrives at a corner with
-/// `arrival_u` leaves it, for the corner limit `limit_u` and blend width
-/// `width_u`, and its slope in the arrival: the arrival itself up to the
-/// width below the limit, the limit from the width above it (as far as the
-/// braking envelope lets a rider arrive), a quadratic between with matching
-/// slopes — C¹ in the arrival and never above it. Width 0 is min(arrival, limit).
-pub(crate) fn corner_exit_u(arrival_u: f64, limit_u: f64, width_u: f64) -> (f64, f64) {
-    if arrival_u <= limit_u - width_u {
-        (arrival_u, 1.0)
-    } else if arrival_u >= limit_u + width_u {
-        (limit_u, 0.0)
-    } else {
-        let x = arrival_u - limit_u + width_u;
-        (arrival_u - x * x / (4.0 * width_u), 1.0 - x / (2.0 * width_u))
-    }
+/// `arrival_u` leaves it, for the corner limit `limit_u`, and its slope in
+/// the arrival: min(arrival, limit). (The braking envelope brings a rider
+/// to the limit; only a rider the envelope does not hold arrives above it,
+/// at the very start of a ride.)
+pub(crate) fn corner_exit_u(arrival_u: f64, limit_u: f64) -> (f64, f64) {
+    if arrival_u <= limit_u { (arrival_u, 1.0) } else { (limit_u, 0.0) }
 }
 
 /// Integration controls.
@@ -52,15 +37,12 @@ pub struct SimOptions {
     pub max_step_s: f64,
     /// Ground speed at the start line, m/s (0 = standing start).
     pub start_speed_mps: f64,
-    /// Width of the corner blend ([`corner_exit_u`]), as u = v²/2 (m²/s²);
-    /// 0 is the model's hard min(arrival, limit).
-    pub corner_blend_u: f64,
 }
 
 impl SimOptions {
     /// Default step bounds (10 m, 0.5 s) with the given start speed.
     pub fn with_start_speed(start_speed_mps: f64) -> Self {
-        Self { max_step_m: 10.0, max_step_s: 0.5, start_speed_mps, corner_blend_u: CORNER_BLEND_U }
+        Self { max_step_m: 10.0, max_step_s: 0.5, start_speed_mps }
     }
 }
 
@@ -214,7 +196,7 @@ pub fn simulate(
     options: &SimOptions,
 ) -> Result<Ride, SimError> {
     let model = ForceModel::new(rider, env.air_density_kg_m3);
-    let spans = build_spans(course, rider, env, power, breaks_m, options.corner_blend_u);
+    let spans = build_spans(course, rider, env, power, breaks_m);
     let time_breaks: &[(f64, f64)] = match power {
         PowerProfile::ByTime(p) => p,
         PowerProfile::ByDistance(_) => &[],
@@ -272,14 +254,7 @@ pub fn road_pieces(course: &Course, rider: &Rider, env: &Environment, extra_cuts
 }
 
 /// Cuts the course into spans and computes the braking envelope backwards.
-pub(super) fn build_spans(
-    course: &Course,
-    rider: &Rider,
-    env: &Environment,
-    power: &PowerProfile,
-    breaks_m: &[f64],
-    corner_blend_u: f64,
-) -> Vec<Span> {
+pub(super) fn build_spans(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64]) -> Vec<Span> {
     let mut cuts = breaks_m.to_vec();
     if let PowerProfile::ByDistance(p) = power {
         cuts.extend(p.iter().map(|x| x.0));
@@ -326,9 +301,7 @@ pub(super) fn build_spans(
     for span in spans.iter_mut().rev() {
         let reachable = next_u + rider.max_brake_mps2 * next_len;
         span.end_corner_u = bend_u_at(span.end_m);
-        // The rider brakes for the corner's limit plus the blend's width;
-        // the corner itself sheds the rest ([`corner_exit_u`]).
-        span.end_envelope_u = (span.end_corner_u + corner_blend_u).min(reachable);
+        span.end_envelope_u = span.end_corner_u.min(reachable);
         next_u = span.end_envelope_u;
         next_len = span.end_m - span.start_m;
     }
@@ -348,6 +321,11 @@ pub(super) struct Integrator<'a> {
     pub(super) tangent: Option<Tangent>,
     /// Whether any time-domain (standing-start) step was taken; those carry no tangent.
     pub(super) used_time_domain: bool,
+    /// Whether the braking envelope holds the speed down (off: the ride a
+    /// rider would have unbraked, [`Shooter`](super::Shooter)'s bend arrivals).
+    pub(super) envelope: bool,
+    /// Whether the envelope held the speed down on any step so far.
+    pub(super) braked: std::cell::Cell<bool>,
     steps: Vec<Step>,
 }
 
@@ -363,6 +341,8 @@ impl<'a> Integrator<'a> {
             record: false,
             tangent: None,
             used_time_domain: false,
+            envelope: true,
+            braked: std::cell::Cell::new(false),
             steps: Vec::new(),
         }
     }
@@ -388,7 +368,7 @@ impl<'a> Integrator<'a> {
     pub(super) fn cross(&mut self, span: &Span, state: State) -> Result<State, SimError> {
         let mut state = self.ride_span(span, state)?;
         if span.end_corner_u.is_finite() {
-            let (u, slope) = corner_exit_u(state.u, span.end_corner_u, self.options.corner_blend_u);
+            let (u, slope) = corner_exit_u(state.u, span.end_corner_u);
             state.u = u;
             // The step into the corner ends at the speed it leaves it at.
             if let Some(last) = self.steps.last_mut().filter(|st| st.end_m == span.end_m) {
@@ -402,7 +382,7 @@ impl<'a> Integrator<'a> {
     }
 
     /// Rides from `state` to the end of `span`.
-    fn ride_span(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
+    pub(super) fn ride_span(&mut self, span: &Span, mut state: State) -> Result<State, SimError> {
         while span.end_m - state.s > EPS_M {
             let (power_w, next_change_s) = self.power_at(span, state.t);
             let v = (2.0 * state.u).sqrt();
@@ -477,9 +457,10 @@ impl<'a> Integrator<'a> {
     fn limited_step(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2]) -> Result<Trial, SimError> {
         let free = self.rk4(span, state, power_w, h, dh)?;
         let env_end = self.envelope_u(span, state.s + h);
-        if free.u <= env_end {
+        if !self.envelope || free.u <= env_end {
             return Ok(free);
         }
+        self.braked.set(true);
         let env_start = self.envelope_u(span, state.s);
         if state.u >= env_start * (1.0 - 1e-12) {
             return Ok(self.on_envelope(span, state.s, h));

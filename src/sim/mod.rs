@@ -7,7 +7,7 @@ pub(crate) mod metrics;
 pub(crate) mod sensitivity;
 pub(crate) mod shooting;
 
-pub use integrate::{CORNER_BLEND_U, Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
+pub use integrate::{Ride, RoadPiece, SimError, SimOptions, Step, road_pieces, simulate};
 pub use metrics::{PowerTrace, RideMetrics, WPrime};
 pub use shooting::{IntervalMap, Shooter};
 

@@ -4,8 +4,8 @@
 //! of the RK4 map, docs/model.md "Sensitivity"), one column per parameter.
 
 use super::PowerProfile;
+use super::Ride;
 use super::integrate::{Span, TIME_DOMAIN_BELOW_MPS, build_spans, corner_exit_u};
-use super::{Ride, SimOptions};
 use crate::course::Course;
 use crate::physics::{DragModel, Environment, ForceModel, Rider, RoadConditions};
 
@@ -112,18 +112,10 @@ fn axpy(x: Columns, a: f64, y: Columns) -> Columns {
 }
 
 /// dT/dθ for every [`Parameter`] of `ride`, the ride of `power` over
-/// `course` as [`super::simulate`] rode it with `options`.
-pub fn time_gradient(
-    course: &Course,
-    rider: &Rider,
-    env: &Environment,
-    power: &PowerProfile,
-    breaks_m: &[f64],
-    options: &SimOptions,
-    ride: &Ride,
-) -> Columns {
+/// `course` as [`super::simulate`] rode it.
+pub fn time_gradient(course: &Course, rider: &Rider, env: &Environment, power: &PowerProfile, breaks_m: &[f64], ride: &Ride) -> Columns {
     let model = ForceModel::new(rider, env.air_density_kg_m3);
-    let spans = build_spans(course, rider, env, power, breaks_m, options.corner_blend_u);
+    let spans = build_spans(course, rider, env, power, breaks_m);
     let brake = rider.max_brake_mps2;
     let envelope_u = |span: &Span, s: f64| span.end_envelope_u + brake * (span.end_m - s);
     // Sensitivities of u = v²/2 and of elapsed time at the current position.
@@ -190,7 +182,7 @@ pub fn time_gradient(
             }
         };
         if step.end_m == span.end_m && span.end_corner_u.is_finite() {
-            let (_, slope) = corner_exit_u(arrival_u, span.end_corner_u, options.corner_blend_u);
+            let (_, slope) = corner_exit_u(arrival_u, span.end_corner_u);
             du = du.map(|x| x * slope);
         }
     }
@@ -202,7 +194,7 @@ mod tests {
     use super::*;
     use crate::course::SegmentSpec;
     use crate::physics::Wind;
-    use crate::sim::simulate;
+    use crate::sim::{SimOptions, simulate};
 
     /// Climbs, a descent braked into a tight bend, a U-turn, wind from the side.
     fn course() -> Course {
@@ -243,7 +235,7 @@ mod tests {
         let options = SimOptions::with_start_speed(start_speed_mps);
         let ride = simulate(&course, &rider, &env, &power, &[], &options).unwrap();
         assert!(ride.steps.iter().any(|s| s.braking), "the case brakes for a bend");
-        let exact = time_gradient(&course, &rider, &env, &power, &[], &options, &ride);
+        let exact = time_gradient(&course, &rider, &env, &power, &[], &ride);
         for i in 0..N {
             let d = if Parameter::ALL[i] == Parameter::MassKg { 1e-3 } else { 1e-5 };
             let plus = moved_time(i, d, &course, &rider, &env, &power, &options);

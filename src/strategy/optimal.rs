@@ -40,6 +40,18 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
     let seeds = steady_w.unwrap_or_else(|| warm.clone());
     let breaks = problem.options.interval_breaks_m(distance_m);
     let shooter = Shooter::new(&problem.course, &problem.rider, &problem.environment, &breaks, &sim_options(problem, 0.0));
+    // The bends whose braking caps the optimiser takes as nodes: those
+    // within reach of the starting plan's speeds.
+    let start_ride = match (&baselines.constant, &baselines.steady) {
+        (Ok(constant), _) if constant_faster => Some(&constant.ride),
+        (_, Ok(steady)) => Some(&steady.ride),
+        (Ok(constant), Err(_)) => Some(&constant.ride),
+        (Err(_), Err(_)) => None,
+    };
+    let shooter = match start_ride {
+        Some(ride) => shooter.with_nodes_near(ride),
+        None => shooter,
+    };
     // An optimum spends about what the best constant power does (all of a
     // binding mean-power limit): start from the steady speed there.
     let mut start = match (problem.options.start_speed_mps, &baselines.constant, problem.limits.mean_power_w) {

@@ -90,7 +90,7 @@ pub(crate) fn of(problem: &Problem, plan: &Plan) -> Option<Sensitivity> {
     let rider = &problem.rider;
     let ride = simulate(course, rider, env, ridden, &breaks, &options).ok()?;
     let base_time_s = ride.time_s();
-    let gradient = time_gradient(course, rider, env, ridden, &breaks, &options, &ride);
+    let gradient = time_gradient(course, rider, env, ridden, &breaks, &ride);
     let windy = !env.wind.is_calm() && course.has_headings();
     let wind = env.wind.as_constant();
     let mut parameters = Vec::new();

@@ -36,10 +36,14 @@ impl PacingNlp<'_> {
     pub(super) fn exact_hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
         let k = self.intervals;
         let pt = self.unpack(x);
-        let (mut z_speed, mut z_clock, mut z_energy, mut z_floor) = (vec![0.0; k], vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        let (mut z_end, mut z_clock, mut z_energy, mut z_floor) = (vec![0.0; k], vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        let mut z_exit = vec![0.0; self.exit_pieces.len()];
         for (r, row) in self.rows.iter().enumerate() {
             match *row {
-                Row::Speed(i) => z_speed[i] = multipliers[r],
+                // Each row's sign on the end speed it reads.
+                Row::Speed(i) => z_end[i] = multipliers[r],
+                Row::SpeedBelow(i) => z_end[i] = -multipliers[r],
+                Row::Exit(_, j) => z_exit[j] = -multipliers[r],
                 Row::SpeedFloor(i) => z_floor[i] = multipliers[r],
                 Row::Clock(i) => z_clock[i] = multipliers[r],
                 Row::WorkLink(i) => z_energy[i] = multipliers[r] / WORK_SCALE_J,
@@ -47,28 +51,38 @@ impl PacingNlp<'_> {
             }
         }
         let (mut blocks, mut convex) = (Triplets::default(), Triplets::default());
-        for i in 0..k {
-            let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
-            let base = self.maps[i];
-            let c = match self.curvature[i] {
-                Some(c) if (c.speed_mps - v).abs() < CURVATURE_REUSE_MPS && (c.power_w - p).abs() < CURVATURE_REUSE_W => c,
+        for (p, piece) in self.shooter.pieces().iter().enumerate() {
+            let i = piece.interval;
+            let (entry, power) = (self.entry_var(p), pt.powers_w[i]);
+            let v = self.entry_speed_mps(&pt, p);
+            let vc = self.layout.col(entry);
+            let base = self.maps[p];
+            let c = match self.curvature[p] {
+                Some(c) if (c.speed_mps - v).abs() < CURVATURE_REUSE_MPS && (c.power_w - power).abs() < CURVATURE_REUSE_W => c,
                 _ => {
-                    let c = self.map_curvature(i, v, p, &base);
-                    self.curvature[i] = Some(c);
+                    let c = self.map_curvature(p, v, power, vc.is_some(), &base);
+                    self.curvature[p] = Some(c);
                     c
                 }
             };
+            let last = p + 1 == self.shooter.pieces_of(i).end;
+            let w_end = match self.exit_of_piece[p] {
+                Some(j) => z_exit[j],
+                None if last => z_end[i],
+                None => 0.0,
+            };
+            let w_low = if self.lowest_piece[i] == p { -z_floor[i] } else { 0.0 };
             // Weight on ∇²τ: Clock plus WorkLink (P·τ); WorkLink adds P–τ cross terms.
-            let w_tau = z_clock[i] + z_energy[i] * p;
+            let w_tau = z_clock[i] + z_energy[i] * power;
             let mut block = [0.0; 3];
             for (n, b) in block.iter_mut().enumerate() {
-                *b = w_tau * c.tau[n] + z_speed[i] * c.end_speed[n] - z_floor[i] * c.lowest_speed[n];
+                *b = w_tau * c.tau[n] + w_end * c.end_speed[n] + w_low * c.lowest_speed[n];
             }
             block[1] += z_energy[i] * base.d_duration[0];
             block[2] += 2.0 * z_energy[i] * base.d_duration[1];
             let (vv, vp, pp) = (block[0], block[1] * POWER_SCALE_W, block[2] * POWER_SCALE_W * POWER_SCALE_W);
             let pc = i;
-            let Some(vc) = self.layout.col(Var::Speed(i)) else {
+            let Some(vc) = vc else {
                 blocks.push(pc, pc, pp);
                 convex.push(pc, pc, pp.max(MIN_CURVATURE));
                 continue;
@@ -109,23 +123,24 @@ impl PacingNlp<'_> {
         exact
     }
 
-    /// Forward differences of the exact first derivatives of interval `i` at (v, P).
-    pub(super) fn map_curvature(&self, i: usize, v: f64, p: f64, base: &IntervalMap) -> Curvature {
-        let by_power = self.shooter.ride_interval(i, v, p + HESSIAN_STEP_W).unwrap_or(*base);
-        // A start speed at the braking envelope is differenced from below:
-        // above it the start is capped, and the map flat in it.
-        let hv = if v + HESSIAN_STEP_MPS > self.shooter.start_cap_mps(i) { -HESSIAN_STEP_MPS } else { HESSIAN_STEP_MPS };
-        let by_speed = if i > 0 { self.shooter.ride_interval(i, v + hv, p).unwrap_or(*base) } else { *base };
+    /// Forward differences of the exact first derivatives of piece `p` at
+    /// (v, P); in the entry speed only if it is a variable (`entry_free`).
+    pub(super) fn map_curvature(&self, p: usize, v: f64, power: f64, entry_free: bool, base: &IntervalMap) -> Curvature {
+        let by_power = self.shooter.ride_piece(p, v, power + HESSIAN_STEP_W).unwrap_or(*base);
+        // An entry speed at the braking envelope is differenced from below:
+        // above it the entry is capped, and the map flat in it.
+        let hv = if v + HESSIAN_STEP_MPS > self.shooter.entry_cap_mps(p) { -HESSIAN_STEP_MPS } else { HESSIAN_STEP_MPS };
+        let by_speed = if entry_free { self.shooter.ride_piece(p, v + hv, power).unwrap_or(*base) } else { *base };
         let second = |f: fn(&IntervalMap) -> [f64; 2]| {
             let (g, gp, gv) = (f(base), f(&by_power), f(&by_speed));
             let vv = (gv[0] - g[0]) / hv;
             let pp = (gp[1] - g[1]) / HESSIAN_STEP_W;
-            let vp = if i > 0 { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / hv) } else { 0.0 };
+            let vp = if entry_free { 0.5 * ((gp[0] - g[0]) / HESSIAN_STEP_W + (gv[1] - g[1]) / hv) } else { 0.0 };
             [vv, vp, pp]
         };
         Curvature {
             speed_mps: v,
-            power_w: p,
+            power_w: power,
             tau: second(|m| m.d_duration),
             end_speed: second(|m| m.d_end_speed),
             lowest_speed: second(|m| m.d_lowest_speed),
@@ -226,8 +241,16 @@ mod lagrangian_tests {
     /// of ∇f + Jᵀz, at a point off the dynamics, for every kind of row.
     #[test]
     fn the_hessian_is_the_lagrangians() {
-        let seg = |length_m: f64, grade: f64| SegmentSpec { length_m, grade, heading_deg: Some(30.0), crr: None, corner_radius_m: None };
-        let course = Course::from_segments(&[seg(300.0, 0.02), seg(250.0, -0.03), seg(330.0, 0.05)]).expect("course");
+        let seg = |length_m: f64, grade: f64, corner_radius_m| SegmentSpec {
+            length_m,
+            grade,
+            heading_deg: Some(30.0),
+            crr: None,
+            corner_radius_m,
+        };
+        // Bends inside intervals 3 and 6, their exit speeds variables of their own.
+        let course =
+            Course::from_segments(&[seg(300.0, 0.02, Some(20.0)), seg(250.0, -0.03, Some(30.0)), seg(330.0, 0.05, None)]).expect("course");
         let rider = Rider::with_defaults(75.0, 0.26);
         let env = crate::physics::Environment { air_density_kg_m3: 1.2, wind: Wind::constant(3.0, 250.0) };
         let cues: Vec<f64> = (1..11).map(|i| 80.0 * i as f64).collect();
@@ -243,6 +266,7 @@ mod lagrangian_tests {
             max_step_w: None,
         };
         let mut nlp = PacingNlp::new(&shooter, 9.0, limits, Kink::Smooth);
+        assert_eq!(nlp.exit_pieces.len(), 2, "the bends are nodes");
         let powers: Vec<f64> = (0..nlp.intervals).map(|i| 200.0 + 40.0 * ((i as f64) * 1.3).sin()).collect();
         let point = nlp.consistent_point(&powers).expect("ride");
         let mut x = nlp.pack(&point);

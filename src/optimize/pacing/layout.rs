@@ -9,6 +9,9 @@ use super::{BALANCE_SCALE_J, POWER_SCALE_W, WORK_SCALE_J};
 pub(crate) enum Var {
     Power(usize),
     Speed(usize),
+    /// The speed after bend j (counted over the whole course) where its
+    /// braking cap can bind: min(unbraked arrival, cap), see [`Piece`](crate::sim::Piece).
+    Exit(usize),
     Time(usize),
     Work(usize),
     Balance(usize),
@@ -29,6 +32,8 @@ pub(crate) struct Point {
     pub(crate) powers_w: Vec<f64>,
     /// Speeds at boundaries 0..K−1.
     pub(crate) speeds_mps: Vec<f64>,
+    /// Speeds after the bends that are variables ([`Var::Exit`]).
+    pub(crate) exits_mps: Vec<f64>,
     /// Elapsed times at boundaries 0..=K.
     pub(crate) times_s: Vec<f64>,
     /// Work done by boundaries 0..=K (empty when not tracked).
@@ -61,6 +66,7 @@ impl Point {
         Point {
             powers_w: p.to_vec(),
             speeds_mps: vec![10.0; p.len()],
+            exits_mps: Vec::new(),
             times_s,
             work_j,
             balances_j: Vec::new(),
@@ -87,6 +93,7 @@ impl Point {
 pub(super) enum Block {
     Power,
     Speed,
+    Exit,
     Time,
     Work,
     Balance,
@@ -95,32 +102,33 @@ pub(super) enum Block {
 }
 
 /// The blocks in the order they lie in the vector.
-const BLOCKS: [Block; 7] = [Block::Power, Block::Speed, Block::Time, Block::Work, Block::Balance, Block::Recovery, Block::Np];
+const BLOCKS: [Block; 8] = [Block::Power, Block::Speed, Block::Exit, Block::Time, Block::Work, Block::Balance, Block::Recovery, Block::Np];
 
 /// Each block's first column and length (length 0: not in this NLP), and
 /// the unit of the NP integral.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Layout {
     intervals: usize,
-    blocks: [(usize, usize); 7],
+    blocks: [(usize, usize); 8],
     np_scale: f64,
 }
 
 impl Layout {
-    /// The layout over `k` intervals with the optional blocks that are on:
-    /// work states, W′ balances, recovery powers, and the NP integral with
-    /// its limit (whose fourth power is its unit).
-    pub(super) fn new(k: usize, work: bool, balance: bool, recovery: bool, np_limit_w: Option<f64>) -> Self {
+    /// The layout over `k` intervals and `exits` bend speeds with the
+    /// optional blocks that are on: work states, W′ balances, recovery
+    /// powers, and the NP integral with its limit (whose fourth power is its unit).
+    pub(super) fn new(k: usize, exits: usize, work: bool, balance: bool, recovery: bool, np_limit_w: Option<f64>) -> Self {
         let lengths = [
             k,
             k - 1,
+            exits,
             k,
             if work { k } else { 0 },
             if balance { k } else { 0 },
             if recovery { k } else { 0 },
             if np_limit_w.is_some() { k } else { 0 },
         ];
-        let mut blocks = [(0, 0); 7];
+        let mut blocks = [(0, 0); 8];
         let mut at = 0;
         for (block, length) in blocks.iter_mut().zip(lengths) {
             *block = (at, length);
@@ -140,7 +148,7 @@ impl Layout {
 
     /// Number of variables.
     pub(super) fn dimension(&self) -> usize {
-        let (start, length) = self.blocks[6];
+        let (start, length) = self.blocks[7];
         start + length
     }
 
@@ -167,6 +175,7 @@ impl Layout {
         let (block, index) = match var {
             Var::Power(i) => (Block::Power, i),
             Var::Recovery(i) => (Block::Recovery, i),
+            Var::Exit(j) => (Block::Exit, j),
             Var::Speed(0) | Var::Time(0) | Var::Work(0) | Var::Balance(0) | Var::Np(0) => return None,
             Var::Speed(n) => (Block::Speed, n - 1),
             Var::Time(n) => (Block::Time, n - 1),
@@ -182,7 +191,7 @@ impl Layout {
     pub(super) fn unit(&self, var: Var) -> f64 {
         match var {
             Var::Power(_) | Var::Recovery(_) => POWER_SCALE_W,
-            Var::Speed(_) | Var::Time(_) => 1.0,
+            Var::Speed(_) | Var::Exit(_) | Var::Time(_) => 1.0,
             Var::Work(_) => WORK_SCALE_J,
             Var::Balance(_) => BALANCE_SCALE_J,
             Var::Np(_) => self.np_scale,
@@ -197,6 +206,7 @@ impl Layout {
             Block::Power => Var::Power(i),
             Block::Recovery => Var::Recovery(i),
             Block::Speed => Var::Speed(i + 1),
+            Block::Exit => Var::Exit(i),
             Block::Time => Var::Time(i + 1),
             Block::Work => Var::Work(i + 1),
             Block::Balance => Var::Balance(i + 1),
@@ -209,6 +219,7 @@ impl Layout {
     pub(super) fn pack(&self, point: &Point) -> Vec<f64> {
         let mut x: Vec<f64> = point.powers_w.iter().map(|p| p / POWER_SCALE_W).collect();
         x.extend_from_slice(&point.speeds_mps[1..]);
+        x.extend_from_slice(&point.exits_mps);
         x.extend_from_slice(&point.times_s[1..]);
         if self.has(Block::Work) {
             x.extend(point.work_j[1..].iter().map(|w| w / WORK_SCALE_J));
@@ -226,17 +237,23 @@ impl Layout {
     }
 
     /// Each column's place when the variables are interleaved by boundary
-    /// (P_k, v_k, t_k, e_k, b_k, r_k, q_k): the order that keeps the KKT
-    /// matrix banded.
-    pub(super) fn band_position(&self) -> Vec<usize> {
+    /// (P_k, v_k, t_k, e_k, b_k, r_k, q_k, then the bend speeds of interval
+    /// k, whose interval `exit_intervals` gives): the order that keeps the
+    /// KKT matrix banded.
+    pub(super) fn band_position(&self, exit_intervals: &[usize]) -> Vec<usize> {
         let k = self.intervals;
         let mut key = vec![0; self.dimension()];
         for n in 0..=k {
             let vars = [Var::Power(n), Var::Speed(n), Var::Time(n), Var::Work(n), Var::Balance(n), Var::Recovery(n), Var::Np(n)];
             for (slot, var) in [0, 1, 2, 3, 4, 5, 6].into_iter().zip(vars) {
                 if let Some(c) = self.col(var) {
-                    key[c] = 7 * n + slot;
+                    key[c] = 8 * n + slot;
                 }
+            }
+        }
+        for (j, &i) in exit_intervals.iter().enumerate() {
+            if let Some(c) = self.col(Var::Exit(j)) {
+                key[c] = 8 * i + 7;
             }
         }
         let mut order: Vec<usize> = (0..key.len()).collect();
@@ -268,8 +285,8 @@ mod tests {
         for (work, balance, recovery, np) in
             [(false, false, false, None), (true, false, false, None), (true, true, true, Some(240.0)), (false, true, false, None)]
         {
-            let l = Layout::new(5, work, balance, recovery, np);
-            let expected = 3 * 5 - 1 + 5 * [work, balance, recovery, np.is_some()].iter().filter(|&&on| on).count();
+            let l = Layout::new(5, 2, work, balance, recovery, np);
+            let expected = 3 * 5 - 1 + 2 + 5 * [work, balance, recovery, np.is_some()].iter().filter(|&&on| on).count();
             assert_eq!(l.dimension(), expected);
             for c in 0..l.dimension() {
                 let var = l.var_at(c).expect("a variable");
@@ -279,7 +296,7 @@ mod tests {
             assert_eq!(l.col(Var::Time(0)), None);
             assert_eq!(l.col(Var::Work(3)).is_some(), work);
             assert_eq!(l.col(Var::Recovery(3)).is_some(), recovery);
-            let mut places = l.band_position();
+            let mut places = l.band_position(&[1, 3]);
             places.sort_unstable();
             assert_eq!(places, (0..l.dimension()).collect::<Vec<_>>());
         }

@@ -68,13 +68,22 @@ pub(crate) struct PacingNlp<'a> {
     n_eq: usize,
     /// Where each variable sits in the vector.
     layout: Layout,
-    /// Interval maps at the last point whose derivatives were taken.
+    /// Piece maps at the last point whose derivatives were taken.
     maps: Vec<IntervalMap>,
+    /// Per piece, the bend speed its end is ([`Var::Exit`]), if it ends at a bend.
+    exit_of_piece: Vec<Option<usize>>,
+    /// Per bend speed, its interval.
+    exit_intervals: Vec<usize>,
+    /// Per bend speed, the piece that ends at it.
+    exit_pieces: Vec<usize>,
+    /// Per interval, its slowest piece at the last point evaluated (the one
+    /// its [`Row::SpeedFloor`] reads).
+    lowest_piece: Vec<usize>,
     /// Explicit second partials of the rows at that point: (row, a, b, value), scaled.
     second: Vec<(usize, usize, usize, f64)>,
     /// The last point evaluated, with its values and derivatives.
     last: Option<(Vec<f64>, Values, Derivatives)>,
-    /// Each interval's map curvature, where it was last taken.
+    /// Each piece's map curvature, where it was last taken.
     curvature: Vec<Option<Curvature>>,
     /// Whether recovery powers are variables ([`Kink::Smooth`] with CP/W′).
     smooth: bool,
@@ -109,8 +118,22 @@ impl<'a> PacingNlp<'a> {
     pub(crate) fn new(shooter: &'a Shooter, start_speed_mps: f64, limits: Limits, kink: Kink) -> Self {
         let k = shooter.interval_count();
         let smooth = kink == Kink::Smooth && limits.w_prime.is_some();
-        let layout = Layout::new(k, limits.needs_work_states(), limits.w_prime.is_some(), smooth, limits.normalized_power_w);
-        let (rows, n_eq) = rows_for(k, &limits, smooth);
+        let mut exit_of_piece = Vec::with_capacity(shooter.pieces().len());
+        let (mut exit_intervals, mut exit_pieces) = (Vec::new(), Vec::new());
+        for (p, piece) in shooter.pieces().iter().enumerate() {
+            exit_of_piece.push(piece.at_bend.then_some(exit_intervals.len()));
+            if piece.at_bend {
+                exit_intervals.push(piece.interval);
+                exit_pieces.push(p);
+            }
+        }
+        // A boundary whose braking cap can bind is a node: its speed is
+        // bounded by the unbraked arrival and the cap, not tied to one map.
+        let node_boundaries: Vec<bool> =
+            (0..k.saturating_sub(1)).map(|i| shooter.pieces()[shooter.pieces_of(i).end - 1].node_end).collect();
+        let layout =
+            Layout::new(k, exit_intervals.len(), limits.needs_work_states(), limits.w_prime.is_some(), smooth, limits.normalized_power_w);
+        let (rows, n_eq) = rows_for(k, &limits, smooth, &node_boundaries, &exit_intervals);
         Self {
             shooter,
             intervals: k,
@@ -120,9 +143,13 @@ impl<'a> PacingNlp<'a> {
             n_eq,
             layout,
             maps: Vec::new(),
+            curvature: vec![None; exit_of_piece.len()],
+            exit_of_piece,
+            exit_intervals,
+            exit_pieces,
+            lowest_piece: vec![0; k],
             second: Vec::new(),
             last: None,
-            curvature: vec![None; k],
             speed_floors_mps: vec![SPEED_FLOOR_MPS; k],
             fit_floors: false,
             smooth,
@@ -200,6 +227,7 @@ impl<'a> PacingNlp<'a> {
         let l = &self.layout;
         let powers_w: Vec<f64> = l.states(x, Block::Power).iter().map(|p| p * POWER_SCALE_W).collect();
         let speeds_mps = with_start(self.start_speed_mps, l.states(x, Block::Speed), 1.0);
+        let exits_mps = l.states(x, Block::Exit).to_vec();
         let times_s = with_start(0.0, l.states(x, Block::Time), 1.0);
         let work_j = if l.has(Block::Work) { with_start(0.0, l.states(x, Block::Work), WORK_SCALE_J) } else { Vec::new() };
         let (balances_j, recovery_w) = match &self.limits.w_prime {
@@ -215,7 +243,24 @@ impl<'a> PacingNlp<'a> {
             None => (Vec::new(), Vec::new()),
         };
         let np_integral_w4s = if l.has(Block::Np) { with_start(0.0, l.states(x, Block::Np), l.np_scale()) } else { Vec::new() };
-        Point { powers_w, speeds_mps, times_s, work_j, balances_j, np_integral_w4s, recovery_w }
+        Point { powers_w, speeds_mps, exits_mps, times_s, work_j, balances_j, np_integral_w4s, recovery_w }
+    }
+
+    /// The variable piece `p` is entered at: its interval's start speed, or
+    /// the speed after the bend before it.
+    pub(super) fn entry_var(&self, p: usize) -> Var {
+        match p.checked_sub(1).and_then(|q| self.exit_of_piece[q]) {
+            Some(j) => Var::Exit(j),
+            None => Var::Speed(self.shooter.pieces()[p].interval),
+        }
+    }
+
+    /// The speed piece `p` is entered at, at `pt`.
+    fn entry_speed_mps(&self, pt: &Point, p: usize) -> f64 {
+        match self.entry_var(p) {
+            Var::Exit(j) => pt.exits_mps[j],
+            _ => pt.speeds_mps[self.shooter.pieces()[p].interval],
+        }
     }
 
     /// The consistent point for `powers_w`: every state by riding the
@@ -230,11 +275,18 @@ impl<'a> PacingNlp<'a> {
     fn ridden(&self, powers_w: &[f64], recovery_w: Vec<f64>) -> Result<Point, SimError> {
         let k = self.intervals;
         let (mut speeds_mps, mut times_s, mut work_j) = (vec![self.start_speed_mps], vec![0.0], vec![0.0]);
+        let mut exits_mps = Vec::with_capacity(self.exit_intervals.len());
         let mut balances_j = self.limits.w_prime.map(|wp| vec![wp.w_prime_j]).unwrap_or_default();
         let mut v = self.start_speed_mps;
         for (i, &p) in powers_w.iter().enumerate() {
-            let (end, tau) = self.shooter.interval_end(i, v, p)?;
-            v = end;
+            let mut tau = 0.0;
+            for piece in self.shooter.pieces_of(i) {
+                let (end, duration) = self.shooter.piece_end(piece, v, p)?;
+                if self.exit_of_piece[piece].is_some() {
+                    exits_mps.push(end);
+                }
+                (v, tau) = (end, tau + duration);
+            }
             if i + 1 < k {
                 speeds_mps.push(v);
             }
@@ -244,8 +296,16 @@ impl<'a> PacingNlp<'a> {
                 balances_j.push(balance_step(wp, balances_j[i], p, recovery_w[i], tau).value);
             }
         }
-        let mut point =
-            Point { powers_w: powers_w.to_vec(), speeds_mps, times_s, work_j, balances_j, np_integral_w4s: Vec::new(), recovery_w };
+        let mut point = Point {
+            powers_w: powers_w.to_vec(),
+            speeds_mps,
+            exits_mps,
+            times_s,
+            work_j,
+            balances_j,
+            np_integral_w4s: Vec::new(),
+            recovery_w,
+        };
         if self.limits.normalized_power_w.is_some() {
             let mut np_integral_w4s = vec![0.0];
             for i in 0..k {
@@ -262,20 +322,25 @@ impl<'a> PacingNlp<'a> {
     /// Values and derivatives at `x`; `None` where the rider stalls.
     fn evaluate(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
         let pt = self.unpack(x);
-        let mut maps = Vec::with_capacity(self.intervals);
-        for i in 0..self.intervals {
-            let (v, p) = (pt.speeds_mps[i], pt.powers_w[i]);
+        let mut maps = Vec::with_capacity(self.exit_of_piece.len());
+        for (piece, at) in self.shooter.pieces().iter().zip(0..) {
+            let (v, p) = (self.entry_speed_mps(&pt, at), pt.powers_w[piece.interval]);
             // The QP keeps a power floor of 0 W only to its own tolerance: a
             // coasting interval may be stepped to −10⁻⁹ W, which the model
             // rides as it would 0 W (the floor's row does the rest).
             if !(v.is_finite() && p.is_finite()) || p < -POWER_FLOOR_SLACK_W {
                 return None;
             }
-            maps.push(self.shooter.ride_interval(i, v, p).ok()?);
+            maps.push(self.shooter.ride_piece(at, v, p).ok()?);
+        }
+        for i in 0..self.intervals {
+            let pieces = self.shooter.pieces_of(i);
+            self.lowest_piece[i] =
+                pieces.clone().min_by(|&a, &b| maps[a].lowest_speed_mps.total_cmp(&maps[b].lowest_speed_mps)).unwrap_or(pieces.start);
         }
         if std::mem::take(&mut self.fit_floors) {
-            for (floor, map) in self.speed_floors_mps.iter_mut().zip(&maps) {
-                *floor = SPEED_FLOOR_MPS.min(map.lowest_speed_mps - FLOOR_MARGIN_MPS);
+            for (floor, &p) in self.speed_floors_mps.iter_mut().zip(&self.lowest_piece) {
+                *floor = SPEED_FLOOR_MPS.min(maps[p].lowest_speed_mps - FLOOR_MARGIN_MPS);
             }
         }
         let mut constraints = Vec::with_capacity(self.rows.len());
@@ -389,7 +454,7 @@ impl Nlp for PacingNlp<'_> {
 
     /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k, r_k.
     fn band_position(&self) -> Vec<usize> {
-        self.layout.band_position()
+        self.layout.band_position(&self.exit_intervals)
     }
 
     /// The exact Hessian of the Lagrangian ([`PacingNlp::exact_hessian`]).

@@ -13,6 +13,14 @@ use crate::sim::IntervalMap;
 pub enum Row {
     /// Speed at boundary k + 1 is the end speed of interval k.
     Speed(usize),
+    /// Speed at boundary k + 1, a node, is at most interval k's unbraked end speed.
+    SpeedBelow(usize),
+    /// Speed at boundary k + 1, a node, is at most the braking cap there.
+    SpeedCap(usize),
+    /// The speed after bend j of interval k (k, j) is at most its unbraked arrival.
+    Exit(usize, usize),
+    /// The speed after bend j of interval k (k, j) is at most the braking cap there.
+    ExitCap(usize, usize),
     /// Time at boundary k + 1 is the time at k plus interval k's duration.
     Clock(usize),
     /// Work at boundary k + 1 is the work at k plus interval k's.
@@ -53,6 +61,10 @@ impl Row {
     pub(crate) fn interval(self) -> usize {
         match self {
             Row::Speed(i)
+            | Row::SpeedBelow(i)
+            | Row::SpeedCap(i)
+            | Row::Exit(i, _)
+            | Row::ExitCap(i, _)
             | Row::Clock(i)
             | Row::WorkLink(i)
             | Row::Balance(i)
@@ -78,7 +90,15 @@ impl Row {
             Row::MeanPower => "mean_power_w",
             Row::WorkLimit => "work_j",
             Row::MinPower(_) => "min_power_w",
-            Row::MaxPower(_) | Row::Speed(_) | Row::Clock(_) | Row::WorkLink(_) | Row::SpeedFloor(_) => "max_power_w",
+            Row::MaxPower(_)
+            | Row::Speed(_)
+            | Row::SpeedBelow(_)
+            | Row::SpeedCap(_)
+            | Row::Exit(..)
+            | Row::ExitCap(..)
+            | Row::Clock(_)
+            | Row::WorkLink(_)
+            | Row::SpeedFloor(_) => "max_power_w",
             Row::StepUp(_) | Row::StepDown(_) => "max_step_w",
             Row::Balance(_) | Row::BalanceFloor(_) | Row::RecoveryFloor(_) | Row::RecoveryCover(_) | Row::Branch(_) => "w_prime_j",
             Row::PeakFrom(_) | Row::PeakTo(_) => "peak_30s_w",
@@ -96,7 +116,13 @@ impl Row {
     pub(super) fn scale(self, np_scale: f64) -> f64 {
         match self {
             Row::NpStep(_) | Row::NormalizedPower => np_scale,
-            Row::Speed(_) | Row::Clock(_) | Row::SpeedFloor(_) => 1.0,
+            Row::Speed(_)
+            | Row::SpeedBelow(_)
+            | Row::SpeedCap(_)
+            | Row::Exit(..)
+            | Row::ExitCap(..)
+            | Row::Clock(_)
+            | Row::SpeedFloor(_) => 1.0,
             Row::WorkLink(_) | Row::WorkLimit => WORK_SCALE_J,
             Row::Balance(_) | Row::BalanceFloor(_) => BALANCE_SCALE_J,
             Row::MeanPower => 1.0,
@@ -115,9 +141,11 @@ impl Row {
 
 /// The rows of a problem over `k` intervals — the equality rows (links of
 /// the dynamics and the states) first — and how many of them are equalities.
-pub(super) fn rows_for(k: usize, limits: &Limits, smooth: bool) -> (Vec<Row>, usize) {
+/// `node_boundaries[i]` says whether boundary i + 1 is a node (its speed
+/// bounded, not linked); `exit_intervals` holds each bend speed's interval.
+pub(super) fn rows_for(k: usize, limits: &Limits, smooth: bool, node_boundaries: &[bool], exit_intervals: &[usize]) -> (Vec<Row>, usize) {
     let has_work = limits.needs_work_states();
-    let mut rows: Vec<Row> = (0..k.saturating_sub(1)).map(Row::Speed).collect();
+    let mut rows: Vec<Row> = (0..k.saturating_sub(1)).filter(|&i| !node_boundaries[i]).map(Row::Speed).collect();
     rows.extend((0..k).map(Row::Clock));
     if has_work {
         rows.extend((0..k).map(Row::WorkLink));
@@ -140,6 +168,11 @@ pub(super) fn rows_for(k: usize, limits: &Limits, smooth: bool) -> (Vec<Row>, us
         rows.extend((0..k).map(Row::MaxPower));
     }
     rows.extend((0..k).map(Row::SpeedFloor));
+    let nodes = || (0..k.saturating_sub(1)).filter(|&i| node_boundaries[i]);
+    rows.extend(nodes().map(Row::SpeedBelow));
+    rows.extend(nodes().map(Row::SpeedCap));
+    rows.extend(exit_intervals.iter().enumerate().map(|(j, &i)| Row::Exit(i, j)));
+    rows.extend(exit_intervals.iter().enumerate().map(|(j, &i)| Row::ExitCap(i, j)));
     if limits.max_step_w.is_some() {
         rows.extend((1..k).flat_map(|i| [Row::StepUp(i), Row::StepDown(i)]));
     }
@@ -163,40 +196,64 @@ pub(super) fn rows_for(k: usize, limits: &Limits, smooth: bool) -> (Vec<Row>, us
 }
 
 impl PacingNlp<'_> {
-    /// A row's terms at `point` given the interval maps.
+    /// A row's terms at `point` given the piece maps.
     pub(super) fn row_terms(&self, row: Row, pt: &Point, maps: &[IntervalMap]) -> Terms {
         use Var::{Balance, Power, Recovery, Speed, Time, Work};
         let k = self.intervals;
         let l = &self.limits;
+        let last_piece = |i: usize| self.shooter.pieces_of(i).end - 1;
         match row {
             Row::SpeedFloor(i) => {
-                let m = &maps[i];
+                let p = self.lowest_piece[i];
+                let m = &maps[p];
                 Terms::new(self.speed_floors_mps[i] - m.lowest_speed_mps)
                     .d(Power(i), -m.d_lowest_speed[1])
-                    .d(Speed(i), -m.d_lowest_speed[0])
+                    .d(self.entry_var(p), -m.d_lowest_speed[0])
             }
             Row::Speed(i) => {
-                let m = &maps[i];
+                let p = last_piece(i);
+                let m = &maps[p];
                 Terms::new(m.end_speed_mps - pt.speeds_mps[i + 1])
                     .d(Power(i), m.d_end_speed[1])
-                    .d(Speed(i), m.d_end_speed[0])
+                    .d(self.entry_var(p), m.d_end_speed[0])
                     .d(Speed(i + 1), -1.0)
             }
+            Row::SpeedBelow(i) => {
+                let p = last_piece(i);
+                let m = &maps[p];
+                Terms::new(pt.speeds_mps[i + 1] - m.end_speed_mps)
+                    .d(Power(i), -m.d_end_speed[1])
+                    .d(self.entry_var(p), -m.d_end_speed[0])
+                    .d(Speed(i + 1), 1.0)
+            }
+            Row::SpeedCap(i) => Terms::new(pt.speeds_mps[i + 1] - self.shooter.pieces()[last_piece(i)].end_cap_mps).d(Speed(i + 1), 1.0),
+            Row::Exit(i, j) => {
+                let p = self.exit_pieces[j];
+                let m = &maps[p];
+                Terms::new(pt.exits_mps[j] - m.end_speed_mps)
+                    .d(Power(i), -m.d_end_speed[1])
+                    .d(self.entry_var(p), -m.d_end_speed[0])
+                    .d(Var::Exit(j), 1.0)
+            }
+            Row::ExitCap(_, j) => Terms::new(pt.exits_mps[j] - self.shooter.pieces()[self.exit_pieces[j]].end_cap_mps).d(Var::Exit(j), 1.0),
             Row::Clock(i) => {
-                let m = &maps[i];
-                Terms::new(pt.times_s[i] + m.duration_s - pt.times_s[i + 1])
-                    .d(Time(i), 1.0)
-                    .d(Time(i + 1), -1.0)
-                    .d(Power(i), m.d_duration[1])
-                    .d(Speed(i), m.d_duration[0])
+                let mut terms = Terms::new(pt.times_s[i] - pt.times_s[i + 1]).d(Time(i), 1.0).d(Time(i + 1), -1.0);
+                for p in self.shooter.pieces_of(i) {
+                    let m = &maps[p];
+                    terms.value += m.duration_s;
+                    terms = terms.d(Power(i), m.d_duration[1]).d(self.entry_var(p), m.d_duration[0]);
+                }
+                terms
             }
             Row::WorkLink(i) => {
-                let (m, p) = (&maps[i], pt.powers_w[i]);
-                Terms::new(pt.work_j[i] + p * m.duration_s - pt.work_j[i + 1])
-                    .d(Work(i), 1.0)
-                    .d(Work(i + 1), -1.0)
-                    .d(Power(i), m.duration_s + p * m.d_duration[1])
-                    .d(Speed(i), p * m.d_duration[0])
+                let p = pt.powers_w[i];
+                let mut terms = Terms::new(pt.work_j[i] - pt.work_j[i + 1]).d(Work(i), 1.0).d(Work(i + 1), -1.0);
+                for piece in self.shooter.pieces_of(i) {
+                    let m = &maps[piece];
+                    terms.value += p * m.duration_s;
+                    terms = terms.d(Power(i), m.duration_s + p * m.d_duration[1]).d(self.entry_var(piece), p * m.d_duration[0]);
+                }
+                terms
             }
             Row::Balance(i) => self.balance_row(pt, i),
             Row::MeanPower => {
