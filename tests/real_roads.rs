@@ -275,3 +275,19 @@ fn a_long_climb_under_cp_w_prime() {
     let p = parse(&doc).unwrap().into_problem(&|name: &str| Err(format!("no file {name}"))).unwrap();
     holds_for(&p, "hill climb 34 km, CP/W′", Binding::Work);
 }
+
+/// `examples/porec-constant.json` (mean 230 W and CP/W′ with no power
+/// ceiling, in a wind) as an optimal plan. Its W′ spent at the finish takes
+/// the rider into bends far faster than the starting plan does, where the
+/// first run has no nodes and stalls on their kinks; run again with nodes
+/// near that run's speeds too, it converges.
+#[test]
+fn the_porec_example_as_an_optimal_plan() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let doc =
+        std::fs::read_to_string(root.join("porec-constant.json")).unwrap().replace(r#""strategy": "constant""#, r#""strategy": "optimal""#);
+    assert!(doc.contains(r#""strategy": "optimal""#));
+    let p = parse(&doc).unwrap().into_problem(&|name: &str| std::fs::read(root.join(name)).map_err(|e| e.to_string())).unwrap();
+    // W′ binds as well as the mean: shifts keep the work, and may find none that keeps W′.
+    holds_for(&p, "examples/porec-constant.json, optimal", Binding::Work);
+}

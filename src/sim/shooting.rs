@@ -91,15 +91,18 @@ impl Shooter {
     }
 
     /// The same shooter with nodes only where a braking cap lies within
-    /// reach of `ride` (a plan over the same course): below
-    /// [`NODE_REACH`] times its speed there. Every node is a variable and
-    /// two rows of the optimiser's QP, and on a GPS course most bends have
-    /// caps no plan comes near; a cap a plan does reach where there is no
-    /// node is still ridden exactly, as the min(arrival, cap) it is.
-    pub(crate) fn with_nodes_near(mut self, ride: &Ride) -> Self {
+    /// reach of `rides` (plans over the same course): below [`NODE_REACH`]
+    /// times the fastest of their speeds there. Every node is a variable
+    /// and two rows of the optimiser's QP, and on a GPS course most bends
+    /// have caps no plan comes near; a cap a plan does reach where there is
+    /// no node is still ridden exactly, as the min(arrival, cap) it is.
+    pub(crate) fn with_nodes_near(mut self, rides: &[Ride]) -> Self {
         let speed_at = |s_m: f64| {
-            let k = ride.steps.partition_point(|st| st.end_m < s_m - 1e-9);
-            ride.steps.get(k).map_or(0.0, |st| st.end_speed_mps.max(st.start_speed_mps))
+            let at = |ride: &Ride| {
+                let k = ride.steps.partition_point(|st| st.end_m < s_m - 1e-9);
+                ride.steps.get(k).map_or(0.0, |st| st.end_speed_mps.max(st.start_speed_mps))
+            };
+            rides.iter().map(at).fold(0.0, f64::max)
         };
         let near = |s: usize, cap_u: f64| cap_u < 0.5 * (NODE_REACH * speed_at(self.spans[s].end_m)).powi(2);
         (self.pieces, self.first_piece) = cut_pieces(&self.spans, &self.first_span, near);

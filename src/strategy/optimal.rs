@@ -9,7 +9,7 @@ use super::steady_speed::steady_speed_powers;
 use crate::optimize::{OptimizeError, Resume, SolverReport, Start, StartSpeed, Termination, Unfinished, optimize};
 use crate::plan::Plan;
 use crate::problem::Problem;
-use crate::sim::{PowerProfile, PowerTrace, Shooter};
+use crate::sim::{PowerProfile, PowerTrace, Ride, Shooter};
 
 /// The `optimal` plan (docs/model.md): SQP from the faster baseline plan, its W′
 /// branches seeded by the steady-speed plan. Without a given start speed
@@ -48,10 +48,8 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
         (Ok(constant), Err(_)) => Some(&constant.ride),
         (Err(_), Err(_)) => None,
     };
-    let shooter = match start_ride {
-        Some(ride) => shooter.with_nodes_near(ride),
-        None => shooter,
-    };
+    let mut node_rides: Vec<Ride> = start_ride.into_iter().cloned().collect();
+    let mut shooter = if node_rides.is_empty() { shooter } else { shooter.with_nodes_near(&node_rides) };
     // An optimum spends about what the best constant power does (all of a
     // binding mean-power limit): start from the steady speed there.
     let mut start = match (problem.options.start_speed_mps, &baselines.constant, problem.limits.mean_power_w) {
@@ -94,6 +92,25 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
             {
                 unfinished.report.iterations += iterations;
                 unfinished.report.qp_iterations += qp_iterations;
+                // A run whose plan reached braking caps where the shooter
+                // had no nodes met their kinks: once, it runs again afresh
+                // from there, with nodes near that plan's speeds as well.
+                if node_rides.len() == 1 {
+                    if let Some(powers_w) = unfinished.candidates_w.last() {
+                        let profile = PowerProfile::per_interval(problem.options.cue_interval_m, powers_w);
+                        if let Ok(ride) = simulate_from(problem, &profile, start) {
+                            node_rides.push(ride);
+                            let widened = shooter.clone().with_nodes_near(&node_rides);
+                            if widened.pieces().len() > shooter.pieces().len() {
+                                shooter = widened;
+                                warm.clone_from(powers_w);
+                                (iterations, qp_iterations) = (unfinished.report.iterations, unfinished.report.qp_iterations);
+                                resume = None;
+                                continue;
+                            }
+                        }
+                    }
+                }
                 return best_feasible_plan(problem, baselines, &unfinished);
             }
             Err(e) => return Err(optimiser_error(problem, e)),
