@@ -72,8 +72,6 @@ pub(crate) struct PacingNlp<'a> {
     maps: Vec<IntervalMap>,
     /// Per piece, the bend speed its end is ([`Var::Exit`]), if it ends at a bend.
     exit_of_piece: Vec<Option<usize>>,
-    /// Per bend speed, its interval.
-    exit_intervals: Vec<usize>,
     /// Per bend speed, the piece that ends at it.
     exit_pieces: Vec<usize>,
     /// Per interval, its slowest piece at the last point evaluated (the one
@@ -119,14 +117,14 @@ impl<'a> PacingNlp<'a> {
         let k = shooter.interval_count();
         let smooth = kink == Kink::Smooth && limits.w_prime.is_some();
         let mut exit_of_piece = Vec::with_capacity(shooter.pieces().len());
-        let (mut exit_intervals, mut exit_pieces) = (Vec::new(), Vec::new());
+        let mut exit_pieces = Vec::new();
         for (p, piece) in shooter.pieces().iter().enumerate() {
-            exit_of_piece.push(piece.at_bend.then_some(exit_intervals.len()));
+            exit_of_piece.push(piece.at_bend.then_some(exit_pieces.len()));
             if piece.at_bend {
-                exit_intervals.push(piece.interval);
                 exit_pieces.push(p);
             }
         }
+        let exit_intervals: Vec<usize> = exit_pieces.iter().map(|&p| shooter.pieces()[p].interval).collect();
         // A boundary whose braking cap can bind is a node: its speed is
         // bounded by the unbraked arrival and the cap, not tied to one map.
         let node_boundaries: Vec<bool> =
@@ -145,7 +143,6 @@ impl<'a> PacingNlp<'a> {
             maps: Vec::new(),
             curvature: vec![None; exit_of_piece.len()],
             exit_of_piece,
-            exit_intervals,
             exit_pieces,
             lowest_piece: vec![0; k],
             second: Vec::new(),
@@ -275,7 +272,7 @@ impl<'a> PacingNlp<'a> {
     fn ridden(&self, powers_w: &[f64], recovery_w: Vec<f64>) -> Result<Point, SimError> {
         let k = self.intervals;
         let (mut speeds_mps, mut times_s, mut work_j) = (vec![self.start_speed_mps], vec![0.0], vec![0.0]);
-        let mut exits_mps = Vec::with_capacity(self.exit_intervals.len());
+        let mut exits_mps = Vec::with_capacity(self.exit_pieces.len());
         let mut balances_j = self.limits.w_prime.map(|wp| vec![wp.w_prime_j]).unwrap_or_default();
         let mut v = self.start_speed_mps;
         for (i, &p) in powers_w.iter().enumerate() {
@@ -454,7 +451,8 @@ impl Nlp for PacingNlp<'_> {
 
     /// Interleaved by boundary: P_k, v_k, t_k, e_k, b_k, r_k.
     fn band_position(&self) -> Vec<usize> {
-        self.layout.band_position(&self.exit_intervals)
+        let exit_intervals: Vec<usize> = self.exit_pieces.iter().map(|&p| self.shooter.pieces()[p].interval).collect();
+        self.layout.band_position(&exit_intervals)
     }
 
     /// The exact Hessian of the Lagrangian ([`PacingNlp::exact_hessian`]).
