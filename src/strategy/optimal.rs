@@ -101,7 +101,8 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
                         if let Ok(ride) = simulate_from(problem, &profile, start) {
                             node_rides.push(ride);
                             let widened = shooter.clone().with_nodes_near(&node_rides);
-                            if widened.pieces().len() > shooter.pieces().len() {
+                            // More nodes: more pieces, or boundaries that became nodes.
+                            if widened.pieces() != shooter.pieces() {
                                 shooter = widened;
                                 warm.clone_from(powers_w);
                                 (iterations, qp_iterations) = (unfinished.report.iterations, unfinished.report.qp_iterations);
