@@ -17,6 +17,10 @@ pub(crate) const STALL_SPEED_MPS: f64 = 0.5;
 pub(super) const TIME_DOMAIN_BELOW_MPS: f64 = 1.0;
 /// Time step of the standing-start phase, s.
 const START_TIME_STEP_S: f64 = 0.02;
+/// How closely (m) a step's meeting point with the braking envelope is found.
+const MEETING_M: f64 = 1e-9;
+/// How close below the braking envelope (relative, in u) a rider counts as on it.
+const ON_ENVELOPE: f64 = 1e-12;
 const EPS_M: f64 = 1e-9;
 
 /// The speed (as u = v²/2) at which a rider who arrives at a corner with
@@ -455,39 +459,68 @@ impl<'a> Integrator<'a> {
     /// A step of at most `h` (moving with the seeds by `dh`), respecting
     /// the braking envelope.
     fn limited_step(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2]) -> Result<Trial, SimError> {
-        let free = self.rk4(span, state, power_w, h, dh)?;
+        let free = self.rk4(span, state, power_w, h, dh, true)?;
         let env_end = self.envelope_u(span, state.s + h);
         if !self.envelope || free.u <= env_end {
             return Ok(free);
         }
         self.braked.set(true);
         let env_start = self.envelope_u(span, state.s);
-        if state.u >= env_start * (1.0 - 1e-12) {
+        if state.u >= env_start * (1.0 - ON_ENVELOPE) {
             return Ok(self.on_envelope(span, state.s, h));
         }
-        // Below the envelope now, above it at the end: find where they meet.
+        // Below the envelope now, above it at the end: find where they meet,
+        // by regula falsi with the Illinois rule (the gap to the envelope is
+        // smooth in the step length), keeping the last step below it.
         let (mut lo, mut hi) = (0.0, h);
+        let (mut gap_lo, mut gap_hi) = (state.u - env_start, free.u - env_end);
         let mut best = None;
+        let mut last_below = None;
         // Where the free ride meets the envelope, the time to a fixed place
         // does not depend on the meeting point's shift (both sides ride it at
         // the same speed): the step ends at a fixed place.
         let to_fixed = self.tangent.map_or([0.0; 2], |tg| [-tg.s[0], -tg.s[1]]);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            let t = self.rk4(span, state, power_w, mid, to_fixed)?;
-            if t.u <= self.envelope_u(span, state.s + mid) {
-                lo = mid;
+        // The meeting point is searched without the tangent, which only the
+        // step finally taken needs.
+        // Two secant steps running that do not halve the bracket are
+        // followed by a bisection, so that it always shrinks.
+        let mut slow = 0;
+        for _ in 0..100 {
+            let secant = (lo * gap_hi - hi * gap_lo) / (gap_hi - gap_lo);
+            let width = hi - lo;
+            let mid = if slow < 2 && secant > lo && secant < hi { secant } else { 0.5 * (lo + hi) };
+            let t = self.rk4(span, state, power_w, mid, to_fixed, false)?;
+            let env_mid = self.envelope_u(span, state.s + mid);
+            let gap = t.u - env_mid;
+            let below = gap <= 0.0;
+            if below {
+                (lo, gap_lo) = (mid, gap);
                 best = Some(t);
             } else {
-                hi = mid;
+                (hi, gap_hi) = (mid, gap);
             }
-            if hi - lo < 1e-9 {
+            // The side kept twice running has its gap halved, so that the
+            // other side moves too.
+            if last_below == Some(below) {
+                if below {
+                    gap_hi *= 0.5;
+                } else {
+                    gap_lo *= 0.5;
+                }
+            }
+            last_below = Some(below);
+            slow = if hi - lo > 0.5 * width { slow + 1 } else { 0 };
+            // Within the on-envelope test's tolerance the next step rides the envelope.
+            if hi - lo < MEETING_M || (below && -gap <= ON_ENVELOPE * env_mid) {
                 break;
             }
         }
         match best {
             // Clamped onto the envelope at a fixed place, u no longer depends on the seeds.
-            Some(t) if t.h > 0.0 => {
+            // A meeting point within `MEETING_M` of the start is the start:
+            // a shorter step could be lost in the rounding of the place.
+            Some(t) if t.h > MEETING_M => {
+                let t = if self.tangent.is_some() { self.rk4(span, state, power_w, t.h, to_fixed, true)? } else { t };
                 let tangent = t.tangent.map(|tg| Tangent { u: [0.0; 2], s: [0.0; 2], ..tg });
                 Ok(Trial { u: self.envelope_u(span, state.s + t.h).min(t.u), tangent, ..t })
             }
@@ -505,24 +538,25 @@ impl<'a> Integrator<'a> {
         Trial { h, u: u1, dt: (v0 - v1) / a, dq: (v0.powi(3) - v1.powi(3)) / (3.0 * a), braking: true, tangent }
     }
 
-    /// Classical RK4 on (u, t, q) over distance h; with a tangent, also the
-    /// RK4 scheme's own derivatives (the discrete map differentiated exactly,
+    /// Classical RK4 on (u, t, q) over distance h; with a tangent and
+    /// `track`, also the RK4 scheme's own derivatives (the discrete map differentiated exactly,
     /// the step length moving with the seeds by `dh`).
-    fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2]) -> Result<Trial, SimError> {
+    fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2], track: bool) -> Result<Trial, SimError> {
+        let seeds = if track { self.tangent } else { None };
         let stall_u = 0.5 * STALL_SPEED_MPS * STALL_SPEED_MPS;
         let stage = |u: f64, du: [f64; 2]| -> Result<Stage, SimError> {
             if u < stall_u {
                 return Err(SimError::Stall { distance_m: state.s + h, power_w, grade_pct: span.grade * 100.0 });
             }
             let v = (2.0 * u).sqrt();
-            if self.tangent.is_none() {
+            if seeds.is_none() {
                 return Ok(Stage { k: self.model.kinetic_slope(power_w, v, &span.road), v, dk: [0.0; 2], dg: [0.0; 2] });
             }
             let (k, dk_dv, dk_dp) = self.model.kinetic_slope_derivs(power_w, v, &span.road);
             let (dk_du, dg_du) = (dk_dv / v, -1.0 / (v * v * v));
             Ok(Stage { k, v, dk: [dk_du * du[0], dk_du * du[1] + dk_dp], dg: [dg_du * du[0], dg_du * du[1]] })
         };
-        let du0 = self.tangent.map_or([0.0; 2], |tg| tg.u);
+        let du0 = seeds.map_or([0.0; 2], |tg| tg.u);
         // A stage's input u + c·h·k moves by c·(h·dk + dh·k).
         let input = |c: f64, prior: &Stage| axpy(axpy(du0, c * h, prior.dk), c * prior.k, dh);
         let s1 = stage(state.u, du0)?;
@@ -535,7 +569,7 @@ impl<'a> Integrator<'a> {
         }
         let dt = h / 6.0 * (1.0 / s1.v + 2.0 / s2.v + 2.0 / s3.v + 1.0 / s4.v);
         let dq = h / 6.0 * (s1.v + 2.0 * s2.v + 2.0 * s3.v + s4.v);
-        let tangent = self.tangent.map(|tg| {
+        let tangent = seeds.map(|tg| {
             let weighted = |f: fn(&Stage) -> [f64; 2]| {
                 let (a, b, c, d) = (f(&s1), f(&s2), f(&s3), f(&s4));
                 [h / 6.0 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]), h / 6.0 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1])]
@@ -584,5 +618,48 @@ impl<'a> Integrator<'a> {
             (v, ds, dq) = step(dt);
         }
         Ok(Trial { h: ds.min(remaining), u: 0.5 * v * v, dt, dq, braking: false, tangent: None })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::course::SegmentSpec;
+
+    /// A rider a hair below the braking envelope, accelerating hard, meets
+    /// it within a step or two and rides it to the bend: the meeting point's
+    /// search ends where the next step counts as on the envelope, never in
+    /// steps too short to move the rider.
+    #[test]
+    fn a_ride_just_below_the_envelope_joins_it_at_once() {
+        // 2 000 km out, where a step of 10⁻¹⁰ m is lost in the rounding of the place.
+        let seg = |length_m, corner| SegmentSpec { length_m, grade: -0.02, heading_deg: Some(0.0), crr: None, corner_radius_m: corner };
+        let course = Course::from_segments(&[seg(2e6, Some(6.0)), seg(400.0, None)]).expect("course");
+        let rider = Rider::with_defaults(75.0, 0.25);
+        let env = Environment::default();
+        let spans = build_spans(&course, &rider, &env, &PowerProfile::constant(900.0), &[]);
+        let span = spans.iter().find(|sp| sp.end_envelope_u.is_finite()).expect("a span before the bend");
+        let model = ForceModel::new(&rider, env.air_density_kg_m3);
+        let options = SimOptions::with_start_speed(10.0);
+        let integrator = Integrator::new(&model, rider.max_brake_mps2, &options, &[]);
+        // Where the search lands against the rounding of the place is a
+        // matter of luck: many starts and gaps.
+        for to_bend_m in (0..200).map(|j| 0.3 + 0.0137 * f64::from(j)).chain([3.0, 60.0]) {
+            for k in 0..40 {
+                let below = 5e-13 * 1.1_f64.powi(k);
+                let s = span.end_m - to_bend_m;
+                let mut state = State { s, u: integrator.envelope_u(span, s) * (1.0 - below), t: 0.0 };
+                let mut steps = 0;
+                while span.end_m - state.s > EPS_M {
+                    steps += 1;
+                    assert!(steps < 40, "{to_bend_m} m before the bend, {below:e} below: stuck at {} m", state.s);
+                    let trial = integrator.limited_step(span, state, 900.0, (span.end_m - state.s).min(2.0), [0.0; 2]).expect("ridden");
+                    let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
+                    assert!(trial.u <= integrator.envelope_u(span, end_m) * (1.0 + 1e-12), "above the envelope at {end_m} m");
+                    state = State { s: end_m, u: trial.u, t: state.t + trial.dt };
+                }
+                assert!((state.u - span.end_envelope_u).abs() < 1e-9 * span.end_envelope_u, "{} vs {}", state.u, span.end_envelope_u);
+            }
+        }
     }
 }
