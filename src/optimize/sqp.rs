@@ -19,6 +19,11 @@ pub(crate) trait Nlp {
     /// Objective and constraint values at `x`; `None` outside the model's
     /// domain (a trial point where the rider would stall).
     fn values(&mut self, x: &[f64]) -> Option<Values>;
+    /// Values at `x` where they will probably not be needed with
+    /// derivatives (a step longer than the QP's): the SQP takes few of them.
+    fn probe(&mut self, x: &[f64]) -> Option<Values> {
+        self.values(x)
+    }
     /// Values with first derivatives at `x`.
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)>;
     /// Multiplier estimates to start from (the first Hessian uses them).
@@ -567,7 +572,7 @@ fn expanded(nlp: &mut impl Nlp, x: &[f64], step: &[f64], trial: Vec<f64>, at_one
             .into_iter()
             .flatten()
             .filter_map(|p| {
-                nlp.values(&p).map(|v| {
+                nlp.probe(&p).map(|v| {
                     let m = merit(&v);
                     (p, m)
                 })

@@ -163,6 +163,11 @@ impl Shooter {
         })
     }
 
+    /// Piece `p`'s map without derivatives (they are left at zero).
+    pub(crate) fn piece_map(&self, p: usize, entry_speed_mps: f64, power_w: f64) -> Result<IntervalMap, SimError> {
+        self.ride(p, entry_speed_mps, power_w, false).map(|(map, _)| map)
+    }
+
     /// The braking envelope's speed where piece `p` starts: an entry speed
     /// above it is capped to it (and its derivative is zero there).
     pub(crate) fn entry_cap_mps(&self, p: usize) -> f64 {

@@ -316,25 +316,52 @@ impl<'a> PacingNlp<'a> {
         Ok(point)
     }
 
-    /// Values and derivatives at `x`; `None` where the rider stalls.
-    fn evaluate(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
-        let pt = self.unpack(x);
+    /// Every piece's map at `pt`, with its derivatives when `track`; `None`
+    /// where the rider stalls.
+    fn ride_maps(&self, pt: &Point, track: bool) -> Option<Vec<IntervalMap>> {
         let mut maps = Vec::with_capacity(self.exit_of_piece.len());
         for (piece, at) in self.shooter.pieces().iter().zip(0..) {
-            let (v, p) = (self.entry_speed_mps(&pt, at), pt.powers_w[piece.interval]);
+            let (v, p) = (self.entry_speed_mps(pt, at), pt.powers_w[piece.interval]);
             // The QP keeps a power floor of 0 W only to its own tolerance: a
             // coasting interval may be stepped to −10⁻⁹ W, which the model
             // rides as it would 0 W (the floor's row does the rest).
             if !(v.is_finite() && p.is_finite()) || p < -POWER_FLOOR_SLACK_W {
                 return None;
             }
-            maps.push(self.shooter.ride_piece(at, v, p).ok()?);
+            let map = if track { self.shooter.ride_piece(at, v, p) } else { self.shooter.piece_map(at, v, p) };
+            maps.push(map.ok()?);
         }
-        for i in 0..self.intervals {
-            let pieces = self.shooter.pieces_of(i);
-            self.lowest_piece[i] =
-                pieces.clone().min_by(|&a, &b| maps[a].lowest_speed_mps.total_cmp(&maps[b].lowest_speed_mps)).unwrap_or(pieces.start);
-        }
+        Some(maps)
+    }
+
+    /// Each interval's slowest piece in `maps`, the one its speed floor reads.
+    fn lowest_pieces(&self, maps: &[IntervalMap]) -> Vec<usize> {
+        (0..self.intervals)
+            .map(|i| {
+                let pieces = self.shooter.pieces_of(i);
+                pieces.clone().min_by(|&a, &b| maps[a].lowest_speed_mps.total_cmp(&maps[b].lowest_speed_mps)).unwrap_or(pieces.start)
+            })
+            .collect()
+    }
+
+    /// Values alone at `x`, ridden without derivatives; the state the next
+    /// Hessian reads (the last evaluated point's) is left as it is.
+    fn probe_values(&mut self, x: &[f64]) -> Option<Values> {
+        let pt = self.unpack(x);
+        let maps = self.ride_maps(&pt, false)?;
+        let lowest = self.lowest_pieces(&maps);
+        let kept = std::mem::replace(&mut self.lowest_piece, lowest);
+        let scale = self.layout.np_scale();
+        let constraints = self.rows.iter().map(|&row| self.row_terms(row, &pt, &maps).value / row.scale(scale)).collect();
+        self.lowest_piece = kept;
+        Some(Values { objective: pt.times_s[self.intervals], constraints })
+    }
+
+    /// Values and derivatives at `x`; `None` where the rider stalls.
+    fn evaluate(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
+        let pt = self.unpack(x);
+        let maps = self.ride_maps(&pt, true)?;
+        self.lowest_piece = self.lowest_pieces(&maps);
         if std::mem::take(&mut self.fit_floors) {
             for (floor, &p) in self.speed_floors_mps.iter_mut().zip(&self.lowest_piece) {
                 *floor = SPEED_FLOOR_MPS.min(maps[p].lowest_speed_mps - FLOOR_MARGIN_MPS);
@@ -397,6 +424,12 @@ impl Nlp for PacingNlp<'_> {
             return z.clone();
         }
         self.rows.iter().map(|r| if matches!(r, Row::Clock(_)) { 1.0 } else { 0.0 }).collect()
+    }
+
+    /// Ridden without derivatives (a longer step is rarely the one taken),
+    /// keeping the last evaluated point for [`Nlp::derivatives`].
+    fn probe(&mut self, x: &[f64]) -> Option<Values> {
+        self.probe_values(x)
     }
 
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
