@@ -662,4 +662,41 @@ mod tests {
             }
         }
     }
+
+    /// A rider climbing at the steady speed of its power meets a braking
+    /// envelope only because the envelope falls towards the bend: within a
+    /// step shorter than the rounding of the place, the gap to it does not
+    /// close at all. The meeting point is then the start, and the rider
+    /// rides the envelope, instead of taking steps that leave it in place.
+    #[test]
+    fn a_steady_climb_into_a_bend_joins_the_envelope_where_rounding_hides_the_meeting_point() {
+        let seg = |length_m, corner| SegmentSpec { length_m, grade: 0.06, heading_deg: Some(0.0), crr: None, corner_radius_m: corner };
+        let course = Course::from_segments(&[seg(50_000.0, Some(6.0)), seg(400.0, None)]).expect("course");
+        let rider = Rider::with_defaults(75.0, 0.25);
+        let env = Environment::default();
+        let model = ForceModel::new(&rider, env.air_density_kg_m3);
+        let options = SimOptions::with_start_speed(3.0);
+        let integrator = Integrator::new(&model, rider.max_brake_mps2, &options, &[]);
+        let spans = build_spans(&course, &rider, &env, &PowerProfile::constant(0.0), &[]);
+        let span = *spans.iter().find(|sp| sp.end_envelope_u.is_finite()).expect("a span before the bend");
+        for j in 0..100 {
+            let s = span.end_m - 0.75 - 1e-3 * f64::from(j);
+            let envelope = integrator.envelope_u(&span, s);
+            // The power that holds the envelope's speed there: no acceleration.
+            let power_w = model.crank_power_w((2.0 * envelope).sqrt(), &span.road, 0.0);
+            let span = span.with_power(power_w);
+            for k in 0..30 {
+                let below = 1.05e-12 * 1.15_f64.powi(k);
+                let mut state = State { s, u: envelope * (1.0 - below), t: 0.0 };
+                let mut steps = 0;
+                while span.end_m - state.s > EPS_M {
+                    steps += 1;
+                    assert!(steps < 40, "{below:e} below at {s} m: stuck at {} m", state.s);
+                    let trial = integrator.limited_step(&span, state, power_w, (span.end_m - state.s).min(0.25), [0.0; 2]).expect("ridden");
+                    let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
+                    state = State { s: end_m, u: trial.u, t: state.t + trial.dt };
+                }
+            }
+        }
+    }
 }
