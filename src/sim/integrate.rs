@@ -539,8 +539,8 @@ impl<'a> Integrator<'a> {
     }
 
     /// Classical RK4 on (u, t, q) over distance h; with a tangent and
-    /// `track`, also the RK4 scheme's own derivatives (the discrete map differentiated exactly,
-    /// the step length moving with the seeds by `dh`).
+    /// `track`, also the RK4 scheme's own derivatives (the discrete map
+    /// differentiated exactly, the step length moving with the seeds by `dh`).
     fn rk4(&self, span: &Span, state: State, power_w: f64, h: f64, dh: [f64; 2], track: bool) -> Result<Trial, SimError> {
         let seeds = if track { self.tangent } else { None };
         let stall_u = 0.5 * STALL_SPEED_MPS * STALL_SPEED_MPS;
@@ -626,6 +626,23 @@ mod tests {
     use super::*;
     use crate::course::SegmentSpec;
 
+    /// Steps from `state` to the end of `span` in steps of at most `max_h`,
+    /// as `ride_span` does but failing after 40 steps where it would loop;
+    /// `check` sees each step's trial and end.
+    fn steps_to_end(integrator: &Integrator, span: &Span, mut state: State, max_h: f64, mut check: impl FnMut(&Trial, f64)) -> State {
+        let power_w = span.power_w.expect("a span at a fixed power");
+        for _ in 0..40 {
+            if span.end_m - state.s <= EPS_M {
+                return state;
+            }
+            let trial = integrator.limited_step(span, state, power_w, (span.end_m - state.s).min(max_h), [0.0; 2]).expect("ridden");
+            let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
+            check(&trial, end_m);
+            state = State { s: end_m, u: trial.u, t: state.t + trial.dt };
+        }
+        panic!("stuck at {} m, {} m before the span's end", state.s, span.end_m - state.s);
+    }
+
     /// A rider a hair below the braking envelope, accelerating hard, meets
     /// it within a step or two and rides it to the bend: the meeting point's
     /// search ends where the next step counts as on the envelope, never in
@@ -648,16 +665,13 @@ mod tests {
             for k in 0..40 {
                 let below = 5e-13 * 1.1_f64.powi(k);
                 let s = span.end_m - to_bend_m;
-                let mut state = State { s, u: integrator.envelope_u(span, s) * (1.0 - below), t: 0.0 };
-                let mut steps = 0;
-                while span.end_m - state.s > EPS_M {
-                    steps += 1;
-                    assert!(steps < 40, "{to_bend_m} m before the bend, {below:e} below: stuck at {} m", state.s);
-                    let trial = integrator.limited_step(span, state, 900.0, (span.end_m - state.s).min(2.0), [0.0; 2]).expect("ridden");
-                    let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
-                    assert!(trial.u <= integrator.envelope_u(span, end_m) * (1.0 + 1e-12), "above the envelope at {end_m} m");
-                    state = State { s: end_m, u: trial.u, t: state.t + trial.dt };
-                }
+                let start = State { s, u: integrator.envelope_u(span, s) * (1.0 - below), t: 0.0 };
+                let state = steps_to_end(&integrator, span, start, 2.0, |trial, end_m| {
+                    assert!(
+                        trial.u <= integrator.envelope_u(span, end_m) * (1.0 + 1e-12),
+                        "{below:e} below: above the envelope at {end_m} m"
+                    );
+                });
                 assert!((state.u - span.end_envelope_u).abs() < 1e-9 * span.end_envelope_u, "{} vs {}", state.u, span.end_envelope_u);
             }
         }
@@ -687,15 +701,7 @@ mod tests {
             let span = span.with_power(power_w);
             for k in 0..30 {
                 let below = 1.05e-12 * 1.15_f64.powi(k);
-                let mut state = State { s, u: envelope * (1.0 - below), t: 0.0 };
-                let mut steps = 0;
-                while span.end_m - state.s > EPS_M {
-                    steps += 1;
-                    assert!(steps < 40, "{below:e} below at {s} m: stuck at {} m", state.s);
-                    let trial = integrator.limited_step(&span, state, power_w, (span.end_m - state.s).min(0.25), [0.0; 2]).expect("ridden");
-                    let end_m = if span.end_m - (state.s + trial.h) < 1e-7 { span.end_m } else { state.s + trial.h };
-                    state = State { s: end_m, u: trial.u, t: state.t + trial.dt };
-                }
+                steps_to_end(&integrator, &span, State { s, u: envelope * (1.0 - below), t: 0.0 }, 0.25, |_, _| {});
             }
         }
     }

@@ -344,19 +344,6 @@ impl<'a> PacingNlp<'a> {
             .collect()
     }
 
-    /// Values alone at `x`, ridden without derivatives; the state the next
-    /// Hessian reads (the last evaluated point's) is left as it is.
-    fn probe_values(&mut self, x: &[f64]) -> Option<Values> {
-        let pt = self.unpack(x);
-        let maps = self.ride_maps(&pt, false)?;
-        let lowest = self.lowest_pieces(&maps);
-        let kept = std::mem::replace(&mut self.lowest_piece, lowest);
-        let scale = self.layout.np_scale();
-        let constraints = self.rows.iter().map(|&row| self.row_terms(row, &pt, &maps).value / row.scale(scale)).collect();
-        self.lowest_piece = kept;
-        Some(Values { objective: pt.times_s[self.intervals], constraints })
-    }
-
     /// Values and derivatives at `x`; `None` where the rider stalls.
     fn evaluate(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
         let pt = self.unpack(x);
@@ -426,10 +413,18 @@ impl Nlp for PacingNlp<'_> {
         self.rows.iter().map(|r| if matches!(r, Row::Clock(_)) { 1.0 } else { 0.0 }).collect()
     }
 
-    /// Ridden without derivatives (a longer step is rarely the one taken),
-    /// keeping the last evaluated point for [`Nlp::derivatives`].
+    /// Ridden without derivatives (a longer step is rarely the one taken);
+    /// the state the next Hessian and [`Nlp::derivatives`] read (the last
+    /// evaluated point's) is left as it is.
     fn probe(&mut self, x: &[f64]) -> Option<Values> {
-        self.probe_values(x)
+        let pt = self.unpack(x);
+        let maps = self.ride_maps(&pt, false)?;
+        let lowest = self.lowest_pieces(&maps);
+        let kept = std::mem::replace(&mut self.lowest_piece, lowest);
+        let scale = self.layout.np_scale();
+        let constraints = self.rows.iter().map(|&row| self.row_terms(row, &pt, &maps).value / row.scale(scale)).collect();
+        self.lowest_piece = kept;
+        Some(Values { objective: pt.times_s[self.intervals], constraints })
     }
 
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
