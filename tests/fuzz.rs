@@ -1,8 +1,10 @@
 //! Schema-driven fuzzing of the real server: schemathesis generates
 //! requests from the served OpenAPI document (valid and invalid ones,
 //! single calls and stateful sequences) for a bounded time and checks that
-//! no answer is a 5xx, that every status and content type is one the
-//! document lists, and that every body matches its schema.
+//! no answer is a 5xx (but for the operator's documented bounds: 503 when
+//! the plan queue is full, 504 when a plan runs past its time limit), that
+//! every status and content type is one the document lists, and that every
+//! body matches its schema.
 //!
 //! schemathesis comes from `PATH` (`.ci/run` installs it with pip) or from
 //! a virtual environment in `target/` (see `python`).
@@ -11,6 +13,7 @@ mod common;
 mod python;
 
 use common::Server;
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 use velopace::service::Config;
@@ -42,7 +45,13 @@ fn schemathesis_finds_no_server_error_and_no_answer_outside_the_document() {
         .args(["--max-time", FUZZ_SECONDS, "--seed", SEED, "--workers", "1"])
         // A plan is cancelled at 5 s; the rest is queueing, which is not a failure.
         .args(["--request-timeout", "120"])
-        .args(["--checks", "not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance"])
+        // no_server_fault (tests/fuzz/checks.py) stands for not_a_server_error:
+        // it also fails on every 5xx but the operator's two documented bounds
+        // (a full queue, a plan past its time limit), which a generated
+        // 200 km course meets in a debug build.
+        .env("PYTHONPATH", Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("fuzz"))
+        .env("SCHEMATHESIS_HOOKS", "checks")
+        .args(["--checks", "no_server_fault,status_code_conformance,content_type_conformance,response_schema_conformance"])
         // Revoking the key the fuzzer holds would lock it out of everything
         // after; revocation has its own test in tests/service.rs.
         .args(["--exclude-path", "/v1/keys/{id}"])
