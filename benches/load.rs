@@ -51,7 +51,7 @@ fn main() {
         let workers = std::thread::available_parallelism().map_or(1, usize::from);
         let clients = env_or("LOAD_CLIENTS", 16) as usize;
         let service = Service::start(Config {
-            database: dir.join("velopace.db"),
+            database: dir.join("velopace.db").into(),
             workers,
             queue: 2 * clients,
             plan_time_limit: Duration::from_secs(60),

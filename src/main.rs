@@ -165,15 +165,14 @@ enum KeysCommand {
 
 #[derive(clap::Args)]
 struct DatabaseArg {
-    /// SQLite database file (sqlite:// URLs are taken too)
+    /// SQLite database file (sqlite: URLs are taken too), or a postgres:// URL
     #[arg(long = "database", env = "DATABASE_URL", default_value = "velopace.db")]
     database: String,
 }
 
 impl DatabaseArg {
-    fn path(&self) -> PathBuf {
-        let d = self.database.as_str();
-        PathBuf::from(d.strip_prefix("sqlite://").or_else(|| d.strip_prefix("sqlite:")).unwrap_or(d))
+    fn database(&self) -> velopace::service::store::Database {
+        velopace::service::store::Database::parse(&self.database)
     }
 }
 
@@ -194,7 +193,7 @@ fn main() -> ExitCode {
             shutdown_grace_s,
         } => {
             let config = velopace::service::Config {
-                database: database.path(),
+                database: database.database(),
                 workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
                 queue,
                 plan_time_limit: std::time::Duration::from_secs(plan_time_limit_s),
@@ -727,14 +726,14 @@ async fn keys(command: KeysCommand) -> Result<(), String> {
         KeysCommand::Create { database, .. }
         | KeysCommand::List { database }
         | KeysCommand::Add { database, .. }
-        | KeysCommand::Revoke { database, .. } => database.path(),
+        | KeysCommand::Revoke { database, .. } => database.database(),
     };
     if let KeysCommand::Create { name, .. } | KeysCommand::Add { name, .. } = &command
         && let Some(reason) = velopace::service::name_problem(name)
     {
         return Err(format!("--name {reason}"));
     }
-    let store = Store::open(&database).await.map_err(|e| format!("cannot open {}: {e}", database.display()))?;
+    let store = Store::connect(&database).await.map_err(|e| format!("cannot open {database}: {e}"))?;
     let db = |e: sqlx::Error| format!("database: {e}");
     let outcome = match command {
         KeysCommand::Create { name, .. } => {

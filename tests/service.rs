@@ -1,5 +1,7 @@
-//! The HTTP service end to end: the real router on a temporary SQLite file,
+//! The HTTP service end to end: the real router on a temporary database,
 //! walked as a client would, against the OpenAPI document in `openapi/`.
+//! Every test runs twice: on a SQLite file (module `sqlite`) and on a
+//! database of a throwaway PostgreSQL cluster (module `on_postgres`).
 
 use axum::Router;
 use axum::body::Body;
@@ -8,8 +10,10 @@ use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::time::Duration;
 use tower::ServiceExt;
+use velopace::service::store::{Database, Store};
 use velopace::service::{Config, OPENAPI_JSON, Service};
 
+mod postgres;
 mod schema;
 
 const RESEARCH: &str = include_str!("../courses/research-10km.json");
@@ -23,17 +27,17 @@ fn temp_db(name: &str) -> PathBuf {
     dir.join("velopace.db")
 }
 
-async fn start(database: &std::path::Path, workers: usize, queue: usize, limit_s: u64) -> Service {
-    Service::start(Config { workers, queue, plan_time_limit: Duration::from_secs(limit_s), ..Config::new(database) }).await.unwrap()
+async fn start(database: &Database, workers: usize, queue: usize, limit_s: u64) -> Service {
+    let config = Config { workers, queue, plan_time_limit: Duration::from_secs(limit_s), ..Config::new(database.clone()) };
+    Service::start(config).await.unwrap()
 }
 
-/// A service on a fresh database: the database, the service, its first key and its router.
-async fn fresh(name: &str, workers: usize, queue: usize, limit_s: u64) -> (PathBuf, Service, String, Router) {
-    let db = temp_db(name);
-    let service = start(&db, workers, queue, limit_s).await;
+/// A service on a fresh database: the service, its first key and its router.
+async fn fresh(db: &Database, workers: usize, queue: usize, limit_s: u64) -> (Service, String, Router) {
+    let service = start(db, workers, queue, limit_s).await;
     let (key, _) = service.first_key.clone().expect("a first start makes a key");
     let router = service.router();
-    (db, service, key, router)
+    (service, key, router)
 }
 
 /// The research plan request with the rider and course inline.
@@ -105,9 +109,7 @@ fn plan_request(rider: Value, course: Value) -> Value {
 }
 
 /// Every endpoint as a coach's app would use it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn every_endpoint_walked_as_a_client() {
-    let db = temp_db("walk");
+async fn every_endpoint_walked_as_a_client(db: Database) {
     let service = start(&db, 2, 8, 60).await;
     let (key, bundled) = service.first_key.clone().expect("a first start makes a key");
     assert_eq!(bundled.len(), 3);
@@ -236,7 +238,7 @@ async fn every_endpoint_walked_as_a_client() {
     assert_eq!(first, format!("0 m: {}", plan["cues"][0]["text"].as_str().unwrap()));
 
     // Deleted, it is gone.
-    let store = velopace::service::store::Store::open(&db).await.unwrap();
+    let store = Store::connect(&db).await.unwrap();
     let other = velopace::service::auth::new_key();
     store.create_account_with_key("other", &velopace::service::auth::key_hash(&other)).await.unwrap();
     problem_of(&get(&router, &location, &other).await, StatusCode::NOT_FOUND);
@@ -301,9 +303,7 @@ async fn wait_for_batch(router: &Router, url: &str, key: &str) -> Value {
 }
 
 /// The router routes exactly what the OpenAPI document lists, and serves the file.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn openapi_document_and_router_agree() {
-    let db = temp_db("openapi");
+async fn openapi_document_and_router_agree(db: Database) {
     let service = start(&db, 1, 4, 60).await;
     let router = service.router();
     let served = call(&router, Method::GET, "/openapi.json", None, None, vec![]).await;
@@ -348,9 +348,8 @@ async fn openapi_document_and_router_agree() {
 
 /// 64 plan requests at once against one worker and a queue of two: each
 /// gets a plan or a 503 with Retry-After, and every plan answered is stored.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_full_queue_answers_503_and_loses_nothing() {
-    let (_db, service, key, router) = fresh("queue", 1, 2, 60).await;
+async fn a_full_queue_answers_503_and_loses_nothing(db: Database) {
+    let (service, key, router) = fresh(&db, 1, 2, 60).await;
     let request = research_request();
     let tasks: Vec<_> = (0..64)
         .map(|_| {
@@ -379,9 +378,8 @@ async fn a_full_queue_answers_503_and_loses_nothing() {
 }
 
 /// A plan past its time limit is cancelled and reported.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_plan_past_its_time_limit_is_cancelled() {
-    let (_db, service, key, router) = fresh("timeout", 1, 2, 0).await;
+async fn a_plan_past_its_time_limit_is_cancelled(db: Database) {
+    let (service, key, router) = fresh(&db, 1, 2, 0).await;
     let request = research_request();
     let reply = post(&router, "/v1/plans", &key, &request).await;
     assert_eq!(problem_of(&reply, StatusCode::GATEWAY_TIMEOUT)["type"], "/problems/plan-timeout");
@@ -391,9 +389,8 @@ async fn a_plan_past_its_time_limit_is_cancelled() {
 
 /// A batch of 100 plans survives a restart in the middle: after it, every
 /// item has exactly one plan and the ones planned before keep theirs.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_batch_survives_a_restart() {
-    let (db, service, key, router) = fresh("restart", 2, 4, 60).await;
+async fn a_batch_survives_a_restart(db: Database) {
+    let (service, key, router) = fresh(&db, 2, 4, 60).await;
     let request = research_request();
     let items: Vec<Value> = (0..100)
         .map(|i| {
@@ -439,9 +436,8 @@ async fn a_batch_survives_a_restart() {
 /// A coach's first real course: the bundled Poreč GPS course under a mean
 /// power limit in a wind plans over HTTP with a converged solver and every
 /// limit kept.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_real_gps_course_plans_over_http() {
-    let (_db, service, key, router) = fresh("real-road", 1, 2, 120).await;
+async fn a_real_gps_course_plans_over_http(db: Database) {
+    let (service, key, router) = fresh(&db, 1, 2, 120).await;
     let (_, bundled) = service.first_key.clone().unwrap();
     let (_, porec) = bundled.iter().find(|(name, _)| name.starts_with("porec")).expect("the bundled Poreč course");
     let request = json!({"rider": {"mass_kg": 78, "cda_m2": 0.27}, "course": {"course_id": porec},
@@ -464,9 +460,8 @@ async fn send(router: &Router, method: Method, uri: &str, key: &str, body: &Valu
 
 /// The resources an app builds on: keys, riders with default limits,
 /// paged and filtered plan lists, renames, deletes, batch lists and cancels.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_resources_an_app_builds_on() {
-    let (_db, service, key, router) = fresh("resources", 2, 64, 60).await;
+async fn the_resources_an_app_builds_on(db: Database) {
+    let (service, key, router) = fresh(&db, 2, 64, 60).await;
 
     // Keys: another, named, shown once; the first still works; revoking
     // leaves the last one standing.
@@ -601,10 +596,9 @@ async fn the_resources_an_app_builds_on() {
 }
 
 /// Every new account gets the bundled example courses.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn new_accounts_get_the_bundled_courses() {
-    let (db, service, _key, router) = fresh("bundled", 1, 4, 60).await;
-    let store = velopace::service::store::Store::open(&db).await.unwrap();
+async fn new_accounts_get_the_bundled_courses(db: Database) {
+    let (service, _key, router) = fresh(&db, 1, 4, 60).await;
+    let store = Store::connect(&db).await.unwrap();
     let (key, courses) = velopace::service::create_account(&store, "second coach").await.unwrap();
     assert_eq!(courses.len(), 3);
     let listed = get(&router, "/v1/courses", &key).await.json();
@@ -620,9 +614,8 @@ async fn new_accounts_get_the_bundled_courses() {
 /// finish are the cues', MRC is the ERG over FTP, ZWO's steps are the
 /// cues, the CSV's rows the intervals; a relative format without an FTP,
 /// an unknown format and an unknown plan are refused naming the parameter.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_stored_plan_exports_for_trainers_and_spreadsheets() {
-    let (db, service, key, router) = fresh("exports", 1, 4, 60).await;
+async fn a_stored_plan_exports_for_trainers_and_spreadsheets(db: Database) {
+    let (service, key, router) = fresh(&db, 1, 4, 60).await;
     let planned = post(&router, "/v1/plans", &key, &research_request()).await;
     assert_eq!(planned.status, StatusCode::CREATED, "{}", planned.text());
     let plan = planned.json();
@@ -788,15 +781,16 @@ async fn a_stored_plan_exports_for_trainers_and_spreadsheets() {
     }
     problem_of(&get(&router, "/v1/plans/p_0000000000000000/export?format=erg", &key).await, StatusCode::NOT_FOUND);
     service.shutdown().await;
-    let _ = std::fs::remove_dir_all(db.parent().unwrap());
+    if let Database::Sqlite(path) = &db {
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
+    }
 }
 
 /// Rides over HTTP: a real FIT uploaded and summarised, predicted from its
 /// own power, a stored rider calibrated on it (and the estimate applied),
 /// and what is refused, by name.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rides_are_uploaded_predicted_and_calibrate_a_rider() {
-    let (_db, service, key, router) = fresh("rides", 2, 8, 60).await;
+async fn rides_are_uploaded_predicted_and_calibrate_a_rider(db: Database) {
+    let (service, key, router) = fresh(&db, 2, 8, 60).await;
     let fit = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/edge810-vector-2013-08-16.fit")).unwrap();
     let made = call(&router, Method::POST, "/v1/rides?name=Edge%20810", Some(&key), Some("application/vnd.ant.fit"), fit.clone()).await;
     assert_eq!(made.status, StatusCode::CREATED, "{}", made.text());
@@ -866,3 +860,42 @@ async fn rides_are_uploaded_predicted_and_calibrate_a_rider() {
     assert_eq!(get(&router, &format!("/v1/rides/{id}"), &key).await.status, StatusCode::NOT_FOUND);
     service.shutdown().await;
 }
+
+/// Each test above as two tests: on a fresh SQLite file, and on a fresh
+/// PostgreSQL database (skipped, with a message, on a machine without
+/// PostgreSQL).
+macro_rules! on_both_backends {
+    ($($test:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $test() {
+                    super::$test(super::Database::Sqlite(super::temp_db(stringify!($test)))).await
+                }
+            )*
+        }
+        mod on_postgres {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $test() {
+                    if let Some(url) = super::postgres::fresh_database(stringify!($test)).await {
+                        super::$test(super::Database::Postgres(url)).await
+                    }
+                }
+            )*
+        }
+    };
+}
+
+on_both_backends!(
+    every_endpoint_walked_as_a_client,
+    openapi_document_and_router_agree,
+    a_full_queue_answers_503_and_loses_nothing,
+    a_plan_past_its_time_limit_is_cancelled,
+    a_batch_survives_a_restart,
+    a_real_gps_course_plans_over_http,
+    the_resources_an_app_builds_on,
+    new_accounts_get_the_bundled_courses,
+    a_stored_plan_exports_for_trainers_and_spreadsheets,
+    rides_are_uploaded_predicted_and_calibrate_a_rider,
+);

@@ -1,7 +1,7 @@
 //! The HTTP service (`velopace serve`): the outer shell around the pure
 //! core. Riders, courses, plans, cue schedules and batches over a JSON API
-//! (the document in `openapi/`), stored in SQLite, with the engine run on a
-//! bounded worker pool.
+//! (the document in `openapi/`), stored in SQLite or PostgreSQL, with the
+//! engine run on a bounded worker pool.
 
 pub mod accounts;
 pub mod auth;
@@ -19,7 +19,6 @@ pub(crate) mod views;
 pub(crate) mod workers;
 
 use axum::Router;
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{Notify, watch};
@@ -31,7 +30,8 @@ pub use routes::OPENAPI_JSON;
 /// How the service runs.
 #[derive(Debug, Clone)]
 pub struct Config {
-    pub database: PathBuf,
+    /// A SQLite file or a PostgreSQL URL.
+    pub database: store::Database,
     /// Worker threads for the engine.
     pub workers: usize,
     /// Plans that may wait for a worker before requests get 503.
@@ -48,8 +48,9 @@ pub struct Config {
 }
 
 impl Config {
-    /// The defaults of `velopace serve` for a database file.
-    pub fn new(database: impl Into<PathBuf>) -> Self {
+    /// The defaults of `velopace serve` for a database (a SQLite file's
+    /// path, or a [`store::Database`]).
+    pub fn new(database: impl Into<store::Database>) -> Self {
         Self {
             database: database.into(),
             workers: std::thread::available_parallelism().map_or(1, usize::from),
@@ -110,8 +111,8 @@ impl Service {
     /// Opens the database, starts the workers and the batch runner.
     pub async fn start(config: Config) -> Result<Self, StartError> {
         routes::check_cors_origins(&config.cors_origins).map_err(StartError::Setting)?;
-        let database = |source| StartError::Database { path: config.database.display().to_string(), source };
-        let store = store::Store::open(&config.database).await.map_err(database)?;
+        let database = |source| StartError::Database { path: config.database.to_string(), source };
+        let store = store::Store::connect(&config.database).await.map_err(database)?;
         let first_key = if store.key_count().await.map_err(database)? == 0 {
             Some(create_account(&store, "default").await.map_err(StartError::FirstAccount)?)
         } else {

@@ -1,20 +1,125 @@
-//! SQLite storage (sqlx, runtime queries): WAL, a busy timeout and foreign
-//! keys on every connection, the schema of `migrations/` applied on open.
-//! Every read and write is scoped to an account: another account's ids are
-//! simply not found.
+//! Storage (sqlx, runtime queries) on SQLite — the embedded default: WAL,
+//! a busy timeout and foreign keys on every connection — or PostgreSQL,
+//! chosen by the database's URL. Both take the schema of their own
+//! `migrations/` directory on open and the same statements (`$N`
+//! placeholders, portable SQL), so they give the same answers. Every read
+//! and write is scoped to an account: another account's ids are simply not
+//! found.
 
 use sqlx::QueryBuilder;
-use sqlx::sqlite::{Sqlite, SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
-use std::path::Path;
+use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
 use std::time::Duration;
 
-/// How long a connection waits for a lock before giving up.
+/// How long a SQLite connection waits for a lock before giving up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
+/// Connections a server keeps to its database, at most.
+const MAX_CONNECTIONS: u32 = 8;
+/// How long a request waits for a free connection before failing.
+const ACQUIRE_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long readiness waits for the database to answer.
+const PING_TIMEOUT: Duration = Duration::from_secs(2);
+/// A PostgreSQL statement still running after this is cancelled by the
+/// server (every statement here is a key lookup or a page).
+const STATEMENT_TIMEOUT: &str = "30s";
+
+/// Where the service keeps its data: a SQLite file, or a PostgreSQL
+/// database by URL.
+#[derive(Clone, PartialEq, Eq)]
+pub enum Database {
+    Sqlite(PathBuf),
+    /// A `postgres://` (or `postgresql://`) URL.
+    Postgres(String),
+}
+
+impl Database {
+    /// A `postgres://` or `postgresql://` URL is PostgreSQL; anything else
+    /// is a SQLite file's path (a `sqlite:` or `sqlite://` prefix is taken
+    /// off).
+    pub fn parse(s: &str) -> Self {
+        if s.starts_with("postgres://") || s.starts_with("postgresql://") {
+            return Self::Postgres(s.to_owned());
+        }
+        Self::Sqlite(PathBuf::from(s.strip_prefix("sqlite://").or_else(|| s.strip_prefix("sqlite:")).unwrap_or(s)))
+    }
+}
+
+/// The path, or the URL without its password (for logs and errors).
+impl fmt::Display for Database {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Sqlite(path) => write!(f, "{}", path.display()),
+            Self::Postgres(url) => write!(f, "{}", without_password(url)),
+        }
+    }
+}
+
+impl fmt::Debug for Database {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Database({self})")
+    }
+}
+
+impl From<PathBuf> for Database {
+    fn from(path: PathBuf) -> Self {
+        Self::Sqlite(path)
+    }
+}
+
+impl From<&Path> for Database {
+    fn from(path: &Path) -> Self {
+        Self::Sqlite(path.to_owned())
+    }
+}
+
+impl From<&PathBuf> for Database {
+    fn from(path: &PathBuf) -> Self {
+        Self::Sqlite(path.clone())
+    }
+}
+
+/// `scheme://user:secret@host/db` as `scheme://user:***@host/db`.
+fn without_password(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else { return url.to_owned() };
+    let (authority, path) = rest.split_once('/').map_or((rest, None), |(a, p)| (a, Some(p)));
+    let authority = match authority.rsplit_once('@') {
+        Some((user_info, host)) => match user_info.split_once(':') {
+            Some((user, _)) => format!("{user}:***@{host}"),
+            None => authority.to_owned(),
+        },
+        None => authority.to_owned(),
+    };
+    match path {
+        Some(p) => format!("{scheme}://{authority}/{}", p.split_once("password=").map_or(p, |(before, _)| before)),
+        None => format!("{scheme}://{authority}"),
+    }
+}
+
+/// A connection pool of either backend.
+#[derive(Clone)]
+enum Pool {
+    Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
 
 /// The database handle (cheap to clone).
 #[derive(Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: Pool,
+}
+
+/// Runs `$body` with `$pool` bound to the store's pool, once typed for each
+/// backend: the statement text and binds are written once.
+macro_rules! on_pool {
+    ($store:expr, $pool:ident => $body:expr) => {
+        match &$store.pool {
+            Pool::Sqlite($pool) => $body,
+            Pool::Postgres($pool) => $body,
+        }
+    };
 }
 
 /// A stored rider: its id, name, document, default limits and creation time.
@@ -158,7 +263,11 @@ pub(crate) struct PendingItem {
 /// Appends the keyset condition and order of a page: rows after `page.after`
 /// in `(created_at, id)` order, newest first when `newest_first`, and one
 /// row more than the limit (its presence says there is a next page).
-fn paged(query: &mut QueryBuilder<Sqlite>, page: &Page, newest_first: bool) {
+fn paged<DB: sqlx::Database>(query: &mut QueryBuilder<DB>, page: &Page, newest_first: bool)
+where
+    String: for<'t> sqlx::Encode<'t, DB> + sqlx::Type<DB>,
+    i64: for<'t> sqlx::Encode<'t, DB> + sqlx::Type<DB>,
+{
     let (cmp, order) = if newest_first { ("<", "DESC") } else { (">", "ASC") };
     if let Some(after) = &page.after {
         query.push(format!(" AND (created_at {cmp} ")).push_bind(after.created_at.clone());
@@ -168,8 +277,61 @@ fn paged(query: &mut QueryBuilder<Sqlite>, page: &Page, newest_first: bool) {
     query.push(format!(" ORDER BY created_at {order}, id {order} LIMIT ")).push_bind(i64::from(page.limit) + 1);
 }
 
+/// What lists show of a plan, taken from its document: strategy, predicted
+/// time and summary (as JSON text).
+struct PlanFacts {
+    strategy: Option<String>,
+    predicted_time_s: Option<f64>,
+    summary_json: Option<String>,
+}
+
+impl PlanFacts {
+    fn of(plan_json: &str) -> Self {
+        let plan: serde_json::Value = serde_json::from_str(plan_json).unwrap_or_default();
+        Self {
+            strategy: plan.get("strategy").and_then(|v| v.as_str()).map(str::to_owned),
+            predicted_time_s: plan.get("predicted_time_s").and_then(serde_json::Value::as_f64),
+            summary_json: plan.get("summary").filter(|v| !v.is_null()).map(|v| v.to_string()),
+        }
+    }
+}
+
+/// Inserts a plan with the facts lists show, through `$executor` (a pool
+/// or a transaction of either backend).
+macro_rules! insert_plan {
+    ($executor:expr, $account:expr, $plan:expr) => {{
+        let plan: &NewPlan<'_> = $plan;
+        let facts = PlanFacts::of(plan.plan_json);
+        sqlx::query(
+            "INSERT INTO plans (id, account_id, request_json, plan_json, rider_id, course_id, strategy, predicted_time_s, summary_json) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
+        )
+        .bind(plan.id)
+        .bind($account)
+        .bind(plan.request_json)
+        .bind(plan.plan_json)
+        .bind(plan.rider_id)
+        .bind(plan.course_id)
+        .bind(facts.strategy)
+        .bind(facts.predicted_time_s)
+        .bind(facts.summary_json)
+        .execute($executor)
+        .await
+        .map(|_| ())
+    }};
+}
+
 impl Store {
-    /// Opens (creating if missing) the database file, checks it and applies
+    /// Opens the service's database: [`Store::open`] for a SQLite file,
+    /// [`Store::open_postgres`] for a PostgreSQL URL.
+    pub async fn connect(database: &Database) -> Result<Self, sqlx::Error> {
+        match database {
+            Database::Sqlite(path) => Self::open(path).await,
+            Database::Postgres(url) => Self::open_postgres(url).await,
+        }
+    }
+
+    /// Opens (creating if missing) the SQLite file, checks it and applies
     /// the migrations. A file that fails SQLite's `quick_check` is refused
     /// (a damaged file, or one whose `-wal` was deleted mid-write) rather
     /// than served half-right.
@@ -181,115 +343,151 @@ impl Store {
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(true);
-        let pool = SqlitePoolOptions::new().max_connections(8).connect_with(options).await?;
+        let pool = SqlitePoolOptions::new().max_connections(MAX_CONNECTIONS).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(options).await?;
         let check: Vec<String> = sqlx::query_scalar("PRAGMA quick_check").fetch_all(&pool).await?;
         if check != ["ok"] {
             pool.close().await;
             return Err(sqlx::Error::Configuration(format!("the database fails its integrity check: {}", check.join("; ")).into()));
         }
-        sqlx::migrate!().run(&pool).await?;
-        Ok(Self { pool })
+        sqlx::migrate!("migrations/sqlite").run(&pool).await?;
+        Ok(Self { pool: Pool::Sqlite(pool) })
     }
 
-    /// Copies every committed write from the WAL into the database file and
-    /// empties the WAL, then closes every connection: a stopped server's
-    /// database is the one file.
+    /// Connects to a PostgreSQL database by URL and applies the migrations
+    /// (under the migrator's advisory lock, so replicas starting together
+    /// migrate once). Every connection cancels statements that run past
+    /// `STATEMENT_TIMEOUT`.
+    pub async fn open_postgres(url: &str) -> Result<Self, sqlx::Error> {
+        let options = PgConnectOptions::from_str(url)?.options([("statement_timeout", STATEMENT_TIMEOUT)]);
+        let pool = PgPoolOptions::new().max_connections(MAX_CONNECTIONS).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(options).await?;
+        sqlx::migrate!("migrations/postgres").run(&pool).await?;
+        Ok(Self { pool: Pool::Postgres(pool) })
+    }
+
+    /// Closes every connection. On SQLite it first copies every committed
+    /// write from the WAL into the database file and empties the WAL: a
+    /// stopped server's database is the one file.
     pub async fn close(&self) {
-        if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.pool).await {
-            tracing::warn!(error = %e, "cannot checkpoint the WAL");
+        match &self.pool {
+            Pool::Sqlite(pool) => {
+                if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(pool).await {
+                    tracing::warn!(error = %e, "cannot checkpoint the WAL");
+                }
+                pool.close().await;
+            }
+            Pool::Postgres(pool) => pool.close().await,
         }
-        self.pool.close().await;
     }
 
-    /// Whether the database answers.
+    /// Whether the database answers within `PING_TIMEOUT`.
     pub(crate) async fn ping(&self) -> bool {
-        sqlx::query("SELECT 1").execute(&self.pool).await.is_ok()
+        on_pool!(self, pool => tokio::time::timeout(PING_TIMEOUT, sqlx::query("SELECT 1").execute(pool)).await.is_ok_and(|r| r.is_ok()))
     }
 
     pub(crate) async fn key_count(&self) -> Result<i64, sqlx::Error> {
-        sqlx::query_scalar("SELECT COUNT(*) FROM api_keys").fetch_one(&self.pool).await
+        on_pool!(self, pool => sqlx::query_scalar("SELECT COUNT(*) FROM api_keys").fetch_one(pool).await)
     }
 
     /// Creates an account named `name` holding one key (stored by its hash).
     pub async fn create_account_with_key(&self, name: &str, key_sha256: &str) -> Result<i64, sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
-        let account: i64 = sqlx::query_scalar("INSERT INTO accounts (name) VALUES (?) RETURNING id").bind(name).fetch_one(&mut *tx).await?;
-        sqlx::query("INSERT INTO api_keys (account_id, name, key_sha256) VALUES (?, ?, ?)")
-            .bind(account)
-            .bind(name)
-            .bind(key_sha256)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        Ok(account)
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            let account: i64 =
+                sqlx::query_scalar("INSERT INTO accounts (name) VALUES ($1) RETURNING id").bind(name).fetch_one(&mut *tx).await?;
+            sqlx::query("INSERT INTO api_keys (account_id, name, key_sha256) VALUES ($1, $2, $3)")
+                .bind(account)
+                .bind(name)
+                .bind(key_sha256)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(account)
+        })
     }
 
     /// The account's keys, oldest first.
     pub(crate) async fn keys(&self, account: i64) -> Result<Vec<KeyRecord>, sqlx::Error> {
-        sqlx::query_as("SELECT id, name, created_at FROM api_keys WHERE account_id = ? ORDER BY created_at, id")
-            .bind(account)
-            .fetch_all(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("SELECT id, name, created_at FROM api_keys WHERE account_id = $1 ORDER BY created_at, id")
+                .bind(account)
+                .fetch_all(pool)
+                .await
+        })
     }
 
     /// Adds a key (by its hash) to an account.
     pub(crate) async fn insert_key(&self, account: i64, name: &str, key_sha256: &str) -> Result<KeyRecord, sqlx::Error> {
-        sqlx::query_as("INSERT INTO api_keys (account_id, name, key_sha256) VALUES (?, ?, ?) RETURNING id, name, created_at")
-            .bind(account)
-            .bind(name)
-            .bind(key_sha256)
-            .fetch_one(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("INSERT INTO api_keys (account_id, name, key_sha256) VALUES ($1, $2, $3) RETURNING id, name, created_at")
+                .bind(account)
+                .bind(name)
+                .bind(key_sha256)
+                .fetch_one(pool)
+                .await
+        })
     }
 
     /// Revokes one of an account's keys, unless it is the last (an account
-    /// without a key could never be reached again).
+    /// without a key could never be reached again). On PostgreSQL the
+    /// account's row is locked first, so two revocations at once cannot
+    /// both see a second key (SQLite's single writer serialises them).
     pub async fn delete_key(&self, account: i64, id: i64) -> Result<KeyRevocation, sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
-        let count: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM api_keys WHERE account_id = ?").bind(account).fetch_one(&mut *tx).await?;
-        let owned: Option<i64> = sqlx::query_scalar("SELECT id FROM api_keys WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&mut *tx)
-            .await?;
-        let outcome = match owned {
-            None => KeyRevocation::NotFound,
-            Some(_) if count <= 1 => KeyRevocation::LastKey,
-            Some(_) => {
-                sqlx::query("DELETE FROM api_keys WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&mut *tx).await?;
-                KeyRevocation::Revoked
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            if matches!(self.pool, Pool::Postgres(_)) {
+                sqlx::query("SELECT id FROM accounts WHERE id = $1 FOR UPDATE").bind(account).execute(&mut *tx).await?;
             }
-        };
-        tx.commit().await?;
-        Ok(outcome)
+            let count: i64 =
+                sqlx::query_scalar("SELECT COUNT(*) FROM api_keys WHERE account_id = $1").bind(account).fetch_one(&mut *tx).await?;
+            let owned: Option<i64> = sqlx::query_scalar("SELECT id FROM api_keys WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+            let outcome = match owned {
+                None => KeyRevocation::NotFound,
+                Some(_) if count <= 1 => KeyRevocation::LastKey,
+                Some(_) => {
+                    sqlx::query("DELETE FROM api_keys WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(&mut *tx).await?;
+                    KeyRevocation::Revoked
+                }
+            };
+            tx.commit().await?;
+            Ok(outcome)
+        })
     }
 
     /// Every key of every account, for the operator: account id and name,
     /// then the key, oldest account first.
     pub async fn all_keys(&self) -> Result<Vec<AccountKey>, sqlx::Error> {
-        sqlx::query_as(
-            "SELECT a.id AS account_id, a.name AS account_name, k.id, k.name, k.created_at \
-             FROM api_keys k JOIN accounts a ON a.id = k.account_id ORDER BY a.id, k.created_at, k.id",
-        )
-        .fetch_all(&self.pool)
-        .await
+        on_pool!(self, pool => {
+            sqlx::query_as(
+                "SELECT a.id AS account_id, a.name AS account_name, k.id, k.name, k.created_at \
+                 FROM api_keys k JOIN accounts a ON a.id = k.account_id ORDER BY a.id, k.created_at, k.id",
+            )
+            .fetch_all(pool)
+            .await
+        })
     }
 
     /// Whether an account exists.
     pub async fn account_exists(&self, account: i64) -> Result<bool, sqlx::Error> {
-        let found: Option<i64> =
-            sqlx::query_scalar("SELECT id FROM accounts WHERE id = ?").bind(account).fetch_optional(&self.pool).await?;
+        let found: Option<i64> = on_pool!(self, pool => {
+            sqlx::query_scalar("SELECT id FROM accounts WHERE id = $1").bind(account).fetch_optional(pool).await?
+        });
         Ok(found.is_some())
     }
 
     /// The account holding the key with this id.
     pub async fn account_of_key_id(&self, id: i64) -> Result<Option<i64>, sqlx::Error> {
-        sqlx::query_scalar("SELECT account_id FROM api_keys WHERE id = ?").bind(id).fetch_optional(&self.pool).await
+        on_pool!(self, pool => sqlx::query_scalar("SELECT account_id FROM api_keys WHERE id = $1").bind(id).fetch_optional(pool).await)
     }
 
     /// The account a key hash belongs to.
     pub async fn account_for_key(&self, key_sha256: &str) -> Result<Option<i64>, sqlx::Error> {
-        sqlx::query_scalar("SELECT account_id FROM api_keys WHERE key_sha256 = ?").bind(key_sha256).fetch_optional(&self.pool).await
+        on_pool!(self, pool => {
+            sqlx::query_scalar("SELECT account_id FROM api_keys WHERE key_sha256 = $1").bind(key_sha256).fetch_optional(pool).await
+        })
     }
 
     pub(crate) async fn insert_rider(
@@ -300,31 +498,38 @@ impl Store {
         json: &str,
         limits_json: Option<&str>,
     ) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT INTO riders (id, account_id, name, rider_json, limits_json) VALUES (?, ?, ?, ?, ?)")
-            .bind(id)
-            .bind(account)
-            .bind(name)
-            .bind(json)
-            .bind(limits_json)
-            .execute(&self.pool)
-            .await?;
+        on_pool!(self, pool => {
+            sqlx::query("INSERT INTO riders (id, account_id, name, rider_json, limits_json) VALUES ($1, $2, $3, $4, $5)")
+                .bind(id)
+                .bind(account)
+                .bind(name)
+                .bind(json)
+                .bind(limits_json)
+                .execute(pool)
+                .await?;
+        });
         Ok(())
     }
 
     pub(crate) async fn rider(&self, account: i64, id: &str) -> Result<Option<Record>, sqlx::Error> {
-        sqlx::query_as("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(pool)
+                .await
+        })
     }
 
     /// A page of the account's riders, oldest first.
     pub async fn riders(&self, account: i64, page: &Page) -> Result<Vec<Record>, sqlx::Error> {
-        let mut query = QueryBuilder::new("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = ");
-        query.push_bind(account);
-        paged(&mut query, page, false);
-        query.build_query_as().fetch_all(&self.pool).await
+        on_pool!(self, pool => {
+            let mut query =
+                QueryBuilder::new("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = ");
+            query.push_bind(account);
+            paged(&mut query, page, false);
+            query.build_query_as().fetch_all(pool).await
+        })
     }
 
     /// Replaces a rider; false when the account has no such rider.
@@ -336,251 +541,298 @@ impl Store {
         json: &str,
         limits_json: Option<&str>,
     ) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query(
-            "UPDATE riders SET name = ?, rider_json = ?, limits_json = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
-             WHERE account_id = ? AND id = ?",
-        )
-        .bind(name)
-        .bind(json)
-        .bind(limits_json)
-        .bind(account)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(done.rows_affected() == 1)
+        // The time now as both backends write `created_at` (UTC, ms).
+        let statement = match self.pool {
+            Pool::Sqlite(_) => {
+                "UPDATE riders SET name = $1, rider_json = $2, limits_json = $3, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+                 WHERE account_id = $4 AND id = $5"
+            }
+            Pool::Postgres(_) => {
+                "UPDATE riders SET name = $1, rider_json = $2, limits_json = $3, updated_at = velopace_now() WHERE account_id = $4 AND id = $5"
+            }
+        };
+        let affected = on_pool!(self, pool => {
+            sqlx::query(statement).bind(name).bind(json).bind(limits_json).bind(account).bind(id).execute(pool).await?.rows_affected()
+        });
+        Ok(affected == 1)
     }
 
     pub(crate) async fn delete_rider(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM riders WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
-        Ok(done.rows_affected() == 1)
+        let affected = on_pool!(self, pool => {
+            sqlx::query("DELETE FROM riders WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
+        });
+        Ok(affected == 1)
     }
 
     pub(crate) async fn insert_course(&self, account: i64, course: &CourseRecord) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT INTO courses (id, account_id, name, source, course_json, summary_json) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(&course.id)
-            .bind(account)
-            .bind(&course.name)
-            .bind(&course.source)
-            .bind(&course.course_json)
-            .bind(&course.summary_json)
-            .execute(&self.pool)
-            .await?;
+        on_pool!(self, pool => {
+            sqlx::query("INSERT INTO courses (id, account_id, name, source, course_json, summary_json) VALUES ($1, $2, $3, $4, $5, $6)")
+                .bind(&course.id)
+                .bind(account)
+                .bind(&course.name)
+                .bind(&course.source)
+                .bind(&course.course_json)
+                .bind(&course.summary_json)
+                .execute(pool)
+                .await?;
+        });
         Ok(())
     }
 
     pub(crate) async fn course(&self, account: i64, id: &str) -> Result<Option<CourseRecord>, sqlx::Error> {
-        sqlx::query_as("SELECT id, name, source, course_json, summary_json, created_at FROM courses WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("SELECT id, name, source, course_json, summary_json, created_at FROM courses WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(pool)
+                .await
+        })
     }
 
     /// A page of the account's courses, oldest first, without their documents.
     pub(crate) async fn courses(&self, account: i64, page: &Page) -> Result<Vec<CourseRecord>, sqlx::Error> {
-        let mut query =
-            QueryBuilder::new("SELECT id, name, source, '' AS course_json, summary_json, created_at FROM courses WHERE account_id = ");
-        query.push_bind(account);
-        paged(&mut query, page, false);
-        query.build_query_as().fetch_all(&self.pool).await
+        on_pool!(self, pool => {
+            let mut query =
+                QueryBuilder::new("SELECT id, name, source, '' AS course_json, summary_json, created_at FROM courses WHERE account_id = ");
+            query.push_bind(account);
+            paged(&mut query, page, false);
+            query.build_query_as().fetch_all(pool).await
+        })
     }
 
     /// Renames a course; false when the account has no such course.
     pub(crate) async fn rename_course(&self, account: i64, id: &str, name: &str) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query("UPDATE courses SET name = ? WHERE account_id = ? AND id = ?")
-            .bind(name)
-            .bind(account)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(done.rows_affected() == 1)
+        let affected = on_pool!(self, pool => {
+            sqlx::query("UPDATE courses SET name = $1 WHERE account_id = $2 AND id = $3")
+                .bind(name)
+                .bind(account)
+                .bind(id)
+                .execute(pool)
+                .await?
+                .rows_affected()
+        });
+        Ok(affected == 1)
     }
 
     pub(crate) async fn delete_course(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM courses WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
-        Ok(done.rows_affected() == 1)
+        let affected = on_pool!(self, pool => {
+            sqlx::query("DELETE FROM courses WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
+        });
+        Ok(affected == 1)
     }
 
     pub(crate) async fn insert_ride(&self, account: i64, ride: &RideRecord, file: &[u8]) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT INTO rides (id, account_id, name, source, file, summary_json) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(&ride.id)
-            .bind(account)
-            .bind(&ride.name)
-            .bind(&ride.source)
-            .bind(file)
-            .bind(&ride.summary_json)
-            .execute(&self.pool)
-            .await?;
+        on_pool!(self, pool => {
+            sqlx::query("INSERT INTO rides (id, account_id, name, source, file, summary_json) VALUES ($1, $2, $3, $4, $5, $6)")
+                .bind(&ride.id)
+                .bind(account)
+                .bind(&ride.name)
+                .bind(&ride.source)
+                .bind(file)
+                .bind(&ride.summary_json)
+                .execute(pool)
+                .await?;
+        });
         Ok(())
     }
 
     pub(crate) async fn ride(&self, account: i64, id: &str) -> Result<Option<RideRecord>, sqlx::Error> {
-        sqlx::query_as("SELECT id, name, source, summary_json, created_at FROM rides WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("SELECT id, name, source, summary_json, created_at FROM rides WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(pool)
+                .await
+        })
     }
 
     /// A ride's format and file as uploaded.
     pub(crate) async fn ride_file(&self, account: i64, id: &str) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
-        sqlx::query_as("SELECT source, file FROM rides WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("SELECT source, file FROM rides WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(pool)
+                .await
+        })
     }
 
     /// A page of the account's rides, oldest first.
     pub(crate) async fn rides(&self, account: i64, page: &Page) -> Result<Vec<RideRecord>, sqlx::Error> {
-        let mut query = QueryBuilder::new("SELECT id, name, source, summary_json, created_at FROM rides WHERE account_id = ");
-        query.push_bind(account);
-        paged(&mut query, page, false);
-        query.build_query_as().fetch_all(&self.pool).await
+        on_pool!(self, pool => {
+            let mut query = QueryBuilder::new("SELECT id, name, source, summary_json, created_at FROM rides WHERE account_id = ");
+            query.push_bind(account);
+            paged(&mut query, page, false);
+            query.build_query_as().fetch_all(pool).await
+        })
     }
 
     pub(crate) async fn delete_ride(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM rides WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
-        Ok(done.rows_affected() == 1)
+        let affected = on_pool!(self, pool => {
+            sqlx::query("DELETE FROM rides WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
+        });
+        Ok(affected == 1)
     }
 
     pub(crate) async fn insert_plan(&self, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
-        insert_plan(&self.pool, account, plan).await
+        on_pool!(self, pool => insert_plan!(pool, account, plan))
     }
 
     pub(crate) async fn plan(&self, account: i64, id: &str) -> Result<Option<PlanRecord>, sqlx::Error> {
-        sqlx::query_as(
-            "SELECT id, plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json \
-             FROM plans WHERE account_id = ? AND id = ?",
-        )
-        .bind(account)
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await
+        on_pool!(self, pool => {
+            sqlx::query_as(
+                "SELECT id, plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json \
+                 FROM plans WHERE account_id = $1 AND id = $2",
+            )
+            .bind(account)
+            .bind(id)
+            .fetch_optional(pool)
+            .await
+        })
     }
 
     /// The request document a plan was made from (resolved: stored riders
     /// and courses inlined).
     pub(crate) async fn plan_request_json(&self, account: i64, id: &str) -> Result<Option<String>, sqlx::Error> {
-        sqlx::query_scalar("SELECT request_json FROM plans WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_scalar("SELECT request_json FROM plans WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(pool)
+                .await
+        })
     }
 
     /// A page of the account's plans that pass `filter`, newest first,
     /// without their documents.
     pub(crate) async fn plans(&self, account: i64, filter: &PlanFilter, page: &Page) -> Result<Vec<PlanRecord>, sqlx::Error> {
-        let mut query = QueryBuilder::new(
-            "SELECT id, '' AS plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json FROM plans WHERE account_id = ",
-        );
-        query.push_bind(account);
-        if let Some(rider) = &filter.rider_id {
-            query.push(" AND rider_id = ").push_bind(rider.clone());
-        }
-        if let Some(course) = &filter.course_id {
-            query.push(" AND course_id = ").push_bind(course.clone());
-        }
-        if let Some(from) = &filter.created_from {
-            query.push(" AND created_at >= ").push_bind(from.clone());
-        }
-        if let Some(before) = &filter.created_before {
-            query.push(" AND created_at < ").push_bind(before.clone());
-        }
-        paged(&mut query, page, true);
-        query.build_query_as().fetch_all(&self.pool).await
+        on_pool!(self, pool => {
+            let mut query = QueryBuilder::new(
+                "SELECT id, '' AS plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json FROM plans WHERE account_id = ",
+            );
+            query.push_bind(account);
+            if let Some(rider) = &filter.rider_id {
+                query.push(" AND rider_id = ").push_bind(rider.clone());
+            }
+            if let Some(course) = &filter.course_id {
+                query.push(" AND course_id = ").push_bind(course.clone());
+            }
+            if let Some(from) = &filter.created_from {
+                query.push(" AND created_at >= ").push_bind(from.clone());
+            }
+            if let Some(before) = &filter.created_before {
+                query.push(" AND created_at < ").push_bind(before.clone());
+            }
+            paged(&mut query, page, true);
+            query.build_query_as().fetch_all(pool).await
+        })
     }
 
     pub(crate) async fn delete_plan(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let done = sqlx::query("DELETE FROM plans WHERE account_id = ? AND id = ?").bind(account).bind(id).execute(&self.pool).await?;
-        Ok(done.rows_affected() == 1)
+        let affected = on_pool!(self, pool => {
+            sqlx::query("DELETE FROM plans WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
+        });
+        Ok(affected == 1)
     }
 
     /// Stores a batch and all its items, pending, in one transaction. Each
     /// item is its resolved request and the stored rider and course it named.
     pub(crate) async fn insert_batch(&self, account: i64, id: &str, items: &[Resolved]) -> Result<(), sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
-        sqlx::query("INSERT INTO batches (id, account_id) VALUES (?, ?)").bind(id).bind(account).execute(&mut *tx).await?;
-        for (position, item) in items.iter().enumerate() {
-            sqlx::query("INSERT INTO batch_items (batch_id, position, request_json, rider_id, course_id) VALUES (?, ?, ?, ?, ?)")
-                .bind(id)
-                .bind(position as i64)
-                .bind(&item.request_json)
-                .bind(&item.rider_id)
-                .bind(&item.course_id)
-                .execute(&mut *tx)
-                .await?;
-        }
-        tx.commit().await
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            sqlx::query("INSERT INTO batches (id, account_id) VALUES ($1, $2)").bind(id).bind(account).execute(&mut *tx).await?;
+            for (position, item) in items.iter().enumerate() {
+                sqlx::query("INSERT INTO batch_items (batch_id, position, request_json, rider_id, course_id) VALUES ($1, $2, $3, $4, $5)")
+                    .bind(id)
+                    .bind(position as i64)
+                    .bind(&item.request_json)
+                    .bind(&item.rider_id)
+                    .bind(&item.course_id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await
+        })
     }
 
     /// A page of the account's batches, newest first, with their counts.
     pub(crate) async fn batches(&self, account: i64, page: &Page) -> Result<Vec<BatchRecord>, sqlx::Error> {
-        let mut query = QueryBuilder::new(
-            "SELECT id, created_at, total, done, failed, cancelled, pending FROM (SELECT b.id, b.created_at, b.account_id, \
-             COUNT(i.position) AS total, \
-             COALESCE(SUM(i.status = 'done'), 0) AS done, COALESCE(SUM(i.status = 'failed'), 0) AS failed, \
-             COALESCE(SUM(i.status = 'cancelled'), 0) AS cancelled, COALESCE(SUM(i.status = 'pending'), 0) AS pending \
-             FROM batches b LEFT JOIN batch_items i ON i.batch_id = b.id GROUP BY b.id) WHERE account_id = ",
-        );
-        query.push_bind(account);
-        paged(&mut query, page, true);
-        query.build_query_as().fetch_all(&self.pool).await
+        on_pool!(self, pool => {
+            let mut query = QueryBuilder::new(
+                "SELECT id, created_at, total, done, failed, cancelled, pending FROM (SELECT b.id, b.created_at, b.account_id, \
+                 COUNT(i.position) AS total, \
+                 COALESCE(SUM(CASE WHEN i.status = 'done' THEN 1 ELSE 0 END), 0) AS done, \
+                 COALESCE(SUM(CASE WHEN i.status = 'failed' THEN 1 ELSE 0 END), 0) AS failed, \
+                 COALESCE(SUM(CASE WHEN i.status = 'cancelled' THEN 1 ELSE 0 END), 0) AS cancelled, \
+                 COALESCE(SUM(CASE WHEN i.status = 'pending' THEN 1 ELSE 0 END), 0) AS pending \
+                 FROM batches b LEFT JOIN batch_items i ON i.batch_id = b.id GROUP BY b.id, b.created_at, b.account_id) counted \
+                 WHERE account_id = ",
+            );
+            query.push_bind(account);
+            paged(&mut query, page, true);
+            query.build_query_as().fetch_all(pool).await
+        })
     }
 
     /// Marks a batch's pending items cancelled (those being planned finish);
     /// `None` when the account has no such batch, else how many were cancelled.
     pub(crate) async fn cancel_batch(&self, account: i64, id: &str) -> Result<Option<u64>, sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
-        let owned: Option<i64> = sqlx::query_scalar("SELECT 1 FROM batches WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&mut *tx)
-            .await?;
-        if owned.is_none() {
-            return Ok(None);
-        }
-        let done = sqlx::query("UPDATE batch_items SET status = 'cancelled' WHERE batch_id = ? AND status = 'pending'")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        Ok(Some(done.rows_affected()))
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            let owned: Option<String> = sqlx::query_scalar("SELECT id FROM batches WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+            if owned.is_none() {
+                return Ok(None);
+            }
+            let done = sqlx::query("UPDATE batch_items SET status = 'cancelled' WHERE batch_id = $1 AND status = 'pending'")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(Some(done.rows_affected()))
+        })
     }
 
     /// A batch's creation time, when the account has it.
     pub(crate) async fn batch(&self, account: i64, id: &str) -> Result<Option<String>, sqlx::Error> {
-        sqlx::query_scalar("SELECT created_at FROM batches WHERE account_id = ? AND id = ?")
-            .bind(account)
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_scalar("SELECT created_at FROM batches WHERE account_id = $1 AND id = $2")
+                .bind(account)
+                .bind(id)
+                .fetch_optional(pool)
+                .await
+        })
     }
 
     pub(crate) async fn batch_items(&self, id: &str) -> Result<Vec<ItemRecord>, sqlx::Error> {
-        sqlx::query_as("SELECT position, status, plan_id, error_json FROM batch_items WHERE batch_id = ? ORDER BY position")
-            .bind(id)
-            .fetch_all(&self.pool)
-            .await
+        on_pool!(self, pool => {
+            sqlx::query_as("SELECT position, status, plan_id, error_json FROM batch_items WHERE batch_id = $1 ORDER BY position")
+                .bind(id)
+                .fetch_all(pool)
+                .await
+        })
     }
 
     /// The oldest pending items, in batch and item order.
     pub(crate) async fn pending_items(&self, limit: usize) -> Result<Vec<PendingItem>, sqlx::Error> {
-        sqlx::query_as(
-            "SELECT i.batch_id, i.position, b.account_id, i.request_json, i.rider_id, i.course_id \
-             FROM batch_items i JOIN batches b ON b.id = i.batch_id \
-             WHERE i.status = 'pending' ORDER BY b.created_at, b.id, i.position LIMIT ?",
-        )
-        .bind(limit as i64)
-        .fetch_all(&self.pool)
-        .await
+        on_pool!(self, pool => {
+            sqlx::query_as(
+                "SELECT i.batch_id, i.position, b.account_id, i.request_json, i.rider_id, i.course_id \
+                 FROM batch_items i JOIN batches b ON b.id = i.batch_id \
+                 WHERE i.status = 'pending' ORDER BY b.created_at, b.id, i.position LIMIT $1",
+            )
+            .bind(limit as i64)
+            .fetch_all(pool)
+            .await
+        })
     }
 
     /// Stores an item's plan and marks it done, together: a restart either
     /// sees both or neither, so no item is lost or planned twice.
     pub(crate) async fn finish_item(&self, item: &PendingItem, plan_id: &str, plan_json: &str) -> Result<(), sqlx::Error> {
-        let mut tx = self.pool.begin().await?;
         let plan = NewPlan {
             id: plan_id,
             request_json: &item.request_json,
@@ -588,24 +840,29 @@ impl Store {
             rider_id: item.rider_id.as_deref(),
             course_id: item.course_id.as_deref(),
         };
-        insert_plan(&mut *tx, item.account_id, &plan).await?;
-        sqlx::query("UPDATE batch_items SET status = 'done', plan_id = ? WHERE batch_id = ? AND position = ? AND status = 'pending'")
-            .bind(plan_id)
-            .bind(&item.batch_id)
-            .bind(item.position)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            insert_plan!(&mut *tx, item.account_id, &plan)?;
+            sqlx::query("UPDATE batch_items SET status = 'done', plan_id = $1 WHERE batch_id = $2 AND position = $3 AND status = 'pending'")
+                .bind(plan_id)
+                .bind(&item.batch_id)
+                .bind(item.position)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await
+        })
     }
 
     /// Records why an item has no plan.
     pub(crate) async fn fail_item(&self, item: &PendingItem, error_json: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE batch_items SET status = 'failed', error_json = ? WHERE batch_id = ? AND position = ? AND status = 'pending'")
-            .bind(error_json)
-            .bind(&item.batch_id)
-            .bind(item.position)
-            .execute(&self.pool)
-            .await?;
+        on_pool!(self, pool => {
+            sqlx::query("UPDATE batch_items SET status = 'failed', error_json = $1 WHERE batch_id = $2 AND position = $3 AND status = 'pending'")
+                .bind(error_json)
+                .bind(&item.batch_id)
+                .bind(item.position)
+                .execute(pool)
+                .await?;
+        });
         Ok(())
     }
 }
@@ -619,20 +876,36 @@ pub(crate) struct Resolved {
     pub(crate) course_id: Option<String>,
 }
 
-/// Inserts a plan with the facts lists show, taken from its document by
-/// SQLite's JSON functions.
-async fn insert_plan<'e>(executor: impl sqlx::SqliteExecutor<'e>, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
-    sqlx::query(
-        "INSERT INTO plans (id, account_id, request_json, plan_json, rider_id, course_id, strategy, predicted_time_s, summary_json) \
-         SELECT ?1, ?2, ?3, ?4, ?5, ?6, json_extract(?4, '$.strategy'), json_extract(?4, '$.predicted_time_s'), json_extract(?4, '$.summary')",
-    )
-    .bind(plan.id)
-    .bind(account)
-    .bind(plan.request_json)
-    .bind(plan.plan_json)
-    .bind(plan.rider_id)
-    .bind(plan.course_id)
-    .execute(executor)
-    .await?;
-    Ok(())
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_url_names_its_backend() {
+        assert_eq!(Database::parse("postgres://u@h/db"), Database::Postgres("postgres://u@h/db".into()));
+        assert_eq!(Database::parse("postgresql://h/db"), Database::Postgres("postgresql://h/db".into()));
+        assert_eq!(Database::parse("sqlite:///tmp/v.db"), Database::Sqlite("/tmp/v.db".into()));
+        assert_eq!(Database::parse("sqlite:v.db"), Database::Sqlite("v.db".into()));
+        assert_eq!(Database::parse("data/v.db"), Database::Sqlite("data/v.db".into()));
+    }
+
+    #[test]
+    fn a_password_is_never_shown() {
+        let shown = Database::parse("postgres://velopace:s3cret@db.example:5432/velopace?sslmode=require").to_string();
+        assert_eq!(shown, "postgres://velopace:***@db.example:5432/velopace?sslmode=require");
+        let shown = Database::parse("postgres://db.example/velopace?user=v&password=s3cret").to_string();
+        assert!(!shown.contains("s3cret"), "{shown}");
+        assert_eq!(Database::parse("postgres://v@h/db").to_string(), "postgres://v@h/db");
+    }
+
+    #[test]
+    fn plan_facts_come_from_the_document() {
+        let facts = PlanFacts::of(r#"{"strategy": "optimal", "predicted_time_s": 1234.5, "summary": {"b": 1, "a": [2.5, null]}}"#);
+        assert_eq!(facts.strategy.as_deref(), Some("optimal"));
+        assert_eq!(facts.predicted_time_s, Some(1234.5));
+        // Members keep their order and numbers their text.
+        assert_eq!(facts.summary_json.as_deref(), Some(r#"{"b":1,"a":[2.5,null]}"#));
+        let bare = PlanFacts::of("{}");
+        assert!(bare.strategy.is_none() && bare.predicted_time_s.is_none() && bare.summary_json.is_none());
+    }
 }
