@@ -50,15 +50,7 @@ fn main() {
         std::fs::create_dir_all(&dir).unwrap();
         let workers = std::thread::available_parallelism().map_or(1, usize::from);
         let clients = env_or("LOAD_CLIENTS", 16) as usize;
-        let service = Service::start(Config {
-            database: dir.join("velopace.db").into(),
-            workers,
-            queue: 2 * clients,
-            plan_time_limit: Duration::from_secs(60),
-            body_deadline: Duration::from_secs(60),
-            metrics_key: None,
-            cors_origins: Vec::new(),
-        })
+        let service = Service::start(Config { workers, queue: 2 * clients, ..Config::new(dir.join("velopace.db")) })
         .await
         .unwrap();
         let (key, _) = service.first_key.clone().unwrap();

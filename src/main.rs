@@ -100,6 +100,10 @@ enum Command {
         /// A plan still running after this many seconds is cancelled
         #[arg(long, env = "VELOPACE_PLAN_TIME_LIMIT_S", default_value_t = 60)]
         plan_time_limit_s: u64,
+        /// A batch item this server plans stays its own this many seconds after its
+        /// last renewal; replicas take the items of a server that died after this
+        #[arg(long, env = "VELOPACE_BATCH_LEASE_S", default_value_t = 30)]
+        batch_lease_s: u64,
         /// Allow browser front ends on this origin (https://host[:port], or * for any) to
         /// call the API; repeat for several. Off by default
         #[arg(long = "cors-origin", env = "VELOPACE_CORS_ORIGINS", value_delimiter = ',')]
@@ -185,6 +189,7 @@ fn main() -> ExitCode {
             workers,
             queue,
             plan_time_limit_s,
+            batch_lease_s,
             cors_origins,
             metrics_key,
             body_deadline_s,
@@ -197,6 +202,7 @@ fn main() -> ExitCode {
                 workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
                 queue,
                 plan_time_limit: std::time::Duration::from_secs(plan_time_limit_s),
+                batch_lease: std::time::Duration::from_secs(batch_lease_s.max(1)),
                 body_deadline: std::time::Duration::from_secs(body_deadline_s.max(1)),
                 metrics_key: metrics_key.filter(|k| !k.is_empty()),
                 cors_origins,

@@ -1,8 +1,10 @@
-//! The batch runner: works pending batch items in submission order through
-//! the worker pool (as many at a time as there are workers). An item's plan
-//! and its "done" mark are written in one transaction, so a server stopped
-//! mid-batch resumes at the first item without a plan — none lost, none
-//! planned twice.
+//! The batch runner: takes pending batch items in submission order (as many
+//! at a time as there are workers) under a lease, renewed while it plans
+//! them through the worker pool. An item's plan and its "done" mark are
+//! written in one transaction, and only while the lease is still this
+//! server's, so a server stopped or killed mid-batch leaves the item to the
+//! next server that takes it — none lost, none planned twice. Replicas on
+//! one PostgreSQL database share the queue this way.
 
 use super::App;
 use super::auth::new_id;
@@ -21,10 +23,10 @@ pub(crate) async fn run(app: App, mut stop: watch::Receiver<bool>) {
         if *stop.borrow() {
             return;
         }
-        let items = match app.store.pending_items(app.config.workers).await {
+        let items = match app.store.claim_items(&app.replica, app.config.batch_lease, app.config.workers).await {
             Ok(items) => items,
             Err(e) => {
-                tracing::error!(error = %e, "batch runner cannot read pending items");
+                tracing::error!(error = %e, "batch runner cannot take pending items");
                 Vec::new()
             }
         };
@@ -51,20 +53,39 @@ pub(crate) async fn run(app: App, mut stop: watch::Receiver<bool>) {
     }
 }
 
-/// Plans one item and records the plan or the error.
+/// Plans one item, renewing its lease meanwhile, and records the plan or
+/// the error.
 async fn work(app: &App, item: PendingItem) {
-    let planned = compute_waiting(app, item.request_json.clone()).await;
-    let stored = match planned {
-        Ok(plan_json) => app.store.finish_item(&item, &new_id("p"), &plan_json).await,
-        // Shutting down: the item stays pending for the next start.
-        Err(ApiError::Unavailable) => return,
-        Err(e) => {
-            let problem = e.problem().to_string();
-            tracing::warn!(batch = %item.batch_id, position = item.position, %problem, "batch item failed");
-            app.store.fail_item(&item, &problem).await
+    let lease = app.config.batch_lease;
+    let renewing = async {
+        loop {
+            tokio::time::sleep(lease / 3).await;
+            match app.store.renew_lease(&item, &app.replica, lease).await {
+                Ok(true) => {}
+                Ok(false) => tracing::warn!(batch = %item.batch_id, position = item.position, "a batch item's lease was lost"),
+                Err(e) => tracing::warn!(error = %e, batch = %item.batch_id, position = item.position, "cannot renew a batch item's lease"),
+            }
         }
     };
-    if let Err(e) = stored {
-        tracing::error!(error = %e, batch = %item.batch_id, position = item.position, "cannot store a batch item's outcome");
+    let planned = tokio::select! {
+        planned = compute_waiting(app, item.request_json.clone()) => planned,
+        never = renewing => never,
+    };
+    let (batch, position, replica) = (&item.batch_id, item.position, &app.replica);
+    let stored = match planned {
+        Ok(plan_json) => app.store.finish_item(&item, replica, &new_id("p"), &plan_json).await,
+        // Shutting down: the item goes back to the queue, pending.
+        Err(ApiError::Unavailable) => app.store.release_item(&item, replica).await.map(|()| true),
+        Err(e) => {
+            let problem = e.problem().to_string();
+            tracing::warn!(%batch, position, %problem, "batch item failed");
+            app.store.fail_item(&item, replica, &problem).await
+        }
+    };
+    match stored {
+        Ok(true) => {}
+        // Its lease ran out and another server took it: that one's outcome counts.
+        Ok(false) => tracing::warn!(%batch, position, "a batch item was taken by another server; this outcome is dropped"),
+        Err(e) => tracing::error!(error = %e, %batch, position, "cannot store a batch item's outcome"),
     }
 }

@@ -38,6 +38,10 @@ pub struct Config {
     pub queue: usize,
     /// A plan still running after this is cancelled.
     pub plan_time_limit: Duration,
+    /// How long a batch item stays this server's after its last renewal
+    /// (renewed every third of it while it plans): a server that dies
+    /// holding items gives them up to the other replicas after this.
+    pub batch_lease: Duration,
     /// A request body still arriving after this is refused (408).
     pub body_deadline: Duration,
     /// When set, `/metrics` answers only `Authorization: Bearer` this.
@@ -56,6 +60,7 @@ impl Config {
             workers: std::thread::available_parallelism().map_or(1, usize::from),
             queue: 32,
             plan_time_limit: Duration::from_secs(60),
+            batch_lease: Duration::from_secs(30),
             body_deadline: Duration::from_secs(60),
             metrics_key: None,
             cors_origins: Vec::new(),
@@ -74,6 +79,8 @@ pub struct Inner {
     pub config: Config,
     /// Wakes the batch runner when a batch arrives.
     pub(crate) batch_wake: Notify,
+    /// This server's name on the batch items it holds (new at every start).
+    pub(crate) replica: String,
 }
 
 impl std::ops::Deref for App {
@@ -113,17 +120,24 @@ impl Service {
         routes::check_cors_origins(&config.cors_origins).map_err(StartError::Setting)?;
         let database = |source| StartError::Database { path: config.database.to_string(), source };
         let store = store::Store::connect(&config.database).await.map_err(database)?;
-        let first_key = if store.key_count().await.map_err(database)? == 0 {
-            Some(create_account(&store, "default").await.map_err(StartError::FirstAccount)?)
-        } else {
-            None
+        // A SQLite file has one server: what a killed one held is free again.
+        if store.is_sqlite() {
+            store.release_all_items().await.map_err(database)?;
+        }
+        let first_start = store.begin_first_start().await.map_err(database)?;
+        let first_key = match store.key_count().await.map_err(database)? {
+            0 => Some(create_account(&store, "default").await.map_err(StartError::FirstAccount)),
+            _ => None,
         };
+        store.end_first_start(first_start).await;
+        let first_key = first_key.transpose()?;
         let app = App(Arc::new(Inner {
             store,
             pool: workers::Pool::new(config.workers, config.queue),
             metrics: metrics::Metrics::default(),
             config,
             batch_wake: Notify::new(),
+            replica: auth::new_id("s"),
         }));
         let (stop, stopped) = watch::channel(false);
         let runner = tokio::spawn(batches::run(app.clone(), stopped));

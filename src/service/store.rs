@@ -98,6 +98,12 @@ fn without_password(url: &str) -> String {
     }
 }
 
+/// The advisory lock key of a first start ("velo" in ASCII).
+const FIRST_START_LOCK: i64 = 0x7665_6c6f;
+
+/// The first-start lock, while held (see [`Store::begin_first_start`]).
+pub(crate) struct FirstStart(Option<sqlx::pool::PoolConnection<sqlx::Postgres>>);
+
 /// A connection pool of either backend.
 #[derive(Clone)]
 enum Pool {
@@ -321,6 +327,70 @@ macro_rules! insert_plan {
     }};
 }
 
+/// Milliseconds since 1970 by the database's clock, which every replica
+/// shares (their own clocks may differ).
+macro_rules! sqlite_now_ms {
+    () => {
+        "CAST((julianday('now') - 2440587.5) * 86400000.0 AS INTEGER)"
+    };
+}
+
+macro_rules! postgres_now_ms {
+    () => {
+        "CAST(EXTRACT(EPOCH FROM clock_timestamp()) * 1000 AS BIGINT)"
+    };
+}
+
+/// The pending items no one holds, oldest batch and item first, with the
+/// clock `$now` and the row lock `$lock`.
+macro_rules! claimable {
+    ($now:expr, $lock:expr) => {
+        concat!(
+            "SELECT i.batch_id, i.position, b.account_id, i.request_json, i.rider_id, i.course_id \
+             FROM batch_items i JOIN batches b ON b.id = i.batch_id \
+             WHERE i.status = 'pending' AND (i.lease_expires_ms IS NULL OR i.lease_expires_ms < ",
+            $now,
+            ") ORDER BY b.created_at, b.id, i.position LIMIT $1",
+            $lock
+        )
+    };
+}
+
+/// An item taken by a replica ($1) for a lease ($2 ms).
+macro_rules! claim {
+    ($now:expr) => {
+        concat!("UPDATE batch_items SET claimed_by = $1, lease_expires_ms = ", $now, " + $2 WHERE batch_id = $3 AND position = $4")
+    };
+}
+
+/// A lease extended by $1 ms from now, if the replica ($4) still holds it.
+macro_rules! renew {
+    ($now:expr) => {
+        concat!(
+            "UPDATE batch_items SET lease_expires_ms = ",
+            $now,
+            " + $1 WHERE batch_id = $2 AND position = $3 AND claimed_by = $4 AND status = 'pending'"
+        )
+    };
+}
+
+/// A batch's pending items that no replica holds, cancelled.
+macro_rules! cancel {
+    ($now:expr) => {
+        concat!(
+            "UPDATE batch_items SET status = 'cancelled' WHERE batch_id = $1 AND status = 'pending' \
+             AND (lease_expires_ms IS NULL OR lease_expires_ms < ",
+            $now,
+            ")"
+        )
+    };
+}
+
+/// A lease in whole milliseconds, at least one.
+fn lease_ms(lease: Duration) -> i64 {
+    i64::try_from(lease.as_millis()).unwrap_or(i64::MAX).max(1)
+}
+
 impl Store {
     /// Opens the service's database: [`Store::open`] for a SQLite file,
     /// [`Store::open_postgres`] for a PostgreSQL URL.
@@ -379,6 +449,32 @@ impl Store {
         }
     }
 
+    /// Holds PostgreSQL's advisory lock for the first start (a key made
+    /// for an empty database) until [`Store::end_first_start`]: replicas
+    /// started together on an empty database make one account, not one
+    /// each. A server that dies holding it frees it with its connection.
+    /// Nothing to hold on SQLite, which one server owns.
+    pub(crate) async fn begin_first_start(&self) -> Result<FirstStart, sqlx::Error> {
+        match &self.pool {
+            Pool::Sqlite(_) => Ok(FirstStart(None)),
+            Pool::Postgres(pool) => {
+                let mut connection = pool.acquire().await?;
+                sqlx::query("SELECT pg_advisory_lock($1)").bind(FIRST_START_LOCK).execute(&mut *connection).await?;
+                Ok(FirstStart(Some(connection)))
+            }
+        }
+    }
+
+    /// Lets the next replica's first start go on.
+    pub(crate) async fn end_first_start(&self, held: FirstStart) {
+        if let Some(mut connection) = held.0
+            && let Err(e) = sqlx::query("SELECT pg_advisory_unlock($1)").bind(FIRST_START_LOCK).execute(&mut *connection).await
+        {
+            tracing::warn!(error = %e, "cannot release the first-start lock; its connection is closed instead");
+            let _ = connection.detach();
+        }
+    }
+
     /// Whether the database answers within `PING_TIMEOUT`.
     pub(crate) async fn ping(&self) -> bool {
         on_pool!(self, pool => tokio::time::timeout(PING_TIMEOUT, sqlx::query("SELECT 1").execute(pool)).await.is_ok_and(|r| r.is_ok()))
@@ -391,7 +487,7 @@ impl Store {
     /// Creates an account named `name` holding one key (stored by its hash).
     pub async fn create_account_with_key(&self, name: &str, key_sha256: &str) -> Result<i64, sqlx::Error> {
         on_pool!(self, pool => {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_statement()).await?;
             let account: i64 =
                 sqlx::query_scalar("INSERT INTO accounts (name) VALUES ($1) RETURNING id").bind(name).fetch_one(&mut *tx).await?;
             sqlx::query("INSERT INTO api_keys (account_id, name, key_sha256) VALUES ($1, $2, $3)")
@@ -433,7 +529,7 @@ impl Store {
     /// both see a second key (SQLite's single writer serialises them).
     pub async fn delete_key(&self, account: i64, id: i64) -> Result<KeyRevocation, sqlx::Error> {
         on_pool!(self, pool => {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_statement()).await?;
             if matches!(self.pool, Pool::Postgres(_)) {
                 sqlx::query("SELECT id FROM accounts WHERE id = $1 FOR UPDATE").bind(account).execute(&mut *tx).await?;
             }
@@ -739,7 +835,7 @@ impl Store {
     /// item is its resolved request and the stored rider and course it named.
     pub(crate) async fn insert_batch(&self, account: i64, id: &str, items: &[Resolved]) -> Result<(), sqlx::Error> {
         on_pool!(self, pool => {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_statement()).await?;
             sqlx::query("INSERT INTO batches (id, account_id) VALUES ($1, $2)").bind(id).bind(account).execute(&mut *tx).await?;
             for (position, item) in items.iter().enumerate() {
                 sqlx::query("INSERT INTO batch_items (batch_id, position, request_json, rider_id, course_id) VALUES ($1, $2, $3, $4, $5)")
@@ -774,11 +870,12 @@ impl Store {
         })
     }
 
-    /// Marks a batch's pending items cancelled (those being planned finish);
+    /// Marks a batch's pending items cancelled (those a server holds, being
+    /// planned, finish);
     /// `None` when the account has no such batch, else how many were cancelled.
     pub(crate) async fn cancel_batch(&self, account: i64, id: &str) -> Result<Option<u64>, sqlx::Error> {
         on_pool!(self, pool => {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_statement()).await?;
             let owned: Option<String> = sqlx::query_scalar("SELECT id FROM batches WHERE account_id = $1 AND id = $2")
                 .bind(account)
                 .bind(id)
@@ -787,10 +884,11 @@ impl Store {
             if owned.is_none() {
                 return Ok(None);
             }
-            let done = sqlx::query("UPDATE batch_items SET status = 'cancelled' WHERE batch_id = $1 AND status = 'pending'")
-                .bind(id)
-                .execute(&mut *tx)
-                .await?;
+            let cancel = match self.pool {
+                Pool::Sqlite(_) => cancel!(sqlite_now_ms!()),
+                Pool::Postgres(_) => cancel!(postgres_now_ms!()),
+            };
+            let done = sqlx::query(cancel).bind(id).execute(&mut *tx).await?;
             tx.commit().await?;
             Ok(Some(done.rows_affected()))
         })
@@ -816,23 +914,96 @@ impl Store {
         })
     }
 
-    /// The oldest pending items, in batch and item order.
-    pub(crate) async fn pending_items(&self, limit: usize) -> Result<Vec<PendingItem>, sqlx::Error> {
+    /// Takes up to `limit` pending items no one holds (or whose holder's
+    /// lease ran out), oldest batch and item first, for `replica` until
+    /// `lease` from now. On PostgreSQL the rows are locked with `SKIP
+    /// LOCKED`, so replicas taking items at once never take the same one.
+    pub(crate) async fn claim_items(&self, replica: &str, lease: Duration, limit: usize) -> Result<Vec<PendingItem>, sqlx::Error> {
+        let lease_ms = lease_ms(lease);
         on_pool!(self, pool => {
-            sqlx::query_as(
-                "SELECT i.batch_id, i.position, b.account_id, i.request_json, i.rider_id, i.course_id \
-                 FROM batch_items i JOIN batches b ON b.id = i.batch_id \
-                 WHERE i.status = 'pending' ORDER BY b.created_at, b.id, i.position LIMIT $1",
-            )
-            .bind(limit as i64)
-            .fetch_all(pool)
-            .await
+            let (select, claim) = match self.pool {
+                Pool::Sqlite(_) => (claimable!(sqlite_now_ms!(), ""), claim!(sqlite_now_ms!())),
+                Pool::Postgres(_) => (claimable!(postgres_now_ms!(), " FOR UPDATE OF i SKIP LOCKED"), claim!(postgres_now_ms!())),
+            };
+            let mut tx = pool.begin_with(self.begin_statement()).await?;
+            let items: Vec<PendingItem> = sqlx::query_as(select).bind(limit as i64).fetch_all(&mut *tx).await?;
+            for item in &items {
+                sqlx::query(claim).bind(replica).bind(lease_ms).bind(&item.batch_id).bind(item.position).execute(&mut *tx).await?;
+            }
+            tx.commit().await?;
+            Ok(items)
         })
     }
 
-    /// Stores an item's plan and marks it done, together: a restart either
-    /// sees both or neither, so no item is lost or planned twice.
-    pub(crate) async fn finish_item(&self, item: &PendingItem, plan_id: &str, plan_json: &str) -> Result<(), sqlx::Error> {
+    /// Extends `replica`'s lease on an item it is working to `lease` from
+    /// now; false when the item is no longer its own (done, cancelled, or
+    /// taken by another replica after the lease ran out).
+    pub(crate) async fn renew_lease(&self, item: &PendingItem, replica: &str, lease: Duration) -> Result<bool, sqlx::Error> {
+        let statement = match self.pool {
+            Pool::Sqlite(_) => renew!(sqlite_now_ms!()),
+            Pool::Postgres(_) => renew!(postgres_now_ms!()),
+        };
+        let affected = on_pool!(self, pool => {
+            sqlx::query(statement)
+                .bind(lease_ms(lease))
+                .bind(&item.batch_id)
+                .bind(item.position)
+                .bind(replica)
+                .execute(pool)
+                .await?
+                .rows_affected()
+        });
+        Ok(affected == 1)
+    }
+
+    /// Gives an item `replica` holds back to the queue, pending (a server
+    /// shutting down before it planned the item).
+    pub(crate) async fn release_item(&self, item: &PendingItem, replica: &str) -> Result<(), sqlx::Error> {
+        on_pool!(self, pool => {
+            sqlx::query(
+                "UPDATE batch_items SET claimed_by = NULL, lease_expires_ms = NULL \
+                 WHERE batch_id = $1 AND position = $2 AND claimed_by = $3 AND status = 'pending'",
+            )
+            .bind(&item.batch_id)
+            .bind(item.position)
+            .bind(replica)
+            .execute(pool)
+            .await?;
+        });
+        Ok(())
+    }
+
+    /// Gives every held item back to the queue: for a SQLite file, which
+    /// one server owns, at its start (the leases of a server that was
+    /// killed would otherwise hold its items until they ran out).
+    pub(crate) async fn release_all_items(&self) -> Result<(), sqlx::Error> {
+        on_pool!(self, pool => {
+            sqlx::query("UPDATE batch_items SET claimed_by = NULL, lease_expires_ms = NULL WHERE claimed_by IS NOT NULL").execute(pool).await?;
+        });
+        Ok(())
+    }
+
+    /// How a transaction starts: on SQLite with the write lock taken at once
+    /// (`IMMEDIATE`), so that two transactions that read before they write
+    /// wait for each other (the busy timeout) instead of one failing as a
+    /// deadlock when it first writes.
+    fn begin_statement(&self) -> &'static str {
+        match self.pool {
+            Pool::Sqlite(_) => "BEGIN IMMEDIATE",
+            Pool::Postgres(_) => "BEGIN",
+        }
+    }
+
+    /// Whether this is a SQLite store (one server per file).
+    pub(crate) fn is_sqlite(&self) -> bool {
+        matches!(self.pool, Pool::Sqlite(_))
+    }
+
+    /// Stores an item's plan and marks it done, together, if `replica`
+    /// still holds it: a restart or another replica either sees both or
+    /// neither, so no item is lost or planned twice. False (and nothing
+    /// stored) when the item is no longer `replica`'s.
+    pub(crate) async fn finish_item(&self, item: &PendingItem, replica: &str, plan_id: &str, plan_json: &str) -> Result<bool, sqlx::Error> {
         let plan = NewPlan {
             id: plan_id,
             request_json: &item.request_json,
@@ -841,29 +1012,44 @@ impl Store {
             course_id: item.course_id.as_deref(),
         };
         on_pool!(self, pool => {
-            let mut tx = pool.begin().await?;
+            let mut tx = pool.begin_with(self.begin_statement()).await?;
             insert_plan!(&mut *tx, item.account_id, &plan)?;
-            sqlx::query("UPDATE batch_items SET status = 'done', plan_id = $1 WHERE batch_id = $2 AND position = $3 AND status = 'pending'")
-                .bind(plan_id)
-                .bind(&item.batch_id)
-                .bind(item.position)
-                .execute(&mut *tx)
-                .await?;
-            tx.commit().await
+            let marked = sqlx::query(
+                "UPDATE batch_items SET status = 'done', plan_id = $1, claimed_by = NULL, lease_expires_ms = NULL \
+                 WHERE batch_id = $2 AND position = $3 AND status = 'pending' AND claimed_by = $4",
+            )
+            .bind(plan_id)
+            .bind(&item.batch_id)
+            .bind(item.position)
+            .bind(replica)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            if marked == 1 {
+                tx.commit().await?;
+            } else {
+                tx.rollback().await?;
+            }
+            Ok(marked == 1)
         })
     }
 
-    /// Records why an item has no plan.
-    pub(crate) async fn fail_item(&self, item: &PendingItem, error_json: &str) -> Result<(), sqlx::Error> {
-        on_pool!(self, pool => {
-            sqlx::query("UPDATE batch_items SET status = 'failed', error_json = $1 WHERE batch_id = $2 AND position = $3 AND status = 'pending'")
-                .bind(error_json)
-                .bind(&item.batch_id)
-                .bind(item.position)
-                .execute(pool)
-                .await?;
+    /// Records why an item has no plan, if `replica` still holds it.
+    pub(crate) async fn fail_item(&self, item: &PendingItem, replica: &str, error_json: &str) -> Result<bool, sqlx::Error> {
+        let affected = on_pool!(self, pool => {
+            sqlx::query(
+                "UPDATE batch_items SET status = 'failed', error_json = $1, claimed_by = NULL, lease_expires_ms = NULL \
+                 WHERE batch_id = $2 AND position = $3 AND status = 'pending' AND claimed_by = $4",
+            )
+            .bind(error_json)
+            .bind(&item.batch_id)
+            .bind(item.position)
+            .bind(replica)
+            .execute(pool)
+            .await?
+            .rows_affected()
         });
-        Ok(())
+        Ok(affected == 1)
     }
 }
 

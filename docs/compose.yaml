@@ -1,0 +1,65 @@
+# Three velopace replicas on one PostgreSQL database, behind nginx, from the
+# repository's Dockerfile (docs/operations.md, "Many replicas"):
+#
+#   docker compose -f docs/compose.yaml up --build
+#   docker compose -f docs/compose.yaml logs velopace | grep "api key"   # the first start's key
+#
+# The API is then on http://127.0.0.1:8080. Change the password before
+# exposing anything.
+name: velopace
+
+services:
+  db:
+    image: postgres:15
+    environment:
+      POSTGRES_USER: velopace
+      POSTGRES_PASSWORD: velopace
+      POSTGRES_DB: velopace
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U velopace -d velopace"]
+      interval: 2s
+      retries: 30
+
+  velopace:
+    build:
+      context: ..
+      dockerfile: Dockerfile
+    environment:
+      DATABASE_URL: postgres://velopace:velopace@db:5432/velopace
+      VELOPACE_WORKERS: "1"
+    depends_on:
+      db:
+        condition: service_healthy
+    deploy:
+      replicas: 3
+
+  lb:
+    image: nginx:1.27
+    ports:
+      - "127.0.0.1:8080:8080"
+    configs:
+      - source: nginx
+        target: /etc/nginx/conf.d/default.conf
+    depends_on:
+      - velopace
+
+configs:
+  nginx:
+    content: |
+      # Docker's DNS answers every replica's address for "velopace";
+      # nginx spreads requests over them.
+      upstream velopace { server velopace:8080; }
+      server {
+        listen 8080;
+        client_max_body_size 16m;
+        location / {
+          proxy_pass http://velopace;
+          proxy_set_header X-Request-Id $request_id;
+          proxy_read_timeout 120s;
+        }
+      }
+
+volumes:
+  pgdata:

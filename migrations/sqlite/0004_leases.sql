@@ -1,0 +1,6 @@
+-- Batch items as a shared queue: the server working an item holds a lease
+-- on it (its id and the lease's end, in ms since 1970 by the database's
+-- clock), renewed while it plans; an item whose lease has run out (its
+-- server died) is taken by the next server that looks.
+ALTER TABLE batch_items ADD COLUMN claimed_by TEXT;
+ALTER TABLE batch_items ADD COLUMN lease_expires_ms INTEGER;

@@ -1,0 +1,150 @@
+//! Many replicas, one queue: three `velopace serve` processes on one
+//! PostgreSQL database share a 300-item batch; one is killed with SIGKILL
+//! while it holds items, and every item still ends with exactly one plan
+//! (the killed replica's leases run out and the others re-run its items).
+
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+mod postgres;
+
+/// Items in the batch.
+const ITEMS: usize = 300;
+/// The replicas' batch lease, s: short, so the killed one's items come back soon.
+const LEASE_S: &str = "2";
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A `velopace serve` process, killed (SIGKILL) when dropped: also when a
+/// test fails, so no replica outlives it.
+struct Replica(Child);
+
+impl Drop for Replica {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A `velopace serve` process on `database`, listening on `port`.
+fn replica(database: &str, port: u16) -> Replica {
+    Replica(
+        Command::new(env!("CARGO_BIN_EXE_velopace"))
+            .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--database", database, "--workers", "1"])
+            .args(["--batch-lease-s", LEASE_S])
+            .env("VELOPACE_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("velopace serve starts"),
+    )
+}
+
+/// One HTTP/1.1 request (closing the connection): status and JSON body.
+fn http(port: u16, method: &str, path: &str, key: &str, body: Option<&Value>) -> (u16, Value) {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let body = body.map(Value::to_string).unwrap_or_default();
+    write!(
+        stream,
+        "{method} {path} HTTP/1.1\r\nHost: localhost\r\nAuthorization: Bearer {key}\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut answer = String::new();
+    stream.read_to_string(&mut answer).unwrap();
+    let status = answer.split(' ').nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let json = answer.split_once("\r\n\r\n").and_then(|(_, b)| serde_json::from_str(b).ok()).unwrap_or(Value::Null);
+    (status, json)
+}
+
+/// Waits until the server on `port` answers `/healthz`.
+fn wait_until_up(port: u16) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while TcpStream::connect(("127.0.0.1", port)).is_err() || http(port, "GET", "/healthz", "", None).0 != 200 {
+        assert!(Instant::now() < deadline, "the replica on {port} did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
+    let Some(url) = postgres::fresh_database("replicas").await else { return };
+    let ports = [free_port(), free_port(), free_port()];
+    // Started together on the empty database, one of them makes the
+    // account and prints its key and courses; the others join it.
+    let mut replicas: Vec<Replica> = ports.iter().map(|&p| replica(&url, p)).collect();
+    let (tx, rx) = std::sync::mpsc::channel();
+    for (index, r) in replicas.iter_mut().enumerate() {
+        let (out, tx) = (r.0.stdout.take().unwrap(), tx.clone());
+        // Sends (replica, key, research course id) once it has both.
+        std::thread::spawn(move || {
+            let mut key = None;
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                if let Some(k) = line.strip_prefix("api key: ") {
+                    key = Some(k.to_owned());
+                }
+                if let (Some(k), Some(id)) = (&key, line.strip_prefix("course research-10km: ")) {
+                    let _ = tx.send((index, k.clone(), id.to_owned()));
+                }
+            }
+        });
+    }
+    drop(tx);
+    let (maker, key, research) = rx.recv_timeout(Duration::from_secs(120)).expect("a replica makes the account");
+    for &p in &ports {
+        wait_until_up(p);
+    }
+    // Every account and key, as the operator lists them: one of each.
+    let listed = Command::new(env!("CARGO_BIN_EXE_velopace")).args(["keys", "list", "--database", &url]).output().unwrap();
+    let listed = String::from_utf8(listed.stdout).unwrap();
+    assert_eq!(listed.lines().count(), 2, "one account with one key:\n{listed}");
+    assert!(rx.try_recv().is_err(), "only replica {maker} made an account");
+
+    let items: Vec<Value> = (0..ITEMS)
+        .map(|i| {
+            json!({"rider": {"mass_kg": 70 + i % 15, "cda_m2": 0.26}, "course": {"course_id": research},
+                   "limits": {"mean_power_w": 250 + i % 40, "max_power_w": 450}, "options": {"include_profile": false}})
+        })
+        .collect();
+    let (status, accepted) = http(ports[1], "POST", "/v1/batches", &key, Some(&json!({"items": items})));
+    assert_eq!(status, 202, "{accepted}");
+    let batch = format!("/v1/batches/{}", accepted["id"].as_str().unwrap());
+
+    // Kill the third replica once the batch is well under way.
+    let deadline = Instant::now() + Duration::from_secs(600);
+    loop {
+        let (_, b) = http(ports[0], "GET", &batch, &key, None);
+        let done = b["done"].as_u64().unwrap_or(0) as usize;
+        assert!(done < ITEMS, "the batch finished before the kill: make it longer");
+        if done >= ITEMS / 5 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the batch does not move: {b}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(replicas.remove(2));
+
+    let done = loop {
+        let (_, b) = http(ports[0], "GET", &batch, &key, None);
+        if b["status"] == "complete" {
+            break b;
+        }
+        assert!(Instant::now() < deadline, "the batch did not finish: {b}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!((done["done"].as_u64(), done["failed"].as_u64()), (Some(ITEMS as u64), Some(0)), "{done}");
+    let plan_ids: std::collections::BTreeSet<&str> =
+        done["items"].as_array().unwrap().iter().map(|i| i["plan_id"].as_str().expect("a done item names its plan")).collect();
+    assert_eq!(plan_ids.len(), ITEMS, "every item has its own plan");
+    let (_, plans) = http(ports[1], "GET", "/v1/plans?limit=500", &key, None);
+    let stored: std::collections::BTreeSet<&str> = plans["plans"].as_array().unwrap().iter().map(|p| p["id"].as_str().unwrap()).collect();
+    assert_eq!(stored.len(), ITEMS, "no item planned twice: {} plans stored", stored.len());
+    assert_eq!(stored, plan_ids, "the stored plans are the items' plans");
+}
