@@ -91,6 +91,12 @@ enum Command {
         addr: String,
         #[command(flatten)]
         database: DatabaseArg,
+        /// Database connections kept open at most
+        #[arg(long, env = "VELOPACE_DB_CONNECTIONS", default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        db_connections: u32,
+        /// A PostgreSQL statement still running after this many seconds is cancelled
+        #[arg(long, env = "VELOPACE_DB_STATEMENT_TIMEOUT_S", default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
+        db_statement_timeout_s: u64,
         /// Worker threads for the engine (default: the number of cores)
         #[arg(long, env = "VELOPACE_WORKERS")]
         workers: Option<usize>,
@@ -186,6 +192,8 @@ fn main() -> ExitCode {
         Command::Serve {
             addr,
             database,
+            db_connections,
+            db_statement_timeout_s,
             workers,
             queue,
             plan_time_limit_s,
@@ -199,6 +207,10 @@ fn main() -> ExitCode {
         } => {
             let config = velopace::service::Config {
                 database: database.database(),
+                pooling: velopace::service::store::Pooling {
+                    max_connections: db_connections,
+                    statement_timeout: std::time::Duration::from_secs(db_statement_timeout_s),
+                },
                 workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
                 queue,
                 plan_time_limit: std::time::Duration::from_secs(plan_time_limit_s),

@@ -19,6 +19,34 @@ const POLL: Duration = Duration::from_secs(5);
 
 /// Runs until `stop` turns true; items already started are finished first.
 pub(crate) async fn run(app: App, mut stop: watch::Receiver<bool>) {
+    let announced = tokio::spawn(wake_on_announcements(app.clone()));
+    work_until_stopped(&app, &mut stop).await;
+    announced.abort();
+}
+
+/// Wakes the runner for every batch another replica stores (PostgreSQL);
+/// without the announcements the runner still looks every `POLL`.
+async fn wake_on_announcements(app: App) {
+    let mut listener = match app.store.batch_listener().await {
+        Ok(Some(listener)) => listener,
+        Ok(None) => return,
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot listen for batches; looking for them every {} s", POLL.as_secs());
+            return;
+        }
+    };
+    loop {
+        match listener.recv().await {
+            Ok(_) => app.batch_wake.notify_one(),
+            Err(e) => {
+                tracing::warn!(error = %e, "lost the batch announcements; listening again");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+async fn work_until_stopped(app: &App, stop: &mut watch::Receiver<bool>) {
     loop {
         if *stop.borrow() {
             return;

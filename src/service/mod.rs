@@ -32,6 +32,8 @@ pub use routes::OPENAPI_JSON;
 pub struct Config {
     /// A SQLite file or a PostgreSQL URL.
     pub database: store::Database,
+    /// The database connections kept, and PostgreSQL's statement timeout.
+    pub pooling: store::Pooling,
     /// Worker threads for the engine.
     pub workers: usize,
     /// Plans that may wait for a worker before requests get 503.
@@ -57,6 +59,7 @@ impl Config {
     pub fn new(database: impl Into<store::Database>) -> Self {
         Self {
             database: database.into(),
+            pooling: store::Pooling::default(),
             workers: std::thread::available_parallelism().map_or(1, usize::from),
             queue: 32,
             plan_time_limit: Duration::from_secs(60),
@@ -119,7 +122,7 @@ impl Service {
     pub async fn start(config: Config) -> Result<Self, StartError> {
         routes::check_cors_origins(&config.cors_origins).map_err(StartError::Setting)?;
         let database = |source| StartError::Database { path: config.database.to_string(), source };
-        let store = store::Store::connect(&config.database).await.map_err(database)?;
+        let store = store::Store::connect_with(&config.database, config.pooling).await.map_err(database)?;
         // A SQLite file has one server: what a killed one held is free again.
         if store.is_sqlite() {
             store.release_all_items().await.map_err(database)?;

@@ -7,7 +7,7 @@
 //! found.
 
 use sqlx::QueryBuilder;
-use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
+use sqlx::postgres::{PgConnectOptions, PgListener, PgPool, PgPoolOptions};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -16,15 +16,26 @@ use std::time::Duration;
 
 /// How long a SQLite connection waits for a lock before giving up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
-/// Connections a server keeps to its database, at most.
-const MAX_CONNECTIONS: u32 = 8;
 /// How long a request waits for a free connection before failing.
 const ACQUIRE_TIMEOUT: Duration = Duration::from_secs(30);
 /// How long readiness waits for the database to answer.
 const PING_TIMEOUT: Duration = Duration::from_secs(2);
-/// A PostgreSQL statement still running after this is cancelled by the
-/// server (every statement here is a key lookup or a page).
-const STATEMENT_TIMEOUT: &str = "30s";
+
+/// How a server uses its database's connections.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pooling {
+    /// Connections kept open at most.
+    pub max_connections: u32,
+    /// A PostgreSQL statement still running after this is cancelled by the
+    /// database (every statement here is a key lookup, a page or a few rows).
+    pub statement_timeout: Duration,
+}
+
+impl Default for Pooling {
+    fn default() -> Self {
+        Self { max_connections: 8, statement_timeout: Duration::from_secs(30) }
+    }
+}
 
 /// Where the service keeps its data: a SQLite file, or a PostgreSQL
 /// database by URL.
@@ -97,6 +108,10 @@ fn without_password(url: &str) -> String {
         None => format!("{scheme}://{authority}"),
     }
 }
+
+/// The PostgreSQL channel on which a stored batch is announced, so that
+/// every replica's runner wakes for it.
+const BATCH_CHANNEL: &str = "velopace_batches";
 
 /// The advisory lock key of a first start ("velo" in ASCII).
 const FIRST_START_LOCK: i64 = 0x7665_6c6f;
@@ -392,12 +407,17 @@ fn lease_ms(lease: Duration) -> i64 {
 }
 
 impl Store {
+    /// Opens the service's database with the default [`Pooling`].
+    pub async fn connect(database: &Database) -> Result<Self, sqlx::Error> {
+        Self::connect_with(database, Pooling::default()).await
+    }
+
     /// Opens the service's database: [`Store::open`] for a SQLite file,
     /// [`Store::open_postgres`] for a PostgreSQL URL.
-    pub async fn connect(database: &Database) -> Result<Self, sqlx::Error> {
+    pub async fn connect_with(database: &Database, pooling: Pooling) -> Result<Self, sqlx::Error> {
         match database {
-            Database::Sqlite(path) => Self::open(path).await,
-            Database::Postgres(url) => Self::open_postgres(url).await,
+            Database::Sqlite(path) => Self::open_with(path, pooling).await,
+            Database::Postgres(url) => Self::open_postgres(url, pooling).await,
         }
     }
 
@@ -406,6 +426,10 @@ impl Store {
     /// (a damaged file, or one whose `-wal` was deleted mid-write) rather
     /// than served half-right.
     pub async fn open(path: &Path) -> Result<Self, sqlx::Error> {
+        Self::open_with(path, Pooling::default()).await
+    }
+
+    async fn open_with(path: &Path, pooling: Pooling) -> Result<Self, sqlx::Error> {
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -413,7 +437,11 @@ impl Store {
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(true);
-        let pool = SqlitePoolOptions::new().max_connections(MAX_CONNECTIONS).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(options).await?;
+        let pool = SqlitePoolOptions::new()
+            .max_connections(pooling.max_connections)
+            .acquire_timeout(ACQUIRE_TIMEOUT)
+            .connect_with(options)
+            .await?;
         let check: Vec<String> = sqlx::query_scalar("PRAGMA quick_check").fetch_all(&pool).await?;
         if check != ["ok"] {
             pool.close().await;
@@ -425,11 +453,13 @@ impl Store {
 
     /// Connects to a PostgreSQL database by URL and applies the migrations
     /// (under the migrator's advisory lock, so replicas starting together
-    /// migrate once). Every connection cancels statements that run past
-    /// `STATEMENT_TIMEOUT`.
-    pub async fn open_postgres(url: &str) -> Result<Self, sqlx::Error> {
-        let options = PgConnectOptions::from_str(url)?.options([("statement_timeout", STATEMENT_TIMEOUT)]);
-        let pool = PgPoolOptions::new().max_connections(MAX_CONNECTIONS).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(options).await?;
+    /// migrate once). Every connection has the database cancel statements
+    /// that run past `pooling.statement_timeout`.
+    pub async fn open_postgres(url: &str, pooling: Pooling) -> Result<Self, sqlx::Error> {
+        let timeout_ms = pooling.statement_timeout.as_millis().max(1).to_string();
+        let options = PgConnectOptions::from_str(url)?.options([("statement_timeout", timeout_ms.as_str())]);
+        let pool =
+            PgPoolOptions::new().max_connections(pooling.max_connections).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(options).await?;
         sqlx::migrate!("migrations/postgres").run(&pool).await?;
         Ok(Self { pool: Pool::Postgres(pool) })
     }
@@ -847,8 +877,25 @@ impl Store {
                     .execute(&mut *tx)
                     .await?;
             }
+            // Delivered at commit, to every replica listening.
+            if matches!(self.pool, Pool::Postgres(_)) {
+                sqlx::query("SELECT pg_notify($1, '')").bind(BATCH_CHANNEL).execute(&mut *tx).await?;
+            }
             tx.commit().await
         })
+    }
+
+    /// On PostgreSQL, a listener for the batches any replica stores (see
+    /// `insert_batch`); none on SQLite, where this server stores them all.
+    pub(crate) async fn batch_listener(&self) -> Result<Option<PgListener>, sqlx::Error> {
+        match &self.pool {
+            Pool::Sqlite(_) => Ok(None),
+            Pool::Postgres(pool) => {
+                let mut listener = PgListener::connect_with(pool).await?;
+                listener.listen(BATCH_CHANNEL).await?;
+                Ok(Some(listener))
+            }
+        }
     }
 
     /// A page of the account's batches, newest first, with their counts.
