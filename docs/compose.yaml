@@ -5,7 +5,7 @@
 #   docker compose -f docs/compose.yaml logs velopace | grep "api key"   # the first start's key
 #
 # The API is then on http://127.0.0.1:8080. Change the password before
-# exposing anything.
+# exposing anything. Needs Docker Compose 2.23.1 or later (inline configs).
 name: velopace
 
 services:
@@ -32,11 +32,13 @@ services:
     depends_on:
       db:
         condition: service_healthy
+    restart: unless-stopped
     deploy:
       replicas: 3
 
   lb:
     image: nginx:1.27
+    restart: unless-stopped
     ports:
       - "127.0.0.1:8080:8080"
     configs:
@@ -48,15 +50,18 @@ services:
 configs:
   nginx:
     content: |
-      # Docker's DNS answers every replica's address for "velopace";
-      # nginx spreads requests over them.
-      upstream velopace { server velopace:8080; }
+      # Docker's DNS answers every running replica's address for "velopace";
+      # nginx asks it again every 5 s (so replicas that restart or are added
+      # are found) and spreads requests over the addresses. ($$ is Compose's
+      # escape for nginx's $.)
+      resolver 127.0.0.11 valid=5s;
       server {
         listen 8080;
         client_max_body_size 16m;
+        set $$velopace http://velopace:8080;
         location / {
-          proxy_pass http://velopace;
-          proxy_set_header X-Request-Id $request_id;
+          proxy_pass $$velopace;
+          proxy_set_header X-Request-Id $$request_id;
           proxy_read_timeout 120s;
         }
       }

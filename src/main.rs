@@ -84,7 +84,7 @@ enum Command {
         #[command(subcommand)]
         command: RideCommand,
     },
-    /// Run the HTTP API on SQLite (on an empty database: prints a first API key)
+    /// Run the HTTP API on SQLite or PostgreSQL (on an empty database: prints a first API key)
     Serve {
         /// Address to listen on
         #[arg(long, env = "VELOPACE_ADDR", default_value = "127.0.0.1:8080")]
@@ -115,7 +115,7 @@ enum Command {
         #[arg(long = "cors-origin", env = "VELOPACE_CORS_ORIGINS", value_delimiter = ',')]
         cors_origins: Vec<String>,
         /// Require this key (Authorization: Bearer) on /metrics
-        #[arg(long, env = "VELOPACE_METRICS_KEY")]
+        #[arg(long, env = "VELOPACE_METRICS_KEY", hide_env_values = true)]
         metrics_key: Option<String>,
         /// A request body still arriving after this many seconds is refused (408)
         #[arg(long, env = "VELOPACE_BODY_DEADLINE_S", default_value_t = 60)]
@@ -176,7 +176,7 @@ enum KeysCommand {
 #[derive(clap::Args)]
 struct DatabaseArg {
     /// SQLite database file (sqlite: URLs are taken too), or a postgres:// URL
-    #[arg(long = "database", env = "DATABASE_URL", default_value = "velopace.db")]
+    #[arg(long = "database", env = "DATABASE_URL", default_value = "velopace.db", hide_env_values = true)]
     database: String,
 }
 
@@ -707,7 +707,14 @@ async fn serve(
     }
     let listener = tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let bound = listener.local_addr().map_or_else(|_| addr.to_owned(), |a| a.to_string());
-    tracing::info!(addr = %bound, workers = service.app.config.workers, queue = service.app.config.queue, max_connections = limits.max_connections, "listening");
+    tracing::info!(
+        addr = %bound,
+        replica = service.replica(),
+        workers = service.app.config.workers,
+        queue = service.app.config.queue,
+        max_connections = limits.max_connections,
+        "listening"
+    );
     velopace::service::connections::serve(listener, service.router(), limits, shutdown_signal()).await;
     tracing::info!("finishing in-flight work");
     service.shutdown().await;

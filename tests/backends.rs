@@ -3,8 +3,8 @@
 //! refusals — played against a server on a fresh SQLite file and one on a
 //! fresh PostgreSQL database, every status, content type and body compared
 //! byte for byte. Only what is made new each time differs, and is replaced
-//! before the comparison by the order it first appears in: ids, keys,
-//! creation times and page cursors.
+//! before the comparison: ids and keys by the order they first appear in,
+//! creation times and page cursors by a mark.
 
 use axum::Router;
 use axum::body::Body;
@@ -148,6 +148,16 @@ async fn session(database: Database) -> Vec<Answer> {
     s.get("/v1/rides").await;
     s.json(Method::POST, &format!("/v1/rides/{ride_id}/prediction"), &json!({"rider_id": rider_id})).await;
 
+    // Ids no row can hold (PostgreSQL text cannot hold NUL): not found,
+    // alike on both backends, never a database error.
+    s.get("/v1/riders/r_%00").await;
+    s.get("/v1/plans?rider_id=%00").await;
+    s.get("/v1/plans?cursor=000900").await;
+    s.json(Method::POST, "/v1/plans", &json!({"rider_id": "r_\u{0}", "course": {"course_id": research}})).await;
+    s.json(Method::POST, "/v1/plans", &json!({"rider": rider, "course": {"course_id": "\u{0}"}})).await;
+    s.json(Method::POST, &format!("/v1/rides/{ride_id}/prediction"), &json!({"rider_id": "\u{0}"})).await;
+    s.json(Method::POST, &format!("/v1/riders/{rider_id}/calibrations"), &json!({"ride_ids": ["d_\u{0}"]})).await;
+
     // Deleted, gone.
     s.send(Method::DELETE, &plan, "", Vec::new()).await;
     s.get(&plan).await;
@@ -179,8 +189,9 @@ fn made_time(bytes: &[u8], at: usize) -> bool {
     bytes.len() >= at + SHAPE.len() && SHAPE.iter().zip(&bytes[at..]).all(|(s, b)| if *s == b'd' { b.is_ascii_digit() } else { s == b })
 }
 
-/// Each answer with what is made new each time replaced by its order of
-/// first appearance (`<id 3>`, `<time 5>`) and page cursors by `<cursor>`.
+/// Each answer with what is made new each time replaced: ids and keys by
+/// their order of first appearance (`<id 3>`), creation times by `<time>`
+/// and page cursors by `<cursor>`.
 fn normalised(answers: &[Answer]) -> Vec<Answer> {
     let mut seen: HashMap<String, String> = HashMap::new();
     let mut replace = |text: &str| {
@@ -190,6 +201,12 @@ fn normalised(answers: &[Answer]) -> Vec<Answer> {
         while at < bytes.len() {
             let token = made_token(bytes, at).map(|n| ("id", n)).or_else(|| made_time(bytes, at).then_some(("time", 24)));
             match token {
+                // Two rows made in the same millisecond share a time on one
+                // run and not on another: times are only marked.
+                Some(("time", n)) => {
+                    out.push_str("<time>");
+                    at += n;
+                }
                 Some((kind, n)) => {
                     let next = seen.len() + 1;
                     out.push_str(seen.entry(text[at..at + n].to_owned()).or_insert_with(|| format!("<{kind} {next}>")));
@@ -235,6 +252,7 @@ async fn sqlite_and_postgres_answer_the_same() {
     let _ = std::fs::remove_dir_all(&dir);
     assert!(on_sqlite.len() > 30, "the session ran: {} answers", on_sqlite.len());
     let statuses: Vec<u16> = on_sqlite.iter().map(|a| a.1).collect();
+    assert!(on_sqlite.iter().chain(&on_postgres).all(|a| a.1 < 500), "no answer is a server error");
     for expected in [200, 201, 202, 204, 404, 422] {
         assert!(statuses.contains(&expected), "the session met {expected}: {statuses:?}");
     }
@@ -244,4 +262,25 @@ async fn sqlite_and_postgres_answer_the_same() {
         assert_eq!((a.1, &a.2), (b.1, &b.2), "{}: status and content type", a.0);
         assert!(a.3 == b.3, "{}: the bodies differ\nSQLite:     {}\nPostgreSQL: {}", a.0, a.3, b.3);
     }
+}
+
+/// A PostgreSQL that asks for TLS, as managed ones do: `sslmode=require`
+/// in the URL connects encrypted, and the service runs on it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn postgres_over_tls() {
+    let Some(url) = postgres::fresh_database("tls").await else { return };
+    let url = format!("{url}?sslmode=require");
+    let service = Service::start(Config::new(Database::Postgres(url.clone()))).await.unwrap();
+    let (key, _) = service.first_key.clone().expect("a fresh database makes a key");
+    let mut s = Session { router: service.router(), key, answers: Vec::new() };
+    let rider: Value = serde_json::from_str(RIDER).unwrap();
+    let made = s.json(Method::POST, "/v1/riders", &json!({"name": "Ana", "rider": rider})).await;
+    let read = s.get(&format!("/v1/riders/{}", made["id"].as_str().unwrap())).await;
+    assert_eq!(read["name"], "Ana");
+    service.shutdown().await;
+    // The server saw the connections encrypted.
+    use sqlx::Connection;
+    let mut db = sqlx::PgConnection::connect(&url).await.unwrap();
+    let encrypted: bool = sqlx::query_scalar("SELECT ssl FROM pg_stat_ssl WHERE pid = pg_backend_pid()").fetch_one(&mut db).await.unwrap();
+    assert!(encrypted, "sslmode=require connects over TLS");
 }

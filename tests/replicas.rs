@@ -37,9 +37,9 @@ fn replica(database: &str, port: u16) -> Replica {
         Command::new(env!("CARGO_BIN_EXE_velopace"))
             .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--database", database, "--workers", "1"])
             .args(["--batch-lease-s", LEASE_S])
-            .env("VELOPACE_LOG", "warn")
+            .env("VELOPACE_LOG", "info")
             .stdout(Stdio::piped())
-            .stderr(Stdio::null())
+            .stderr(Stdio::piped())
             .spawn()
             .expect("velopace serve starts"),
     )
@@ -80,6 +80,21 @@ async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
     // Started together on the empty database, one of them makes the
     // account and prints its key and courses; the others join it.
     let mut replicas: Vec<Replica> = ports.iter().map(|&p| replica(&url, p)).collect();
+    // Each replica's name on the items it holds, from its log.
+    let names: Vec<std::sync::mpsc::Receiver<String>> = replicas
+        .iter_mut()
+        .map(|r| {
+            let (log, (tx, rx)) = (r.0.stderr.take().unwrap(), std::sync::mpsc::channel());
+            std::thread::spawn(move || {
+                for line in BufReader::new(log).lines().map_while(Result::ok) {
+                    if let Some(name) = line.split_whitespace().find_map(|w| w.strip_prefix("replica=")) {
+                        let _ = tx.send(name.trim_matches('"').to_owned());
+                    }
+                }
+            });
+            rx
+        })
+        .collect();
     let (tx, rx) = std::sync::mpsc::channel();
     for (index, r) in replicas.iter_mut().enumerate() {
         let (out, tx) = (r.0.stdout.take().unwrap(), tx.clone());
@@ -117,7 +132,13 @@ async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
     assert_eq!(status, 202, "{accepted}");
     let batch = format!("/v1/batches/{}", accepted["id"].as_str().unwrap());
 
-    // Kill the third replica once the batch is well under way.
+    // Kill the third replica once the batch is well under way, while it
+    // holds items.
+    let victim = names[2].recv_timeout(Duration::from_secs(60)).expect("the replica logs its name");
+    let mut db = {
+        use sqlx::Connection;
+        sqlx::PgConnection::connect(&url).await.unwrap()
+    };
     let deadline = Instant::now() + Duration::from_secs(600);
     loop {
         let (_, b) = http(ports[0], "GET", &batch, &key, None);
@@ -129,6 +150,18 @@ async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
         assert!(Instant::now() < deadline, "the batch does not move: {b}");
         std::thread::sleep(Duration::from_millis(20));
     }
+    let held: Vec<i64> = loop {
+        let held: Vec<i64> = sqlx::query_scalar("SELECT position FROM batch_items WHERE claimed_by = $1 AND status = 'pending'")
+            .bind(&victim)
+            .fetch_all(&mut db)
+            .await
+            .unwrap();
+        if !held.is_empty() {
+            break held;
+        }
+        assert!(Instant::now() < deadline, "replica {victim} never held an item");
+        std::thread::sleep(Duration::from_millis(5));
+    };
     drop(replicas.remove(2));
 
     let done = loop {
@@ -147,4 +180,8 @@ async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
     let stored: std::collections::BTreeSet<&str> = plans["plans"].as_array().unwrap().iter().map(|p| p["id"].as_str().unwrap()).collect();
     assert_eq!(stored.len(), ITEMS, "no item planned twice: {} plans stored", stored.len());
     assert_eq!(stored, plan_ids, "the stored plans are the items' plans");
+    // What the killed replica held was planned by another, after its lease ran out.
+    for position in held {
+        assert_eq!(done["items"][position as usize]["status"], "done", "item {position}, held by the killed replica");
+    }
 }

@@ -2,7 +2,7 @@
 -- migrations/sqlite/0002_listing.sql): a plan's rider and course,
 -- strategy, predicted time and summary; a rider's default limits;
 -- cancelled batch items. The service fills the plan columns as it stores
--- a plan; no PostgreSQL database held plans before this schema.
+-- a plan, so there is nothing to fill in here.
 
 ALTER TABLE plans ADD COLUMN rider_id TEXT COLLATE "C";
 ALTER TABLE plans ADD COLUMN course_id TEXT COLLATE "C";

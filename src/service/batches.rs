@@ -85,19 +85,23 @@ async fn work_until_stopped(app: &App, stop: &mut watch::Receiver<bool>) {
 /// the error.
 async fn work(app: &App, item: PendingItem) {
     let lease = app.config.batch_lease;
+    // Ends when the item is no longer this server's to plan.
     let renewing = async {
         loop {
             tokio::time::sleep(lease / 3).await;
             match app.store.renew_lease(&item, &app.replica, lease).await {
                 Ok(true) => {}
-                Ok(false) => tracing::warn!(batch = %item.batch_id, position = item.position, "a batch item's lease was lost"),
+                Ok(false) => return,
                 Err(e) => tracing::warn!(error = %e, batch = %item.batch_id, position = item.position, "cannot renew a batch item's lease"),
             }
         }
     };
     let planned = tokio::select! {
         planned = compute_waiting(app, item.request_json.clone()) => planned,
-        never = renewing => never,
+        () = renewing => {
+            tracing::info!(batch = %item.batch_id, position = item.position, "a batch item was cancelled or taken by another server; not planning it further");
+            return;
+        }
     };
     let (batch, position, replica) = (&item.batch_id, item.position, &app.replica);
     let stored = match planned {
@@ -112,8 +116,8 @@ async fn work(app: &App, item: PendingItem) {
     };
     match stored {
         Ok(true) => {}
-        // Its lease ran out and another server took it: that one's outcome counts.
-        Ok(false) => tracing::warn!(%batch, position, "a batch item was taken by another server; this outcome is dropped"),
+        // Cancelled meanwhile, or its lease ran out and another server took it.
+        Ok(false) => tracing::info!(%batch, position, "a batch item was cancelled or taken by another server; its outcome is dropped"),
         Err(e) => tracing::error!(error = %e, %batch, position, "cannot store a batch item's outcome"),
     }
 }

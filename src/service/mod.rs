@@ -147,6 +147,11 @@ impl Service {
         Ok(Self { app, first_key, stop, runner })
     }
 
+    /// This server's name on the batch items it holds (`claimed_by`).
+    pub fn replica(&self) -> &str {
+        &self.app.replica
+    }
+
     /// The HTTP API.
     pub fn router(&self) -> Router {
         routes::router(self.app.clone())

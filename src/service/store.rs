@@ -6,8 +6,9 @@
 //! and write is scoped to an account: another account's ids are simply not
 //! found.
 
+use sqlx::Connection;
 use sqlx::QueryBuilder;
-use sqlx::postgres::{PgConnectOptions, PgListener, PgPool, PgPoolOptions};
+use sqlx::postgres::{PgConnectOptions, PgConnection, PgListener, PgPool, PgPoolOptions};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -92,21 +93,36 @@ impl From<&PathBuf> for Database {
     }
 }
 
-/// `scheme://user:secret@host/db` as `scheme://user:***@host/db`.
+/// `scheme://user:secret@host/db?…` as `scheme://user:***@host/db?…`, and
+/// a `password=` query parameter as `password=***`.
 fn without_password(url: &str) -> String {
     let Some((scheme, rest)) = url.split_once("://") else { return url.to_owned() };
-    let (authority, path) = rest.split_once('/').map_or((rest, None), |(a, p)| (a, Some(p)));
-    let authority = match authority.rsplit_once('@') {
+    let (address, query) = rest.split_once('?').map_or((rest, None), |(a, q)| (a, Some(q)));
+    let (authority, path) = address.split_once('/').map_or((address, None), |(a, p)| (a, Some(p)));
+    let mut shown = format!("{scheme}://");
+    match authority.rsplit_once('@') {
         Some((user_info, host)) => match user_info.split_once(':') {
-            Some((user, _)) => format!("{user}:***@{host}"),
-            None => authority.to_owned(),
+            Some((user, _)) => shown.push_str(&format!("{user}:***@{host}")),
+            None => shown.push_str(authority),
         },
-        None => authority.to_owned(),
-    };
-    match path {
-        Some(p) => format!("{scheme}://{authority}/{}", p.split_once("password=").map_or(p, |(before, _)| before)),
-        None => format!("{scheme}://{authority}"),
+        None => shown.push_str(authority),
     }
+    if let Some(path) = path {
+        shown.push('/');
+        shown.push_str(path);
+    }
+    if let Some(query) = query {
+        let masked: Vec<String> = query
+            .split('&')
+            .map(|pair| match pair.split_once('=') {
+                Some((name, _)) if name.eq_ignore_ascii_case("password") => format!("{name}=***"),
+                _ => pair.to_owned(),
+            })
+            .collect();
+        shown.push('?');
+        shown.push_str(&masked.join("&"));
+    }
+    shown
 }
 
 /// The PostgreSQL channel on which a stored batch is announced, so that
@@ -116,8 +132,9 @@ const BATCH_CHANNEL: &str = "velopace_batches";
 /// The advisory lock key of a first start ("velo" in ASCII).
 const FIRST_START_LOCK: i64 = 0x7665_6c6f;
 
-/// The first-start lock, while held (see [`Store::begin_first_start`]).
-pub(crate) struct FirstStart(Option<sqlx::pool::PoolConnection<sqlx::Postgres>>);
+/// The first-start lock, while held (see [`Store::begin_first_start`]):
+/// the connection whose session holds it, dropped or closed to free it.
+pub(crate) struct FirstStart(Option<PgConnection>);
 
 /// A connection pool of either backend.
 #[derive(Clone)]
@@ -389,16 +406,11 @@ macro_rules! renew {
     };
 }
 
-/// A batch's pending items that no replica holds, cancelled.
-macro_rules! cancel {
-    ($now:expr) => {
-        concat!(
-            "UPDATE batch_items SET status = 'cancelled' WHERE batch_id = $1 AND status = 'pending' \
-             AND (lease_expires_ms IS NULL OR lease_expires_ms < ",
-            $now,
-            ")"
-        )
-    };
+/// Whether `text` can name a stored row: PostgreSQL's text cannot hold NUL
+/// (it refuses the statement), so such a string names nothing, on either
+/// backend alike.
+pub(crate) fn can_name_a_row(text: &str) -> bool {
+    !text.contains('\0')
 }
 
 /// A lease in whole milliseconds, at least one.
@@ -456,11 +468,16 @@ impl Store {
     /// migrate once). Every connection has the database cancel statements
     /// that run past `pooling.statement_timeout`.
     pub async fn open_postgres(url: &str, pooling: Pooling) -> Result<Self, sqlx::Error> {
+        let options = PgConnectOptions::from_str(url)?;
+        // Migrations run on a connection of their own, without the timeout:
+        // the migrator waits on its lock while another replica migrates.
+        let mut migrating = PgConnection::connect_with(&options).await?;
+        sqlx::migrate!("migrations/postgres").run(&mut migrating).await?;
+        migrating.close().await?;
         let timeout_ms = pooling.statement_timeout.as_millis().max(1).to_string();
-        let options = PgConnectOptions::from_str(url)?.options([("statement_timeout", timeout_ms.as_str())]);
+        let timed = options.options([("statement_timeout", timeout_ms.as_str())]);
         let pool =
-            PgPoolOptions::new().max_connections(pooling.max_connections).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(options).await?;
-        sqlx::migrate!("migrations/postgres").run(&pool).await?;
+            PgPoolOptions::new().max_connections(pooling.max_connections).acquire_timeout(ACQUIRE_TIMEOUT).connect_with(timed).await?;
         Ok(Self { pool: Pool::Postgres(pool) })
     }
 
@@ -488,8 +505,12 @@ impl Store {
         match &self.pool {
             Pool::Sqlite(_) => Ok(FirstStart(None)),
             Pool::Postgres(pool) => {
-                let mut connection = pool.acquire().await?;
-                sqlx::query("SELECT pg_advisory_lock($1)").bind(FIRST_START_LOCK).execute(&mut *connection).await?;
+                // A connection of its own, outside the pool and without the
+                // statement timeout: the pool stays whole for the first
+                // start's own writes, and the wait for the lock is unbounded.
+                let options = (*pool.connect_options()).clone().options([("statement_timeout", "0")]);
+                let mut connection = PgConnection::connect_with(&options).await?;
+                sqlx::query("SELECT pg_advisory_lock($1)").bind(FIRST_START_LOCK).execute(&mut connection).await?;
                 Ok(FirstStart(Some(connection)))
             }
         }
@@ -497,11 +518,11 @@ impl Store {
 
     /// Lets the next replica's first start go on.
     pub(crate) async fn end_first_start(&self, held: FirstStart) {
-        if let Some(mut connection) = held.0
-            && let Err(e) = sqlx::query("SELECT pg_advisory_unlock($1)").bind(FIRST_START_LOCK).execute(&mut *connection).await
+        // Closing the connection ends its session and so its lock.
+        if let Some(connection) = held.0
+            && let Err(e) = connection.close().await
         {
-            tracing::warn!(error = %e, "cannot release the first-start lock; its connection is closed instead");
-            let _ = connection.detach();
+            tracing::warn!(error = %e, "cannot close the first-start lock's connection cleanly");
         }
     }
 
@@ -638,6 +659,9 @@ impl Store {
     }
 
     pub(crate) async fn rider(&self, account: i64, id: &str) -> Result<Option<Record>, sqlx::Error> {
+        if !can_name_a_row(id) {
+            return Ok(None);
+        }
         on_pool!(self, pool => {
             sqlx::query_as("SELECT id, name, rider_json AS json, limits_json, created_at FROM riders WHERE account_id = $1 AND id = $2")
                 .bind(account)
@@ -706,6 +730,9 @@ impl Store {
     }
 
     pub(crate) async fn course(&self, account: i64, id: &str) -> Result<Option<CourseRecord>, sqlx::Error> {
+        if !can_name_a_row(id) {
+            return Ok(None);
+        }
         on_pool!(self, pool => {
             sqlx::query_as("SELECT id, name, source, course_json, summary_json, created_at FROM courses WHERE account_id = $1 AND id = $2")
                 .bind(account)
@@ -774,6 +801,9 @@ impl Store {
 
     /// A ride's format and file as uploaded.
     pub(crate) async fn ride_file(&self, account: i64, id: &str) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
+        if !can_name_a_row(id) {
+            return Ok(None);
+        }
         on_pool!(self, pool => {
             sqlx::query_as("SELECT source, file FROM rides WHERE account_id = $1 AND id = $2")
                 .bind(account)
@@ -832,6 +862,9 @@ impl Store {
     /// A page of the account's plans that pass `filter`, newest first,
     /// without their documents.
     pub(crate) async fn plans(&self, account: i64, filter: &PlanFilter, page: &Page) -> Result<Vec<PlanRecord>, sqlx::Error> {
+        if ![&filter.rider_id, &filter.course_id].into_iter().flatten().all(|id| can_name_a_row(id)) {
+            return Ok(Vec::new());
+        }
         on_pool!(self, pool => {
             let mut query = QueryBuilder::new(
                 "SELECT id, '' AS plan_json, created_at, rider_id, course_id, strategy, predicted_time_s, summary_json FROM plans WHERE account_id = ",
@@ -891,7 +924,9 @@ impl Store {
         match &self.pool {
             Pool::Sqlite(_) => Ok(None),
             Pool::Postgres(pool) => {
-                let mut listener = PgListener::connect_with(pool).await?;
+                // On a pool of its own: the listener keeps its connection.
+                let own = PgPoolOptions::new().max_connections(1).connect_lazy_with((*pool.connect_options()).clone());
+                let mut listener = PgListener::connect_with(&own).await?;
                 listener.listen(BATCH_CHANNEL).await?;
                 Ok(Some(listener))
             }
@@ -917,8 +952,9 @@ impl Store {
         })
     }
 
-    /// Marks a batch's pending items cancelled (those a server holds, being
-    /// planned, finish);
+    /// Marks every item of a batch that has no plan yet cancelled, held or
+    /// not (a server planning one finds it no longer pending and drops its
+    /// plan);
     /// `None` when the account has no such batch, else how many were cancelled.
     pub(crate) async fn cancel_batch(&self, account: i64, id: &str) -> Result<Option<u64>, sqlx::Error> {
         on_pool!(self, pool => {
@@ -931,11 +967,10 @@ impl Store {
             if owned.is_none() {
                 return Ok(None);
             }
-            let cancel = match self.pool {
-                Pool::Sqlite(_) => cancel!(sqlite_now_ms!()),
-                Pool::Postgres(_) => cancel!(postgres_now_ms!()),
-            };
-            let done = sqlx::query(cancel).bind(id).execute(&mut *tx).await?;
+            let done = sqlx::query("UPDATE batch_items SET status = 'cancelled' WHERE batch_id = $1 AND status = 'pending'")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
             tx.commit().await?;
             Ok(Some(done.rows_affected()))
         })
@@ -1127,7 +1162,9 @@ mod tests {
         let shown = Database::parse("postgres://velopace:s3cret@db.example:5432/velopace?sslmode=require").to_string();
         assert_eq!(shown, "postgres://velopace:***@db.example:5432/velopace?sslmode=require");
         let shown = Database::parse("postgres://db.example/velopace?user=v&password=s3cret").to_string();
-        assert!(!shown.contains("s3cret"), "{shown}");
+        assert_eq!(shown, "postgres://db.example/velopace?user=v&password=***");
+        let shown = Database::parse("postgres://db.example?password=s3cret&sslmode=require").to_string();
+        assert_eq!(shown, "postgres://db.example?password=***&sslmode=require");
         assert_eq!(Database::parse("postgres://v@h/db").to_string(), "postgres://v@h/db");
     }
 

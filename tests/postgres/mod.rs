@@ -2,12 +2,14 @@
 //! PostgreSQL: made once per test process with Debian's `initdb` (from
 //! `PATH` or `/usr/lib/postgresql/*/bin`; `.ci/run` installs the
 //! `postgresql` package), in a temporary directory, on a free local port,
-//! as the `postgres` user when the tests run as root. It stops, and its
+//! as the `postgres` user when the tests run as root, taking TLS with a
+//! self-signed certificate (`openssl`) as well as plain connections. It stops, and its
 //! directory goes, when the test process ends: the server runs under a
 //! shell that waits on a pipe the process holds.
 //!
 //! Without PostgreSQL on the machine the PostgreSQL half of a test is
-//! skipped with a message on stderr (never silently).
+//! skipped with a message on stderr (never silently), unless
+//! `VELOPACE_REQUIRE_POSTGRES` is set (`.ci/run` sets it): then it fails.
 
 #![allow(dead_code)]
 
@@ -62,6 +64,10 @@ fn free_port() -> u16 {
 
 fn start() -> Option<Cluster> {
     let Some(bin) = binaries() else {
+        assert!(
+            std::env::var_os("VELOPACE_REQUIRE_POSTGRES").is_none(),
+            "VELOPACE_REQUIRE_POSTGRES is set but no PostgreSQL server programs (initdb) are on PATH or in /usr/lib/postgresql"
+        );
         let _ = writeln!(
             std::io::stderr(),
             "SKIPPED the PostgreSQL part: no PostgreSQL server programs (initdb) on PATH or in /usr/lib/postgresql \
@@ -77,15 +83,29 @@ fn start() -> Option<Cluster> {
         assert!(chown.success(), "chown postgres {}", dir.display());
     }
     let init = as_server_user(&bin.join("initdb"))
-        .args(["--auth=trust", "--username=velopace", "--encoding=UTF8", "--locale=C", "-D"])
+        // The default collation of a real server (ICU's en-US), not C: a text
+        // column that must sort bytewise has to say so (COLLATE "C").
+        .args(["--auth=trust", "--username=velopace", "--encoding=UTF8", "--locale=C.UTF-8"])
+        .args(["--locale-provider=icu", "--icu-locale=en-US", "-D"])
         .arg(dir.join("data"))
         .output()
         .expect("initdb runs");
     assert!(init.status.success(), "initdb failed: {}", String::from_utf8_lossy(&init.stderr));
+    // A self-signed certificate, so that clients can also connect over TLS
+    // (`sslmode=require`), as to a managed PostgreSQL.
+    let made = as_server_user(Path::new("openssl"))
+        .args(["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=localhost", "-keyout"])
+        .arg(dir.join("server.key"))
+        .arg("-out")
+        .arg(dir.join("server.crt"))
+        .output()
+        .expect("openssl runs");
+    assert!(made.status.success(), "openssl failed: {}", String::from_utf8_lossy(&made.stderr));
     let port = free_port();
     // The shell starts the server, waits until its stdin closes (this
     // process ended), then stops the server and removes the cluster.
-    let script = r#""$3/postgres" -D "$1/data" -p "$2" -k "$1" -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=300 >"$1/log" 2>&1 &
+    let script = r#""$3/postgres" -D "$1/data" -p "$2" -k "$1" -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=300 \
+  -c ssl=on -c ssl_cert_file="$1/server.crt" -c ssl_key_file="$1/server.key" >"$1/log" 2>&1 &
 pid=$!
 read _
 kill -INT "$pid"

@@ -82,7 +82,8 @@ pub(crate) async fn list(
     Ok(Json(BatchList { batches: rows.iter().map(BatchView::listed).collect(), next_cursor: next }))
 }
 
-/// Cancels the batch's pending items (items being planned finish); the
+/// Cancels the batch's items that have no plan yet (a plan being computed
+/// for one is dropped); the
 /// batch as it then stands.
 pub(crate) async fn cancel(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     app.store.cancel_batch(account.0, &id).await?.ok_or(ApiError::NotFound("batch"))?;

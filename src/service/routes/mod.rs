@@ -15,7 +15,7 @@ use super::App;
 use super::error::ApiError;
 use super::limits::{BODY_LIMIT_BYTES, DEFAULT_PAGE, MAX_PAGE, name_problem};
 use super::metrics::track;
-use super::store::{After, Page};
+use super::store::{After, Page, can_name_a_row};
 use crate::course::formats::FileFormat;
 use axum::Router;
 use axum::body::Bytes;
@@ -190,6 +190,9 @@ fn decode_cursor(cursor: &str) -> Option<After> {
     let bytes: Option<Vec<u8>> = (0..cursor.len()).step_by(2).map(|i| u8::from_str_radix(cursor.get(i..i + 2)?, 16).ok()).collect();
     let text = String::from_utf8(bytes?).ok()?;
     let (created_at, id) = text.split_once('\t')?;
+    if !can_name_a_row(created_at) || !can_name_a_row(id) {
+        return None;
+    }
     Some(After { created_at: created_at.to_owned(), id: id.to_owned() })
 }
 
@@ -202,14 +205,18 @@ fn paginate<T>(mut rows: Vec<T>, page: &Page, key: impl Fn(&T) -> After) -> (Vec
     (rows, next)
 }
 
-/// A resource id from the path; one that is not text names no resource (404).
+/// A resource id from the path; one that is not text, or that no row can
+/// hold, names no resource (404).
 pub(crate) struct Id(pub String);
 
 impl<S: Send + Sync> FromRequestParts<S> for Id {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
-        Path::<String>::from_request_parts(parts, state).await.map(|p| Id(p.0)).map_err(|_| ApiError::NotFound("resource"))
+        match Path::<String>::from_request_parts(parts, state).await {
+            Ok(Path(id)) if can_name_a_row(&id) => Ok(Id(id)),
+            _ => Err(ApiError::NotFound("resource")),
+        }
     }
 }
 
