@@ -1,7 +1,7 @@
-//! Schema-driven fuzzing of the real server: schemathesis generates
-//! requests from the served OpenAPI document (valid and invalid ones,
-//! single calls and stateful sequences) for a bounded time and checks that
-//! no answer is a 5xx (but for the operator's documented bounds: 503 when
+//! Schema-driven fuzzing of the real server, on SQLite and on PostgreSQL:
+//! schemathesis generates requests from the served OpenAPI document (valid
+//! and invalid ones, single calls and stateful sequences) for a bounded
+//! time and checks that no answer is a 5xx (but for the operator's documented bounds: 503 when
 //! the plan queue is full, 504 when a plan runs past its time limit), that
 //! every status and content type is one the document lists, and that every
 //! body matches its schema.
@@ -10,14 +10,17 @@
 //! a virtual environment in `target/` (see `python`).
 
 mod common;
+mod postgres;
 mod python;
 
 use common::Server;
 use std::path::Path;
 use std::process::Command;
+use std::sync::Mutex;
 use std::time::Duration;
 use velopace::service::Config;
 use velopace::service::connections::ConnectionLimits;
+use velopace::service::store::Database;
 
 /// The schemathesis release this test is written against.
 const SCHEMATHESIS: &str = "schemathesis==4.32.5";
@@ -27,11 +30,28 @@ const FUZZ_SECONDS: &str = "90";
 /// A fixed seed, to replay a failure.
 const SEED: &str = "20261217";
 
+/// The two runs take their turns: each has both cores.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
 #[test]
 fn schemathesis_finds_no_server_error_and_no_answer_outside_the_document() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    fuzz(Database::Sqlite(common::temp_dir("fuzz").join("velopace.db")));
+}
+
+/// The same on PostgreSQL, whose text refuses what SQLite takes (a NUL).
+#[test]
+fn the_same_on_postgres() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    if let Some(url) = runtime.block_on(postgres::fresh_database("fuzz")) {
+        fuzz(Database::Postgres(url));
+    }
+}
+
+fn fuzz(database: Database) {
     let (fuzzer, _) = python::tool("schemathesis", SCHEMATHESIS);
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
-    let database = common::temp_dir("fuzz").join("velopace.db");
     let config = Config { workers: 2, queue: 16, plan_time_limit: Duration::from_secs(5), ..Config::new(database) };
     let server = runtime.block_on(Server::start(config, ConnectionLimits::default()));
     let (addr, key) = (server.addr, server.key.clone());
