@@ -399,3 +399,23 @@ fn ride_commands_take_the_rider_and_the_day_as_a_document() {
         assert!(line.contains(names), "{stdin}: {line}");
     }
 }
+
+/// A PostgreSQL password never shows: not in `serve --help` (which lists
+/// the environment's settings), not in the error of a database that does
+/// not answer.
+#[test]
+fn database_passwords_never_show() {
+    let url = "postgres://velopace:s3cret@127.0.0.1:1/velopace";
+    let help = Command::new(env!("CARGO_BIN_EXE_velopace"))
+        .args(["serve", "--help"])
+        .env("DATABASE_URL", url)
+        .env("VELOPACE_METRICS_KEY", "m3tric")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&help.stdout);
+    assert!(help.status.success() && text.contains("--database"), "{text}");
+    assert!(!text.contains("s3cret") && !text.contains("m3tric"), "{text}");
+    let refused = velopace(&["keys", "list", "--database", url], "");
+    let line = refusal(&refused);
+    assert!(line.contains("velopace:***@127.0.0.1:1") && !line.contains("s3cret"), "{line}");
+}
