@@ -3,75 +3,19 @@
 //! while it holds items, and every item still ends with exactly one plan
 //! (the killed replica's leases run out and the others re-run its items).
 
-use serde_json::{Value, json};
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
+use serde_json::json;
+use serve::{Replica, free_port, http, research_batch, wait_until_up};
+use std::io::{BufRead, BufReader};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod postgres;
+mod serve;
 
 /// Items in the batch.
 const ITEMS: usize = 300;
 /// The replicas' batch lease, s: short, so the killed one's items come back soon.
 const LEASE_S: &str = "2";
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// A `velopace serve` process, killed (SIGKILL) when dropped: also when a
-/// test fails, so no replica outlives it.
-struct Replica(Child);
-
-impl Drop for Replica {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// A `velopace serve` process on `database`, listening on `port`.
-fn replica(database: &str, port: u16) -> Replica {
-    Replica(
-        Command::new(env!("CARGO_BIN_EXE_velopace"))
-            .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--database", database, "--workers", "1"])
-            .args(["--batch-lease-s", LEASE_S])
-            .env("VELOPACE_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("velopace serve starts"),
-    )
-}
-
-/// One HTTP/1.1 request (closing the connection): status and JSON body.
-fn http(port: u16, method: &str, path: &str, key: &str, body: Option<&Value>) -> (u16, Value) {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-    let body = body.map(Value::to_string).unwrap_or_default();
-    write!(
-        stream,
-        "{method} {path} HTTP/1.1\r\nHost: localhost\r\nAuthorization: Bearer {key}\r\nContent-Type: application/json\r\n\
-         Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut answer = String::new();
-    stream.read_to_string(&mut answer).unwrap();
-    let status = answer.split(' ').nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let json = answer.split_once("\r\n\r\n").and_then(|(_, b)| serde_json::from_str(b).ok()).unwrap_or(Value::Null);
-    (status, json)
-}
-
-/// Waits until the server on `port` answers `/healthz`.
-fn wait_until_up(port: u16) {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while TcpStream::connect(("127.0.0.1", port)).is_err() || http(port, "GET", "/healthz", "", None).0 != 200 {
-        assert!(Instant::now() < deadline, "the replica on {port} did not start");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
@@ -79,7 +23,7 @@ async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
     let ports = [free_port(), free_port(), free_port()];
     // Started together on the empty database, one of them makes the
     // account and prints its key and courses; the others join it.
-    let mut replicas: Vec<Replica> = ports.iter().map(|&p| replica(&url, p)).collect();
+    let mut replicas: Vec<Replica> = ports.iter().map(|&p| serve::replica(&url, p, &["--batch-lease-s", LEASE_S], "info")).collect();
     // Each replica's name on the items it holds, from its log.
     let names: Vec<std::sync::mpsc::Receiver<String>> = replicas
         .iter_mut()
@@ -122,12 +66,7 @@ async fn a_replica_killed_mid_batch_loses_no_item_and_plans_none_twice() {
     assert_eq!(listed.lines().count(), 2, "one account with one key:\n{listed}");
     assert!(rx.try_recv().is_err(), "only replica {maker} made an account");
 
-    let items: Vec<Value> = (0..ITEMS)
-        .map(|i| {
-            json!({"rider": {"mass_kg": 70 + i % 15, "cda_m2": 0.26}, "course": {"course_id": research},
-                   "limits": {"mean_power_w": 250 + i % 40, "max_power_w": 450}, "options": {"include_profile": false}})
-        })
-        .collect();
+    let items = research_batch(&research, ITEMS);
     let (status, accepted) = http(ports[1], "POST", "/v1/batches", &key, Some(&json!({"items": items})));
     assert_eq!(status, 202, "{accepted}");
     let batch = format!("/v1/batches/{}", accepted["id"].as_str().unwrap());
