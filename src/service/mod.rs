@@ -123,10 +123,7 @@ impl Service {
         routes::check_cors_origins(&config.cors_origins).map_err(StartError::Setting)?;
         let database = |source| StartError::Database { path: config.database.to_string(), source };
         let store = store::Store::connect_with(&config.database, config.pooling).await.map_err(database)?;
-        // A SQLite file has one server: what a killed one held is free again.
-        if store.is_sqlite() {
-            store.release_all_items().await.map_err(database)?;
-        }
+        store.release_items_of_an_earlier_server().await.map_err(database)?;
         let first_start = store.begin_first_start().await.map_err(database)?;
         let first_key = match store.key_count().await.map_err(database)? {
             0 => Some(create_account(&store, "default").await.map_err(StartError::FirstAccount)),

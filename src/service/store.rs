@@ -708,10 +708,7 @@ impl Store {
     }
 
     pub(crate) async fn delete_rider(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let affected = on_pool!(self, pool => {
-            sqlx::query("DELETE FROM riders WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
-        });
-        Ok(affected == 1)
+        self.delete_owned("DELETE FROM riders WHERE account_id = $1 AND id = $2", account, id).await
     }
 
     pub(crate) async fn insert_course(&self, account: i64, course: &CourseRecord) -> Result<(), sqlx::Error> {
@@ -768,10 +765,7 @@ impl Store {
     }
 
     pub(crate) async fn delete_course(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let affected = on_pool!(self, pool => {
-            sqlx::query("DELETE FROM courses WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
-        });
-        Ok(affected == 1)
+        self.delete_owned("DELETE FROM courses WHERE account_id = $1 AND id = $2", account, id).await
     }
 
     pub(crate) async fn insert_ride(&self, account: i64, ride: &RideRecord, file: &[u8]) -> Result<(), sqlx::Error> {
@@ -824,10 +818,7 @@ impl Store {
     }
 
     pub(crate) async fn delete_ride(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let affected = on_pool!(self, pool => {
-            sqlx::query("DELETE FROM rides WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
-        });
-        Ok(affected == 1)
+        self.delete_owned("DELETE FROM rides WHERE account_id = $1 AND id = $2", account, id).await
     }
 
     pub(crate) async fn insert_plan(&self, account: i64, plan: &NewPlan<'_>) -> Result<(), sqlx::Error> {
@@ -888,10 +879,7 @@ impl Store {
     }
 
     pub(crate) async fn delete_plan(&self, account: i64, id: &str) -> Result<bool, sqlx::Error> {
-        let affected = on_pool!(self, pool => {
-            sqlx::query("DELETE FROM plans WHERE account_id = $1 AND id = $2").bind(account).bind(id).execute(pool).await?.rows_affected()
-        });
-        Ok(affected == 1)
+        self.delete_owned("DELETE FROM plans WHERE account_id = $1 AND id = $2", account, id).await
     }
 
     /// Stores a batch and all its items, pending, in one transaction. Each
@@ -1055,14 +1043,24 @@ impl Store {
         Ok(())
     }
 
-    /// Gives every held item back to the queue: for a SQLite file, which
-    /// one server owns, at its start (the leases of a server that was
-    /// killed would otherwise hold its items until they ran out).
-    pub(crate) async fn release_all_items(&self) -> Result<(), sqlx::Error> {
-        on_pool!(self, pool => {
-            sqlx::query("UPDATE batch_items SET claimed_by = NULL, lease_expires_ms = NULL WHERE claimed_by IS NOT NULL").execute(pool).await?;
-        });
+    /// At a server's start: on a SQLite file, which one server owns, gives
+    /// every held item back to the queue (the leases of a server that was
+    /// killed would otherwise hold its items until they ran out). Nothing
+    /// on PostgreSQL, where other replicas' leases are live.
+    pub(crate) async fn release_items_of_an_earlier_server(&self) -> Result<(), sqlx::Error> {
+        if let Pool::Sqlite(pool) = &self.pool {
+            sqlx::query("UPDATE batch_items SET claimed_by = NULL, lease_expires_ms = NULL WHERE claimed_by IS NOT NULL")
+                .execute(pool)
+                .await?;
+        }
         Ok(())
+    }
+
+    /// Runs `statement` (`DELETE FROM … WHERE account_id = $1 AND id = $2`)
+    /// for the account's row `id`; whether there was one.
+    async fn delete_owned(&self, statement: &'static str, account: i64, id: &str) -> Result<bool, sqlx::Error> {
+        let affected = on_pool!(self, pool => sqlx::query(statement).bind(account).bind(id).execute(pool).await?.rows_affected());
+        Ok(affected == 1)
     }
 
     /// How a transaction starts: on SQLite with the write lock taken at once
@@ -1074,11 +1072,6 @@ impl Store {
             Pool::Sqlite(_) => "BEGIN IMMEDIATE",
             Pool::Postgres(_) => "BEGIN",
         }
-    }
-
-    /// Whether this is a SQLite store (one server per file).
-    pub(crate) fn is_sqlite(&self) -> bool {
-        matches!(self.pool, Pool::Sqlite(_))
     }
 
     /// Stores an item's plan and marks it done, together, if `replica`

@@ -48,8 +48,8 @@ fn is_root() -> bool {
 
 /// `program`, run as the `postgres` user when the tests run as root
 /// (PostgreSQL refuses to run as root).
-fn as_server_user(program: &Path) -> Command {
-    if is_root() {
+fn as_server_user(program: &Path, root: bool) -> Command {
+    if root {
         let mut c = Command::new("runuser");
         c.args(["-u", "postgres", "--"]).arg(program);
         c
@@ -75,14 +75,15 @@ fn start() -> Option<Cluster> {
         );
         return None;
     };
+    let root = is_root();
     let dir = std::env::temp_dir().join(format!("velopace-pg-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    if is_root() {
+    if root {
         let chown = Command::new("chown").arg("postgres:").arg(&dir).status().unwrap();
         assert!(chown.success(), "chown postgres {}", dir.display());
     }
-    let init = as_server_user(&bin.join("initdb"))
+    let init = as_server_user(&bin.join("initdb"), root)
         // The default collation of a real server (ICU's en-US), not C: a text
         // column that must sort bytewise has to say so (COLLATE "C").
         .args(["--auth=trust", "--username=velopace", "--encoding=UTF8", "--locale=C.UTF-8"])
@@ -93,7 +94,7 @@ fn start() -> Option<Cluster> {
     assert!(init.status.success(), "initdb failed: {}", String::from_utf8_lossy(&init.stderr));
     // A self-signed certificate, so that clients can also connect over TLS
     // (`sslmode=require`), as to a managed PostgreSQL.
-    let made = as_server_user(Path::new("openssl"))
+    let made = as_server_user(Path::new("openssl"), root)
         .args(["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=localhost", "-keyout"])
         .arg(dir.join("server.key"))
         .arg("-out")
@@ -111,7 +112,7 @@ read _
 kill -INT "$pid"
 wait "$pid"
 rm -rf "$1""#;
-    let keeper = as_server_user(Path::new("/bin/sh"))
+    let keeper = as_server_user(Path::new("/bin/sh"), root)
         .args(["-c", script, "sh"])
         .arg(&dir)
         .arg(port.to_string())

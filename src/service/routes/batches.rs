@@ -83,8 +83,7 @@ pub(crate) async fn list(
 }
 
 /// Cancels the batch's items that have no plan yet (a plan being computed
-/// for one is dropped); the
-/// batch as it then stands.
+/// for one is dropped); the batch as it then stands.
 pub(crate) async fn cancel(State(app): State<App>, account: Account, Id(id): Id) -> Result<impl IntoResponse, ApiError> {
     app.store.cancel_batch(account.0, &id).await?.ok_or(ApiError::NotFound("batch"))?;
     Ok(Json(batch_view(&app, account, &id).await?))
