@@ -276,6 +276,28 @@ fn a_long_climb_under_cp_w_prime() {
     holds_for(&p, "hill climb 34 km, CP/W′", Binding::Work);
 }
 
+/// A 21.1 km ride recorded as GPX (its first 26 points without elevation)
+/// under a mean alone, calm: the first run meets a kink at 3.7 km that it
+/// has no node for, and its line search feels its way along it in steps
+/// cut to 10⁻⁸ of the QP's. Stopped as stuck once 15 of 20 steps were that
+/// short, the run again with nodes near its speeds converges in a few more;
+/// let run to its iteration limit, the first run alone took 300.
+#[test]
+fn a_run_stuck_on_a_kink_hands_over_to_the_next() {
+    let label = "urbanbiker mean calm";
+    let p = problem("urbanbiker-2019-04-18.gpx.gz", MEAN, CALM);
+    let plan = plan(&p).unwrap_or_else(|e| panic!("{label}: {e}"));
+    let solver = plan.solver.as_ref().unwrap();
+    assert!(solver.converged && solver.kkt_residual < 1e-6 && solver.iterations < 100, "{label}: {solver:?}");
+    assert_eq!(plan.warnings.len(), 1, "{label}: only the course's own warning: {:?}", plan.warnings);
+    assert!(plan.warnings[0].contains("no elevation"), "{label}: {:?}", plan.warnings);
+    assert!(plan.limits.iter().all(|c| c.satisfied) && plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{label}");
+    let best: Vec<f64> = plan.intervals.iter().map(|i| i.power_w).collect();
+    let (again, _) = ride(&p, &best);
+    assert!((again.time_s - plan.predicted_time_s).abs() < 1e-6 * plan.predicted_time_s, "{label}: rides {} s", again.time_s);
+    shifts_are_slower(&p, label, &best, (plan.predicted_time_s, again.work_j), Binding::Mean(230.0));
+}
+
 /// `examples/porec-constant.json` (mean 230 W and CP/W′ with no power
 /// ceiling, in a wind) as an optimal plan. Its W′ spent at the finish takes
 /// the rider into bends far faster than the starting plan does, where the

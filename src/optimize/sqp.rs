@@ -250,6 +250,26 @@ const EXPAND: f64 = 0.5;
 /// The longest multiple of a full step [`expanded`] tries.
 const MAX_EXPANSION: f64 = 64.0;
 
+/// A run is stuck when at least `STUCK_TINY` of its last `STUCK_WINDOW`
+/// steps were cut below `TINY_STEP` of the QP's step and its KKT residual
+/// made no new low (by half) in that time: the line search is feeling its
+/// way along a kink the QP does not see, and each such step gains nothing.
+/// It stops as stalled, so that the driver can start again from its point.
+const STUCK_WINDOW: usize = 20;
+const STUCK_TINY: usize = 15;
+const TINY_STEP: f64 = 1e-4;
+
+/// Whether a run whose residual at each iteration was `residuals` and whose
+/// accepted step lengths were `steps` is stuck (see [`STUCK_WINDOW`]).
+fn stuck(residuals: &[f64], steps: &[f64]) -> bool {
+    let Some(split) = residuals.len().checked_sub(STUCK_WINDOW).filter(|&s| s > 0) else {
+        return false;
+    };
+    let low = |r: &[f64]| r.iter().fold(f64::INFINITY, |m, &v| m.min(v));
+    let tiny = steps[steps.len().saturating_sub(STUCK_WINDOW)..].iter().filter(|&&a| a < TINY_STEP).count();
+    tiny >= STUCK_TINY && low(&residuals[split..]) > 0.5 * low(&residuals[..split])
+}
+
 /// Runs the SQP from `x0`, which must lie in the model's domain.
 pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Option<Outcome> {
     let (n, n_eq) = (nlp.dimension(), nlp.equality_count());
@@ -273,6 +293,8 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
     let by_slack: Vec<bool> = (0..m).map(|r| local[r] && nlp.screened_by_slack(r)).collect();
     // The fastest feasible iterate so far: objective and point.
     let mut best: Option<(f64, Vec<f64>)> = None;
+    // Each iteration's KKT residual and accepted step length, for [`stuck`].
+    let (mut residuals, mut steps) = (Vec::new(), Vec::new());
     let outcome =
         |status, x: Vec<f64>, multipliers, values: Values, iterations, qp_iterations, kkt_residual, best: Option<(f64, Vec<f64>)>| {
             Outcome {
@@ -296,6 +318,12 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
         }
         if iteration > 0 && residual < settings.tolerance {
             return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual, best));
+        }
+        residuals.push(residual);
+        if stuck(&residuals, &steps) {
+            tracing::debug!(target: "velopace::sqp", iteration, "stuck: steps cut to nothing, no new residual low");
+            let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
+            return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
         }
         let exact = nlp.hessian(&x, &multipliers);
         let mut stand_in: Option<Triplets> = None;
@@ -530,6 +558,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
             };
             break (next, qp, taken);
         };
+        steps.push(taken);
         nlp.refresh(&next);
         let Some(evaluated) = nlp.derivatives(&next) else {
             tracing::debug!(target: "velopace::sqp", iteration, "accepted point left the model's domain");
@@ -788,5 +817,19 @@ mod tests {
         assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
         assert!(out.multipliers[0] > 0.0);
         assert!(out.kkt_residual < 1e-6);
+    }
+
+    /// Stuck: 15 of the last 20 steps cut below 10⁻⁴ and no residual low by
+    /// half in that time. Full steps, a new low, or too short a run are not.
+    #[test]
+    fn a_run_is_stuck_only_when_its_steps_are_cut_to_nothing_and_its_residual_stays() {
+        let flat = vec![1e-2; 30];
+        let tiny = [vec![1.0; 10], vec![1e-9; 20]].concat();
+        assert!(stuck(&flat, &tiny));
+        let full = [vec![1.0; 10], vec![1e-9; 14], vec![1.0; 6]].concat();
+        assert!(!stuck(&flat, &full), "14 of 20 cut");
+        let falling = [vec![1e-2; 10], vec![4e-3; 20]].concat();
+        assert!(!stuck(&falling, &tiny), "a new low by more than half");
+        assert!(!stuck(&flat[..20], &tiny[..20]), "nothing before the window to compare with");
     }
 }
