@@ -77,9 +77,14 @@ fn holds(file: &str, limits: &str, binding: Binding) {
 /// every limit kept, both baselines beaten, no faster feasible shift.
 fn holds_for(p: &Problem, label: &str, binding: Binding) {
     let plan = plan(p).unwrap_or_else(|e| panic!("{label}: {e}"));
+    assert!(plan.warnings.is_empty(), "{label}: {:?}", plan.warnings);
+    plan_holds(p, &plan, label, binding);
+}
+
+/// [`holds_for`]'s checks of a plan already made, its warnings aside.
+fn plan_holds(p: &Problem, plan: &Plan, label: &str, binding: Binding) {
     let solver = plan.solver.as_ref().unwrap();
     assert!(solver.converged && solver.kkt_residual < 1e-6, "{label}: {solver:?}");
-    assert!(plan.warnings.is_empty(), "{label}: {:?}", plan.warnings);
     for check in &plan.limits {
         assert!(check.satisfied, "{label}: {check:?}");
     }
@@ -288,14 +293,10 @@ fn a_run_stuck_on_a_kink_hands_over_to_the_next() {
     let p = problem("urbanbiker-2019-04-18.gpx.gz", MEAN, CALM);
     let plan = plan(&p).unwrap_or_else(|e| panic!("{label}: {e}"));
     let solver = plan.solver.as_ref().unwrap();
-    assert!(solver.converged && solver.kkt_residual < 1e-6 && solver.iterations < 100, "{label}: {solver:?}");
+    assert!(solver.iterations < 100, "{label}: {solver:?}");
     assert_eq!(plan.warnings.len(), 1, "{label}: only the course's own warning: {:?}", plan.warnings);
     assert!(plan.warnings[0].contains("no elevation"), "{label}: {:?}", plan.warnings);
-    assert!(plan.limits.iter().all(|c| c.satisfied) && plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{label}");
-    let best: Vec<f64> = plan.intervals.iter().map(|i| i.power_w).collect();
-    let (again, _) = ride(&p, &best);
-    assert!((again.time_s - plan.predicted_time_s).abs() < 1e-6 * plan.predicted_time_s, "{label}: rides {} s", again.time_s);
-    shifts_are_slower(&p, label, &best, (plan.predicted_time_s, again.work_j), Binding::Mean(230.0));
+    plan_holds(&p, &plan, label, Binding::Mean(230.0));
 }
 
 /// `examples/porec-constant.json` (mean 230 W and CP/W′ with no power

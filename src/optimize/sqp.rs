@@ -113,6 +113,14 @@ pub(crate) struct Settings {
     pub(crate) warm_start: bool,
 }
 
+impl Settings {
+    /// How a run that can make no more progress ends at `residual`:
+    /// converged below the acceptable tolerance, stalled above it.
+    fn stalled_at(&self, residual: f64) -> Status {
+        if residual < self.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled }
+    }
+}
+
 impl Default for Settings {
     fn default() -> Self {
         Self { max_iterations: 200, tolerance: 1e-6, acceptable_tolerance: 1e-5, warm_start: false }
@@ -322,8 +330,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
         residuals.push(residual);
         if stuck(&residuals, &steps) {
             tracing::debug!(target: "velopace::sqp", iteration, "stuck: steps cut to nothing, no new residual low");
-            let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
-            return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
+            return Some(outcome(settings.stalled_at(residual), x, multipliers, values, iteration, qp_iterations, residual, best));
         }
         let exact = nlp.hessian(&x, &multipliers);
         let mut stand_in: Option<Triplets> = None;
@@ -553,8 +560,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                     continue 'attempt;
                 }
                 let (residual, multipliers) = if at_qp < residual { (at_qp, qp.multipliers) } else { (residual, multipliers) };
-                let status = if residual < settings.acceptable_tolerance { Status::Converged } else { Status::LineSearchStalled };
-                return Some(outcome(status, x, multipliers, values, iteration, qp_iterations, residual, best));
+                return Some(outcome(settings.stalled_at(residual), x, multipliers, values, iteration, qp_iterations, residual, best));
             };
             break (next, qp, taken);
         };
