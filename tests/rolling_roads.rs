@@ -55,7 +55,7 @@ fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64) -> S
     limits.extend(set.peak_30s_w.map(|p| format!(r#""peak_30s_w": {p}"#)));
     limits.extend(set.cp_w_prime.map(|(cp, w)| format!(r#""cp_w": {cp}, "w_prime_j": {w}"#)));
     // The corners are lean-limited (40°, 8.2 m/s²); at the practical
-    // default of 1.27 m/s² three of these 48 roads do not converge
+    // default of 1.27 m/s² one of these 48 roads does not converge
     // (docs/real-roads.md, "Still open").
     format!(
         r#"{{"rider": {{"mass_kg": 76, "cda_m2": 0.27, "max_lateral_accel_mps2": 20}}, "course": {{"segments": [{}]}},

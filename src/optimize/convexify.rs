@@ -8,6 +8,12 @@
 //! — on J_A d = −c_A the added term is the constant ρ|c_A|² — and for ρ
 //! large enough makes the whole matrix positive definite, which a Cholesky
 //! factorisation (within each row's envelope) confirms.
+//!
+//! Away from an optimum the reduced Hessian itself may curve down (a W′
+//! balance's P·τ term, weighted by a large multiplier estimate): then a
+//! shift δ on the controls' diagonal alone, the smallest that makes the
+//! sum factor, acts as a trust region on the controls
+//! ([`augment_shifted`]).
 
 use super::qp::Triplets;
 
@@ -16,6 +22,8 @@ use super::qp::Triplets;
 pub(crate) struct Augmented {
     pub(crate) upper: Triplets,
     pub(crate) rho: f64,
+    /// The shift on the controls' diagonal ([`augment_shifted`]; 0: none).
+    pub(crate) shift: f64,
 }
 
 /// Smallest Cholesky pivot accepted, relative to H's largest diagonal entry.
@@ -33,10 +41,11 @@ const RHO_LADDER: [f64; 9] = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4];
 /// active, whose linearisations the QP step keeps fixed too.
 /// `position[i]` is variable i's place in an ordering that makes the matrix
 /// banded. The search starts at `hint` (the last iteration's ρ, which
-/// rarely changes) and moves down or up the ladder from there: a sum that
-/// factors for one ρ factors for every larger one, so the answer is a scan
-/// from 0's, found with a factorisation or two. `None` when no ρ works
-/// (the reduced Hessian itself is not positive definite).
+/// rarely changes) and moves down or up the ladder from there (see
+/// `ladder_search`): a sum that factors for one ρ factors for every larger
+/// one, so the answer is a scan from 0's, found with a factorisation or
+/// two. `None` when no ρ works (the reduced Hessian itself is not positive
+/// definite).
 pub(crate) fn augment(
     n: usize,
     upper: &Triplets,
@@ -45,6 +54,48 @@ pub(crate) fn augment(
     position: &[usize],
     hint: f64,
 ) -> Option<Augmented> {
+    rho_scan(n, upper, &gram(jacobian, augmented), position, hint)
+}
+
+/// H + δ·I_u + ρ·J_AᵀJ_A, I_u the identity on the `controls` columns, for
+/// the smallest δ of `SHIFT_LADDER` with which some ρ factors (and for it
+/// the smallest ρ, as [`augment`]); the search starts at `shift_hint`.
+/// `None` also when there are no controls.
+/// For when H alone is not convex on the linearised dynamics (the problem
+/// curves down there): the controls fix the other variables through the
+/// equality rows, so δ on them alone is δ·I on the reduced Hessian, a
+/// trust region on the controls. The same δ on the states would also tie
+/// every later state to its present value, and so hold back the controls
+/// that move many of them (the powers early in a ride).
+pub(crate) fn augment_shifted(
+    n: usize,
+    upper: &Triplets,
+    controls: &[usize],
+    jacobian: &Triplets,
+    augmented: &[bool],
+    position: &[usize],
+    (rho_hint, shift_hint): (f64, f64),
+) -> Option<Augmented> {
+    if controls.is_empty() {
+        return None;
+    }
+    let gram = gram(jacobian, augmented);
+    let factors = |at: usize| {
+        let mut shifted = upper.clone();
+        for &c in controls {
+            shifted.push(c, c, SHIFT_LADDER[at]);
+        }
+        rho_scan(n, &shifted, &gram, position, rho_hint).map(|aug| Augmented { shift: SHIFT_LADDER[at], ..aug })
+    };
+    ladder_search(&SHIFT_LADDER, shift_hint, factors)
+}
+
+/// The shifts δ on the controls' diagonal tried, smallest first (scaled
+/// units: s per (100 W)², against interval curvatures of order 1).
+const SHIFT_LADDER: [f64; 9] = [1e-3, 1e-2, 1e-1, 0.3, 1.0, 3.0, 1e1, 3e1, 1e2];
+
+/// J_AᵀJ_A over the rows marked in `augmented` (upper triangle).
+fn gram(jacobian: &Triplets, augmented: &[bool]) -> Triplets {
     let mut by_row: Vec<Vec<(usize, f64)>> = vec![Vec::new(); augmented.len()];
     for (r, c, v) in jacobian.entries().filter(|e| augmented[e.0]) {
         by_row[r].push((c, v));
@@ -59,6 +110,12 @@ pub(crate) fn augment(
             }
         }
     }
+    gram
+}
+
+/// H + ρ·`gram` for the smallest ρ of `RHO_LADDER` whose sum factors,
+/// searched from `hint` (see [`augment`]).
+fn rho_scan(n: usize, upper: &Triplets, gram: &Triplets, position: &[usize], hint: f64) -> Option<Augmented> {
     // Pivots are judged against H's own scale: ρ·J_AᵀJ_A adds nothing along
     // the directions the dynamics leave free.
     let scale = diagonal_scale(n, upper);
@@ -67,12 +124,22 @@ pub(crate) fn augment(
         for (r, c, v) in gram.entries() {
             sum.push(r, c, RHO_LADDER[at] * v);
         }
-        cholesky_succeeds(n, &sum, position, scale).then_some(Augmented { upper: sum, rho: RHO_LADDER[at] })
+        cholesky_succeeds(n, &sum, position, scale).then_some(Augmented { upper: sum, rho: RHO_LADDER[at], shift: 0.0 })
     };
-    let mut at = RHO_LADDER.iter().position(|&rho| rho >= hint).unwrap_or(RHO_LADDER.len() - 1);
+    ladder_search(&RHO_LADDER, hint, factors)
+}
+
+/// The `factors` answer for the smallest rung of `ladder` that factors,
+/// given that every rung above one that factors factors too: from the
+/// first rung at or above `hint`, down while the next smaller factors;
+/// or, where the hint fails, the top rung says whether any does (one
+/// factorisation, where the reduced Hessian curves down) and a bisection
+/// between them finds the first.
+fn ladder_search(ladder: &[f64], hint: f64, factors: impl Fn(usize) -> Option<Augmented>) -> Option<Augmented> {
+    let top = ladder.len() - 1;
+    let mut at = ladder.iter().position(|&rung| rung >= hint).unwrap_or(top);
     match factors(at) {
         Some(mut found) => {
-            // Down while the next smaller ρ still factors.
             while at > 0 {
                 at -= 1;
                 match factors(at) {
@@ -82,8 +149,20 @@ pub(crate) fn augment(
             }
             Some(found)
         }
-        // Up to the first ρ that factors.
-        None => (at + 1..RHO_LADDER.len()).find_map(factors),
+        None if at == top => None,
+        None => {
+            let mut found = factors(top)?;
+            // `fails` fails and `works` factors.
+            let (mut fails, mut works) = (at, top);
+            while works - fails > 1 {
+                let mid = (fails + works) / 2;
+                match factors(mid) {
+                    Some(smaller) => (found, works) = (smaller, mid),
+                    None => fails = mid,
+                }
+            }
+            Some(found)
+        }
     }
 }
 
@@ -273,6 +352,21 @@ mod tests {
         // Past the ladder's top: none.
         let h = upper(&[(0, 0, 1.0), (1, 1, -1e5)]);
         assert!(augment(2, &h, &j, &[true], &[0, 1], 1.0).is_none());
+    }
+
+    /// u a control, s = u a state: H = diag(−2, 0.5) curves down along the
+    /// dynamics (reduced Hessian −1.5), which no ρ fixes and a shift δ > 1.5
+    /// on u alone does; the search finds the smallest such rung from any hint.
+    #[test]
+    fn a_shift_on_the_controls_fixes_a_hessian_that_curves_down_on_the_dynamics() {
+        let h = upper(&[(0, 0, -2.0), (1, 1, 0.5)]);
+        let j = upper(&[(0, 0, -1.0), (0, 1, 1.0)]);
+        assert!(augment(2, &h, &j, &[true], &[0, 1], 0.0).is_none());
+        for hint in SHIFT_LADDER.iter().copied().chain([0.0, 1e6]) {
+            let aug = augment_shifted(2, &h, &[0], &j, &[true], &[0, 1], (0.0, hint)).expect("some shift works");
+            assert_eq!(aug.shift, 3.0, "hint {hint}");
+        }
+        assert!(augment_shifted(2, &h, &[], &j, &[true], &[0, 1], (0.0, 1.0)).is_none());
     }
 
     /// A long row (first and last variable coupled) inside an otherwise

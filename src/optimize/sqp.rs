@@ -42,10 +42,17 @@ pub(crate) trait Nlp {
     /// The Hessian last returned by [`Nlp::hessian`] with only the
     /// constraint rows' own curvature made convex (through its positive
     /// semidefinite part), for when no augmentation makes the exact one
-    /// convex: the augmentation is tried on it before the stand-in.
+    /// convex, shifted on the [`Nlp::controls`] or not: the augmentation is
+    /// tried on it before the stand-in.
     /// `None`: no such middle ground.
     fn partly_convex(&mut self, _multipliers: &[f64]) -> Option<Triplets> {
         None
+    }
+    /// The columns of the controls: the variables that, given the start,
+    /// fix all the others through the equality rows (see
+    /// [`convexify::augment_shifted`]). Empty: no shift is tried.
+    fn controls(&self) -> Vec<usize> {
+        Vec::new()
     }
     /// Each variable's place in an ordering that makes the Hessian and the
     /// equality rows banded.
@@ -291,6 +298,9 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
     let mut weights = vec![0.0_f64; m];
     // Where the search for the augmentation's ρ starts (its last value).
     let mut rho_hint = 0.0;
+    // Where the search for the controls' shift starts (its last value).
+    let mut shift_hint = 0.0;
+    let controls = nlp.controls();
     let mut qp_iterations = 0;
     let (mut values, mut derivs) = nlp.derivatives(&x)?;
     let position = nlp.band_position();
@@ -324,7 +334,10 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
         if super::cancel::expired() {
             return Some(outcome(Status::Cancelled, x, multipliers, values, iteration, qp_iterations, residual, best));
         }
-        if iteration > 0 && residual < settings.tolerance {
+        // With a warm start the multipliers are the last run's, so a small
+        // residual certifies the point as it stands; a cold start's zeros
+        // certify nothing before a first QP has estimated them.
+        if (iteration > 0 || settings.warm_start) && residual < settings.tolerance {
             return Some(outcome(Status::Converged, x, multipliers, values, iteration, qp_iterations, residual, best));
         }
         residuals.push(residual);
@@ -353,6 +366,8 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
         let mut used_stand_in = false;
         // Whether it took the partly convex Hessian (the trace's).
         let mut partly = false;
+        // The shift on the controls its QP took (the trace's; 0: none).
+        let mut shift = 0.0;
         let (next, qp, taken) = 'attempt: loop {
             let mut kept: Vec<bool> = (0..m)
                 .map(|r| {
@@ -369,16 +384,27 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                     }
                     (damped, 0.0)
                 } else {
-                    let found = match convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint) {
-                        Some(aug) => Some(aug),
-                        None => {
-                            let aug = nlp
-                                .partly_convex(&multipliers)
-                                .and_then(|mixed| convexify::augment(n, &mixed, &derivs.jacobian, &augmented, &position, rho_hint));
+                    let found = convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint)
+                        .or_else(|| {
+                            // The exact Hessian curves down on the dynamics: shift the controls.
+                            let aug = convexify::augment_shifted(
+                                n,
+                                &exact,
+                                &controls,
+                                &derivs.jacobian,
+                                &augmented,
+                                &position,
+                                (rho_hint, shift_hint),
+                            )?;
+                            (shift, shift_hint) = (aug.shift, aug.shift);
+                            Some(aug)
+                        })
+                        .or_else(|| {
+                            let mixed = nlp.partly_convex(&multipliers)?;
+                            let aug = convexify::augment(n, &mixed, &derivs.jacobian, &augmented, &position, rho_hint);
                             partly = aug.is_some();
                             aug
-                        }
-                    };
+                        });
                     match found {
                         Some(aug) => {
                             rho_hint = aug.rho;
@@ -533,6 +559,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                 kkt_at = %kkt_at,
                 penalty,
                 rho,
+                shift,
                 stand_in = used_stand_in,
                 partly,
                 step = qp.step.iter().fold(0.0_f64, |m, d| m.max(d.abs())),
@@ -693,6 +720,8 @@ mod tests {
     #[derive(Default)]
     struct Disk {
         convex: Triplets,
+        /// Multipliers to start from (a warm start); none: zeros.
+        warm: Option<Vec<f64>>,
     }
 
     impl Nlp for Disk {
@@ -704,6 +733,9 @@ mod tests {
         }
         fn inequality_count(&self) -> usize {
             1
+        }
+        fn initial_multipliers(&self) -> Vec<f64> {
+            self.warm.clone().unwrap_or(vec![0.0])
         }
         fn values(&mut self, x: &[f64]) -> Option<Values> {
             Some(Values {
@@ -823,6 +855,22 @@ mod tests {
         assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
         assert!(out.multipliers[0] > 0.0);
         assert!(out.kkt_residual < 1e-6);
+    }
+
+    /// A warm start at a KKT point is an answer as it stands: a step from
+    /// there could only land on a kink's other side. A cold start at the
+    /// same point (zero multipliers) takes its steps to find them.
+    #[test]
+    fn a_warm_start_at_an_optimum_converges_without_a_step() {
+        let settings = Settings::default();
+        let out = solve(&mut Disk::default(), vec![0.0, 0.0], &settings).expect("domain");
+        assert!(out.kkt_residual < settings.tolerance, "{out:?}");
+        let mut again = Disk { warm: Some(out.multipliers.clone()), ..Disk::default() };
+        let warm = solve(&mut again, out.x.clone(), &Settings { warm_start: true, ..settings }).expect("domain");
+        assert_eq!((warm.status, warm.iterations, &warm.x), (Status::Converged, 0, &out.x));
+        let cold = solve(&mut Disk::default(), out.x.clone(), &settings).expect("domain");
+        assert_eq!(cold.status, Status::Converged);
+        assert!(cold.iterations > 0);
     }
 
     /// Stuck: 15 of the last 20 steps cut below 10⁻⁴ and no residual low by

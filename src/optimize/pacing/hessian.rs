@@ -94,10 +94,30 @@ impl PacingNlp<'_> {
                 h.push(vc, vc, a);
             }
         }
-        // The time, work and balance states enter only linearly or bilinearly:
-        // a small floor keeps the stand-in definite.
-        for c in self.layout.first_state_col()..self.layout.dimension() {
-            convex.push(c, c, MIN_CURVATURE);
+        // The time, work, balance and NP states enter only linearly or
+        // bilinearly: a small floor keeps the stand-in definite. It is on
+        // each interval's increment of a state, not on the state itself: a
+        // floor on each absolute state would tie every later one to where
+        // it is, so that a power early in the ride, which moves them all,
+        // would be held back (and the QPs' changes would sweep from the
+        // finish to the start over many iterations).
+        for chain in [Var::Time, Var::Work, Var::Balance, Var::Np] {
+            for n in 1..=k {
+                let Some(c) = self.layout.col(chain(n)) else { continue };
+                // ε·[(s_n − s_{n−1})² + (s_{n+1} − s_n)²]/2's second partials in s_n.
+                match self.layout.col(chain(n + 1)) {
+                    Some(next) => {
+                        convex.push(c, c, 2.0 * MIN_CURVATURE);
+                        convex.push(c, next, -MIN_CURVATURE);
+                    }
+                    None => convex.push(c, c, MIN_CURVATURE),
+                }
+            }
+        }
+        for i in 0..k {
+            if let Some(c) = self.layout.col(Var::Recovery(i)) {
+                convex.push(c, c, MIN_CURVATURE);
+            }
         }
         // A recovery power whose balance no floor downstream presses on is
         // free along r (P fixed): the same floor in the model itself damps

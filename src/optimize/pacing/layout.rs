@@ -152,12 +152,6 @@ impl Layout {
         start + length
     }
 
-    /// The first column after the powers and speeds: the states that enter
-    /// the rows only linearly or bilinearly.
-    pub(super) fn first_state_col(&self) -> usize {
-        self.block(Block::Time).0
-    }
-
     /// The NP integral's unit, W⁴·s (1 without an NP limit).
     pub(super) fn np_scale(&self) -> f64 {
         self.np_scale

@@ -495,8 +495,16 @@ impl Nlp for PacingNlp<'_> {
         Some(self.with_rows_psd(blocks, multipliers))
     }
 
+    /// The powers, the speeds after bends (which only inequalities bound)
+    /// and, in the smooth W′ model, the recovery powers.
+    fn controls(&self) -> Vec<usize> {
+        let (powers, recoveries) = ((0..self.intervals).map(Var::Power), (0..self.intervals).map(Var::Recovery));
+        let exits = (0..self.exit_pieces.len()).map(Var::Exit);
+        powers.chain(exits).chain(recoveries).filter_map(|var| self.layout.col(var)).collect()
+    }
+
     /// The last Hessian's interval blocks with their eigenvalues lifted to a
-    /// floor, a floor on the states, and each row's own curvature through
+    /// floor, a floor on the states' increments, and each row's own curvature through
     /// its positive semidefinite part (a balance step's is indefinite in b,
     /// P and τ, a window's in P and t).
     fn stand_in(&mut self, multipliers: &[f64]) -> Triplets {
