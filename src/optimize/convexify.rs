@@ -36,9 +36,7 @@ const PIVOT_FLOOR: f64 = 1e-9;
 const RHO_LADDER: [f64; 9] = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4];
 
 /// H + ρ·J_Aᵀ J_A for the smallest ρ of `RHO_LADDER` whose sum factors.
-/// `upper` is H's upper triangle; J_A are the rows of `jacobian` marked in
-/// `augmented` — the equalities and the inequalities expected to stay
-/// active, whose linearisations the QP step keeps fixed too.
+/// `upper` is H's upper triangle; `gram` is J_AᵀJ_A ([`gram`]).
 /// `position[i]` is variable i's place in an ordering that makes the matrix
 /// banded. The search starts at `hint` (the last iteration's ρ, which
 /// rarely changes) and moves down or up the ladder from there (see
@@ -46,15 +44,18 @@ const RHO_LADDER: [f64; 9] = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4];
 /// one, so the answer is a scan from 0's, found with a factorisation or
 /// two. `None` when no ρ works (the reduced Hessian itself is not positive
 /// definite).
-pub(crate) fn augment(
-    n: usize,
-    upper: &Triplets,
-    jacobian: &Triplets,
-    augmented: &[bool],
-    position: &[usize],
-    hint: f64,
-) -> Option<Augmented> {
-    rho_scan(n, upper, &gram(jacobian, augmented), position, hint)
+pub(crate) fn augment(n: usize, upper: &Triplets, gram: &Triplets, position: &[usize], hint: f64) -> Option<Augmented> {
+    // Pivots are judged against H's own scale: ρ·J_AᵀJ_A adds nothing along
+    // the directions the dynamics leave free.
+    let scale = diagonal_scale(n, upper);
+    let factors = |at: usize| {
+        let mut sum = upper.clone();
+        for (r, c, v) in gram.entries() {
+            sum.push(r, c, RHO_LADDER[at] * v);
+        }
+        cholesky_succeeds(n, &sum, position, scale).then_some(Augmented { upper: sum, rho: RHO_LADDER[at], shift: 0.0 })
+    };
+    ladder_search(&RHO_LADDER, hint, factors)
 }
 
 /// H + δ·I_u + ρ·J_AᵀJ_A, I_u the identity on the `controls` columns, for
@@ -71,21 +72,19 @@ pub(crate) fn augment_shifted(
     n: usize,
     upper: &Triplets,
     controls: &[usize],
-    jacobian: &Triplets,
-    augmented: &[bool],
+    gram: &Triplets,
     position: &[usize],
     (rho_hint, shift_hint): (f64, f64),
 ) -> Option<Augmented> {
     if controls.is_empty() {
         return None;
     }
-    let gram = gram(jacobian, augmented);
     let factors = |at: usize| {
         let mut shifted = upper.clone();
         for &c in controls {
             shifted.push(c, c, SHIFT_LADDER[at]);
         }
-        rho_scan(n, &shifted, &gram, position, rho_hint).map(|aug| Augmented { shift: SHIFT_LADDER[at], ..aug })
+        augment(n, &shifted, gram, position, rho_hint).map(|aug| Augmented { shift: SHIFT_LADDER[at], ..aug })
     };
     ladder_search(&SHIFT_LADDER, shift_hint, factors)
 }
@@ -94,8 +93,10 @@ pub(crate) fn augment_shifted(
 /// units: s per (100 W)², against interval curvatures of order 1).
 const SHIFT_LADDER: [f64; 9] = [1e-3, 1e-2, 1e-1, 0.3, 1.0, 3.0, 1e1, 3e1, 1e2];
 
-/// J_AᵀJ_A over the rows marked in `augmented` (upper triangle).
-fn gram(jacobian: &Triplets, augmented: &[bool]) -> Triplets {
+/// J_AᵀJ_A (upper triangle), J_A the rows of `jacobian` marked in
+/// `augmented` — the equalities and the inequalities expected to stay
+/// active, whose linearisations the QP step keeps fixed too.
+pub(crate) fn gram(jacobian: &Triplets, augmented: &[bool]) -> Triplets {
     let mut by_row: Vec<Vec<(usize, f64)>> = vec![Vec::new(); augmented.len()];
     for (r, c, v) in jacobian.entries().filter(|e| augmented[e.0]) {
         by_row[r].push((c, v));
@@ -111,22 +112,6 @@ fn gram(jacobian: &Triplets, augmented: &[bool]) -> Triplets {
         }
     }
     gram
-}
-
-/// H + ρ·`gram` for the smallest ρ of `RHO_LADDER` whose sum factors,
-/// searched from `hint` (see [`augment`]).
-fn rho_scan(n: usize, upper: &Triplets, gram: &Triplets, position: &[usize], hint: f64) -> Option<Augmented> {
-    // Pivots are judged against H's own scale: ρ·J_AᵀJ_A adds nothing along
-    // the directions the dynamics leave free.
-    let scale = diagonal_scale(n, upper);
-    let factors = |at: usize| {
-        let mut sum = upper.clone();
-        for (r, c, v) in gram.entries() {
-            sum.push(r, c, RHO_LADDER[at] * v);
-        }
-        cholesky_succeeds(n, &sum, position, scale).then_some(Augmented { upper: sum, rho: RHO_LADDER[at], shift: 0.0 })
-    };
-    ladder_search(&RHO_LADDER, hint, factors)
 }
 
 /// The `factors` answer for the smallest rung of `ladder` that factors,
@@ -331,10 +316,10 @@ mod tests {
     fn augmentation_fixes_a_hessian_that_is_definite_on_the_constraints() {
         let h = upper(&[(0, 0, 1.0), (1, 1, -1.0)]);
         let j = upper(&[(0, 1, 1.0)]);
-        let aug = augment(2, &h, &j, &[true], &[0, 1], 0.0).expect("some ρ works");
+        let aug = augment(2, &h, &gram(&j, &[true]), &[0, 1], 0.0).expect("some ρ works");
         assert!(aug.rho > 1.0, "{}", aug.rho);
         // Without the constraint nothing works.
-        assert!(augment(2, &h, &Triplets::default(), &[], &[0, 1], 0.0).is_none());
+        assert!(augment(2, &h, &Triplets::default(), &[0, 1], 0.0).is_none());
     }
 
     /// The search from a hint finds what a scan from ρ = 0 finds, wherever
@@ -345,13 +330,13 @@ mod tests {
         for (c, smallest) in [(1.0, 10.0), (50.0, 100.0), (0.5, 1.0)] {
             let h = upper(&[(0, 0, 1.0), (1, 1, -c)]);
             for hint in RHO_LADDER.iter().copied().chain([5.0, 1e6]) {
-                let aug = augment(2, &h, &j, &[true], &[0, 1], hint).expect("some ρ works");
+                let aug = augment(2, &h, &gram(&j, &[true]), &[0, 1], hint).expect("some ρ works");
                 assert_eq!(aug.rho, smallest, "c = {c}, hint {hint}");
             }
         }
         // Past the ladder's top: none.
         let h = upper(&[(0, 0, 1.0), (1, 1, -1e5)]);
-        assert!(augment(2, &h, &j, &[true], &[0, 1], 1.0).is_none());
+        assert!(augment(2, &h, &gram(&j, &[true]), &[0, 1], 1.0).is_none());
     }
 
     /// u a control, s = u a state: H = diag(−2, 0.5) curves down along the
@@ -361,12 +346,12 @@ mod tests {
     fn a_shift_on_the_controls_fixes_a_hessian_that_curves_down_on_the_dynamics() {
         let h = upper(&[(0, 0, -2.0), (1, 1, 0.5)]);
         let j = upper(&[(0, 0, -1.0), (0, 1, 1.0)]);
-        assert!(augment(2, &h, &j, &[true], &[0, 1], 0.0).is_none());
+        assert!(augment(2, &h, &gram(&j, &[true]), &[0, 1], 0.0).is_none());
         for hint in SHIFT_LADDER.iter().copied().chain([0.0, 1e6]) {
-            let aug = augment_shifted(2, &h, &[0], &j, &[true], &[0, 1], (0.0, hint)).expect("some shift works");
+            let aug = augment_shifted(2, &h, &[0], &gram(&j, &[true]), &[0, 1], (0.0, hint)).expect("some shift works");
             assert_eq!(aug.shift, 3.0, "hint {hint}");
         }
-        assert!(augment_shifted(2, &h, &[], &j, &[true], &[0, 1], (0.0, 1.0)).is_none());
+        assert!(augment_shifted(2, &h, &[], &gram(&j, &[true]), &[0, 1], (0.0, 1.0)).is_none());
     }
 
     /// A long row (first and last variable coupled) inside an otherwise

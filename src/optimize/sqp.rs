@@ -384,24 +384,17 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                     }
                     (damped, 0.0)
                 } else {
-                    let found = convexify::augment(n, &exact, &derivs.jacobian, &augmented, &position, rho_hint)
+                    let gram = convexify::gram(&derivs.jacobian, &augmented);
+                    let found = convexify::augment(n, &exact, &gram, &position, rho_hint)
                         .or_else(|| {
                             // The exact Hessian curves down on the dynamics: shift the controls.
-                            let aug = convexify::augment_shifted(
-                                n,
-                                &exact,
-                                &controls,
-                                &derivs.jacobian,
-                                &augmented,
-                                &position,
-                                (rho_hint, shift_hint),
-                            )?;
+                            let aug = convexify::augment_shifted(n, &exact, &controls, &gram, &position, (rho_hint, shift_hint))?;
                             (shift, shift_hint) = (aug.shift, aug.shift);
                             Some(aug)
                         })
                         .or_else(|| {
                             let mixed = nlp.partly_convex(&multipliers)?;
-                            let aug = convexify::augment(n, &mixed, &derivs.jacobian, &augmented, &position, rho_hint);
+                            let aug = convexify::augment(n, &mixed, &gram, &position, rho_hint);
                             partly = aug.is_some();
                             aug
                         });

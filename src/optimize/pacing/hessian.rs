@@ -114,19 +114,15 @@ impl PacingNlp<'_> {
                 }
             }
         }
+        // The recovery powers (the smooth model's) get the same floor in the
+        // stand-in. A recovery power whose balance no floor downstream
+        // presses on is free along r (P fixed): the same floor in the model
+        // itself damps that drift (a proximal term; it leaves the NLP's
+        // answer alone).
         for i in 0..k {
             if let Some(c) = self.layout.col(Var::Recovery(i)) {
                 convex.push(c, c, MIN_CURVATURE);
-            }
-        }
-        // A recovery power whose balance no floor downstream presses on is
-        // free along r (P fixed): the same floor in the model itself damps
-        // that drift (a proximal term; it leaves the NLP's answer alone).
-        if self.smooth {
-            for i in 0..k {
-                if let Some(c) = self.layout.col(Var::Recovery(i)) {
-                    blocks.push(c, c, MIN_CURVATURE);
-                }
+                blocks.push(c, c, MIN_CURVATURE);
             }
         }
         let mut exact = Triplets::default();

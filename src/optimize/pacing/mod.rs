@@ -504,9 +504,9 @@ impl Nlp for PacingNlp<'_> {
     }
 
     /// The last Hessian's interval blocks with their eigenvalues lifted to a
-    /// floor, a floor on the states' increments, and each row's own curvature through
-    /// its positive semidefinite part (a balance step's is indefinite in b,
-    /// P and τ, a window's in P and t).
+    /// floor, a floor on the states' increments, and each row's own
+    /// curvature through its positive semidefinite part (a balance step's is
+    /// indefinite in b, P and τ, a window's in P and t).
     fn stand_in(&mut self, multipliers: &[f64]) -> Triplets {
         let convex = self.stand_in.clone();
         self.with_rows_psd(convex, multipliers)
