@@ -10,7 +10,7 @@
 //! factorisation (within each row's envelope) confirms.
 //!
 //! Away from an optimum the reduced Hessian itself may curve down (a W′
-//! balance's P·τ term, weighted by a large multiplier estimate): then a
+//! balance's P·τ term, weighted by the value of W′ in time): then a
 //! shift δ on the controls' diagonal alone, the smallest that makes the
 //! sum factor, acts as a trust region on the controls
 //! ([`augment_shifted`]).
