@@ -13,7 +13,9 @@
 //! balance's P·τ term, weighted by the value of W′ in time): then a
 //! shift δ on the controls' diagonal alone, the smallest that makes the
 //! sum factor, acts as a trust region on the controls
-//! ([`augment_shifted`]).
+//! ([`Envelope::augment_shifted`]). Each QP attempt lays the matrices it
+//! tests out once ([`Envelope`]), so that each ρ and δ tried costs a
+//! factorisation only.
 
 use super::qp::Triplets;
 
@@ -35,58 +37,134 @@ const PIVOT_FLOOR: f64 = 1e-9;
 /// 10⁹ on a 40 km NP + W′ plan), where the stand-in serves.
 const RHO_LADDER: [f64; 9] = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4];
 
-/// H + ρ·J_Aᵀ J_A for the smallest ρ of `RHO_LADDER` whose sum factors.
-/// `upper` is H's upper triangle; `gram` is J_AᵀJ_A ([`gram`]).
-/// `position[i]` is variable i's place in an ordering that makes the matrix
-/// banded. The search starts at `hint` (the last iteration's ρ, which
-/// rarely changes) and moves down or up the ladder from there (see
-/// `ladder_search`): a sum that factors for one ρ factors for every larger
-/// one, so the answer is a scan from 0's, found with a factorisation or
-/// two. `None` when no ρ works (the reduced Hessian itself is not positive
-/// definite).
-pub(crate) fn augment(n: usize, upper: &Triplets, gram: &Triplets, position: &[usize], hint: f64) -> Option<Augmented> {
-    // Pivots are judged against H's own scale: ρ·J_AᵀJ_A adds nothing along
-    // the directions the dynamics leave free.
-    let scale = diagonal_scale(n, upper);
-    let factors = |at: usize| {
-        let mut sum = upper.clone();
-        for (r, c, v) in gram.entries() {
-            sum.push(r, c, RHO_LADDER[at] * v);
-        }
-        cholesky_succeeds(n, &sum, position, scale).then_some(Augmented { upper: sum, rho: RHO_LADDER[at], shift: 0.0 })
-    };
-    ladder_search(&RHO_LADDER, hint, factors)
+/// The matrices H + δ·I_u + ρ·J_AᵀJ_A that one QP attempt's searches test,
+/// laid out once: the envelope of their common pattern in the banded order,
+/// H's values placed in it, and where each J_AᵀJ_A entry and each control's
+/// diagonal goes. Each (ρ, δ) tried is then a fill and a factorisation.
+/// Zeros in the envelope leave a Cholesky factor as it is, so one pattern
+/// serves every rung, ρ = 0 included.
+pub(crate) struct Envelope<'a> {
+    upper: &'a Triplets,
+    gram: &'a Triplets,
+    controls: &'a [usize],
+    /// Row i of the factor holds columns first[i]..=i from start[i] on.
+    first: Vec<usize>,
+    start: Vec<usize>,
+    /// H placed in the envelope.
+    base: Vec<f64>,
+    /// Where each entry of `gram`, in order, and each control's diagonal goes.
+    gram_slots: Vec<usize>,
+    control_slots: Vec<usize>,
+    /// H's diagonal, for the pivots' scale.
+    diagonal: Vec<f64>,
 }
 
-/// H + δ·I_u + ρ·J_AᵀJ_A, I_u the identity on the `controls` columns, for
-/// the smallest δ of `SHIFT_LADDER` with which some ρ factors (and for it
-/// the smallest ρ, as [`augment`]); the search starts at `shift_hint`.
-/// `None` also when there are no controls.
-/// For when H alone is not convex on the linearised dynamics (the problem
-/// curves down there): the controls fix the other variables through the
-/// equality rows, so δ on them alone is δ·I on the reduced Hessian, a
-/// trust region on the controls. The same δ on the states would also tie
-/// every later state to its present value, and so hold back the controls
-/// that move many of them (the powers early in a ride).
-pub(crate) fn augment_shifted(
-    n: usize,
-    upper: &Triplets,
-    controls: &[usize],
-    gram: &Triplets,
-    position: &[usize],
-    (rho_hint, shift_hint): (f64, f64),
-) -> Option<Augmented> {
-    if controls.is_empty() {
-        return None;
-    }
-    let factors = |at: usize| {
-        let mut shifted = upper.clone();
-        for &c in controls {
-            shifted.push(c, c, SHIFT_LADDER[at]);
+impl<'a> Envelope<'a> {
+    /// `upper` is H's upper triangle, `gram` J_AᵀJ_A ([`gram`]), `controls`
+    /// the columns a shift may move ([`Envelope::augment_shifted`]);
+    /// `position[i]` is variable i's place in an ordering that makes the
+    /// matrix banded.
+    pub(crate) fn new(n: usize, upper: &'a Triplets, gram: &'a Triplets, controls: &'a [usize], position: &[usize]) -> Self {
+        let lower = |r: usize, c: usize| (position[r].max(position[c]), position[r].min(position[c]));
+        let mut first: Vec<usize> = (0..n).collect();
+        for (r, c, _) in upper.entries().chain(gram.entries()) {
+            let (i, j) = lower(r, c);
+            first[i] = first[i].min(j);
         }
-        augment(n, &shifted, gram, position, rho_hint).map(|aug| Augmented { shift: SHIFT_LADDER[at], ..aug })
-    };
-    ladder_search(&SHIFT_LADDER, shift_hint, factors)
+        let mut start = Vec::with_capacity(n);
+        let mut len = 0;
+        for (i, &f) in first.iter().enumerate() {
+            start.push(len);
+            len += i - f + 1;
+        }
+        let slot = |r: usize, c: usize| {
+            let (i, j) = lower(r, c);
+            start[i] + j - first[i]
+        };
+        let mut base = vec![0.0; len];
+        let mut diagonal = vec![0.0_f64; n];
+        for (r, c, v) in upper.entries() {
+            base[slot(r, c)] += v;
+            if r == c {
+                diagonal[r] += v;
+            }
+        }
+        let gram_slots = gram.entries().map(|(r, c, _)| slot(r, c)).collect();
+        let control_slots = controls.iter().map(|&c| slot(c, c)).collect();
+        Envelope { upper, gram, controls, first, start, base, gram_slots, control_slots, diagonal }
+    }
+
+    /// H + ρ·J_AᵀJ_A for the smallest ρ of `RHO_LADDER` whose sum factors.
+    /// The search starts at `hint` (the last iteration's ρ, which rarely
+    /// changes) and moves down or up the ladder from there (see
+    /// `ladder_search`): a sum that factors for one ρ factors for every
+    /// larger one, so the answer is a scan from 0's, found with a
+    /// factorisation or two. `None` when no ρ works (the reduced Hessian
+    /// itself is not positive definite).
+    pub(crate) fn augment(&self, hint: f64) -> Option<Augmented> {
+        self.augment_at(0.0, hint)
+    }
+
+    /// H + δ·I_u + ρ·J_AᵀJ_A, I_u the identity on the controls, for the
+    /// smallest δ of `SHIFT_LADDER` with which some ρ factors (and for it
+    /// the smallest ρ, as [`Envelope::augment`]); the search starts at
+    /// `shift_hint`. `None` also when there are no controls.
+    /// For when H alone is not convex on the linearised dynamics (the
+    /// problem curves down there): the controls fix the other variables
+    /// through the equality rows, so δ on them alone is δ·I on the reduced
+    /// Hessian, a trust region on the controls. The same δ on the states
+    /// would also tie every later state to its present value, and so hold
+    /// back the controls that move many of them (the powers early in a ride).
+    pub(crate) fn augment_shifted(&self, (rho_hint, shift_hint): (f64, f64)) -> Option<Augmented> {
+        if self.controls.is_empty() {
+            return None;
+        }
+        ladder_search(&SHIFT_LADDER, shift_hint, |at| self.augment_at(SHIFT_LADDER[at], rho_hint))
+    }
+
+    /// The smallest ρ for the shift `shift` ([`Envelope::augment`]).
+    fn augment_at(&self, shift: f64, hint: f64) -> Option<Augmented> {
+        // Pivots are judged against the shifted H's own scale: ρ·J_AᵀJ_A
+        // adds nothing along the directions the dynamics leave free.
+        let mut diagonal = self.diagonal.clone();
+        if shift != 0.0 {
+            for &c in self.controls {
+                diagonal[c] += shift;
+            }
+        }
+        let scale = diagonal.into_iter().fold(1e-300_f64, |m, v| m.max(v.abs()));
+        let mut l = Vec::with_capacity(self.base.len());
+        let factors = |at: usize| {
+            let rho = RHO_LADDER[at];
+            l.clone_from(&self.base);
+            if shift != 0.0 {
+                for &s in &self.control_slots {
+                    l[s] += shift;
+                }
+            }
+            if rho != 0.0 {
+                for (&s, v) in self.gram_slots.iter().zip(&self.gram.values) {
+                    l[s] += rho * v;
+                }
+            }
+            cholesky_in_place(&self.first, &self.start, &mut l, scale).then(|| self.assembled(shift, rho))
+        };
+        ladder_search(&RHO_LADDER, hint, factors)
+    }
+
+    /// H + δ·I_u + ρ·J_AᵀJ_A as triplets, for the QP.
+    fn assembled(&self, shift: f64, rho: f64) -> Augmented {
+        let mut sum = self.upper.clone();
+        if shift != 0.0 {
+            for &c in self.controls {
+                sum.push(c, c, shift);
+            }
+        }
+        for (r, c, v) in self.gram.entries() {
+            sum.push(r, c, rho * v);
+        }
+        Augmented { upper: sum, rho, shift }
+    }
 }
 
 /// The shifts δ on the controls' diagonal tried, smallest first (scaled
@@ -120,7 +198,7 @@ pub(crate) fn gram(jacobian: &Triplets, augmented: &[bool]) -> Triplets {
 /// or, where the hint fails, the top rung says whether any does (one
 /// factorisation, where the reduced Hessian curves down) and a bisection
 /// between them finds the first.
-fn ladder_search(ladder: &[f64], hint: f64, factors: impl Fn(usize) -> Option<Augmented>) -> Option<Augmented> {
+fn ladder_search(ladder: &[f64], hint: f64, mut factors: impl FnMut(usize) -> Option<Augmented>) -> Option<Augmented> {
     let top = ladder.len() - 1;
     let mut at = ladder.iter().position(|&rung| rung >= hint).unwrap_or(top);
     match factors(at) {
@@ -151,41 +229,14 @@ fn ladder_search(ladder: &[f64], hint: f64, factors: impl Fn(usize) -> Option<Au
     }
 }
 
-/// Largest diagonal entry (in size) of the n×n matrix given by its upper
-/// triangle, at least 1e-300.
-fn diagonal_scale(n: usize, upper: &Triplets) -> f64 {
-    let mut diag = vec![0.0_f64; n];
-    for (r, _, v) in upper.entries().filter(|e| e.0 == e.1) {
-        diag[r] += v;
-    }
-    diag.into_iter().fold(1e-300_f64, |m, v| m.max(v.abs()))
-}
-
-/// Whether the symmetric matrix with upper triangle `upper`, reordered by
-/// `position`, has a Cholesky factor with every pivot above `PIVOT_FLOOR·scale`.
-/// Each row of the factor lives within that row's envelope (its first
-/// nonzero to the diagonal), stored contiguously: the work is the sum of the
-/// squared row widths, and the few long rows (30 s windows) cost only themselves.
-fn cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], scale: f64) -> bool {
-    let lower = |r: usize, c: usize| (position[r].max(position[c]), position[r].min(position[c]));
-    let mut first: Vec<usize> = (0..n).collect();
-    for (r, c, _) in upper.entries() {
-        let (i, j) = lower(r, c);
-        first[i] = first[i].min(j);
-    }
-    // Row i holds columns first[i]..=i from start[i] on.
-    let mut start = Vec::with_capacity(n);
-    let mut len = 0;
-    for (i, &f) in first.iter().enumerate() {
-        start.push(len);
-        len += i - f + 1;
-    }
-    let mut l = vec![0.0; len];
-    for (r, c, v) in upper.entries() {
-        let (i, j) = lower(r, c);
-        l[start[i] + j - first[i]] += v;
-    }
-    for i in 0..n {
+/// Whether the symmetric matrix `l`, stored by rows within each row's
+/// envelope (row i holds columns `first[i]..=i` from `start[i]` on, in the
+/// banded order), has a Cholesky factor with every pivot above
+/// `PIVOT_FLOOR·scale`; `l` is overwritten by the factor as far as it got.
+/// The work is the sum of the squared row widths, and the few long rows
+/// (30 s windows) cost only themselves.
+fn cholesky_in_place(first: &[usize], start: &[usize], l: &mut [f64], scale: f64) -> bool {
+    for i in 0..first.len() {
         let (fi, si) = (first[i], start[i]);
         for j in fi..=i {
             let (fj, sj) = (first[j], start[j]);
@@ -299,6 +350,28 @@ mod tests {
 
     fn upper(entries: &[(usize, usize, f64)]) -> Triplets {
         entries.iter().copied().collect()
+    }
+
+    fn cholesky_succeeds(n: usize, upper: &Triplets, position: &[usize], scale: f64) -> bool {
+        let none = Triplets::default();
+        let envelope = Envelope::new(n, upper, &none, &[], position);
+        let mut l = envelope.base.clone();
+        cholesky_in_place(&envelope.first, &envelope.start, &mut l, scale)
+    }
+
+    fn augment(n: usize, h: &Triplets, gram: &Triplets, position: &[usize], hint: f64) -> Option<Augmented> {
+        Envelope::new(n, h, gram, &[], position).augment(hint)
+    }
+
+    fn augment_shifted(
+        n: usize,
+        h: &Triplets,
+        controls: &[usize],
+        gram: &Triplets,
+        position: &[usize],
+        hints: (f64, f64),
+    ) -> Option<Augmented> {
+        Envelope::new(n, h, gram, controls, position).augment_shifted(hints)
     }
 
     #[test]

@@ -31,7 +31,7 @@ pub(crate) trait Nlp {
         vec![0.0; self.equality_count() + self.inequality_count()]
     }
     /// The Hessian of the Lagrangian f + zᵀc at `x`, z = `multipliers`
-    /// (upper triangle; possibly indefinite — [`convexify::augment`] makes
+    /// (upper triangle; possibly indefinite — [`convexify::Envelope::augment`] makes
     /// it convex when it can).
     fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets;
     /// A positive-definite stand-in for the Hessian last returned by
@@ -50,7 +50,7 @@ pub(crate) trait Nlp {
     }
     /// The columns of the controls: the variables that, given the start,
     /// fix all the others through the equality rows (see
-    /// [`convexify::augment_shifted`]). Empty: no shift is tried.
+    /// [`convexify::Envelope::augment_shifted`]). Empty: no shift is tried.
     fn controls(&self) -> Vec<usize> {
         Vec::new()
     }
@@ -385,16 +385,18 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                     (damped, 0.0)
                 } else {
                     let gram = convexify::gram(&derivs.jacobian, &augmented);
-                    let found = convexify::augment(n, &exact, &gram, &position, rho_hint)
+                    let envelope = convexify::Envelope::new(n, &exact, &gram, &controls, &position);
+                    let found = envelope
+                        .augment(rho_hint)
                         .or_else(|| {
                             // The exact Hessian curves down on the dynamics: shift the controls.
-                            let aug = convexify::augment_shifted(n, &exact, &controls, &gram, &position, (rho_hint, shift_hint))?;
+                            let aug = envelope.augment_shifted((rho_hint, shift_hint))?;
                             (shift, shift_hint) = (aug.shift, aug.shift);
                             Some(aug)
                         })
                         .or_else(|| {
                             let mixed = nlp.partly_convex(&multipliers)?;
-                            let aug = convexify::augment(n, &mixed, &gram, &position, rho_hint);
+                            let aug = convexify::Envelope::new(n, &mixed, &gram, &[], &position).augment(rho_hint);
                             partly = aug.is_some();
                             aug
                         });
