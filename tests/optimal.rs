@@ -395,3 +395,38 @@ fn a_crest_is_crawled_over_on_the_speed_floor() {
     assert!((slowest.end_m - 970.0).abs() < 1e-6, "slowest at {} m, not the crest", slowest.end_m);
     assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
 }
+
+/// A starting plan may crawl below the speed floor where the limits do not
+/// make the rider: here the steady-speed plan coasts down into an 8.6 m
+/// hairpin at the foot of a 4 % climb and crawls up from it at 41 W, below
+/// 1 m/s. The floor stays at 1.01 m/s there (a ride at the rider's max
+/// power clears it), the optimum keeps it at every cue, and the SQP does
+/// not run along the propulsive force's cap at 1 m/s, on which it stalled.
+#[test]
+fn a_start_that_crawls_where_the_limits_need_not_leaves_the_floor_in_place() {
+    let doc = r#"{"rider": {"mass_kg": 76, "cda_m2": 0.27},
+        "course": {"segments": [
+            {"length_m": 193.63769698964327, "grade": -0.05780962271058461, "heading_deg": 180},
+            {"length_m": 519.0524302011637, "grade": 0.09431257049668851, "heading_deg": 132.36259283344998, "corner_radius_m": 11.18720470583038},
+            {"length_m": 637.8166736794308, "grade": -0.06525298042866791, "heading_deg": 82.10603775608342, "corner_radius_m": 27.519558416595768},
+            {"length_m": 555.5995567974651, "grade": 0.10154338203649188, "heading_deg": 84.12358938487625, "corner_radius_m": 13.592687744780173},
+            {"length_m": 722.0934197550204, "grade": 0.1363358476342855, "heading_deg": 264.12358938487625},
+            {"length_m": 312.9864174744965, "grade": 0.017658246952924922, "heading_deg": 264.12358938487625},
+            {"length_m": 219.94694628906706, "grade": 0.07767739542678924, "heading_deg": 264.12358938487625},
+            {"length_m": 407.7935284641414, "grade": 0.14037220370978346, "heading_deg": 84.12358938487625},
+            {"length_m": 328.14076433143015, "grade": -0.04040080925340685, "heading_deg": 84.12358938487625, "corner_radius_m": 8.613547971625543},
+            {"length_m": 554.1184551084021, "grade": 0.043604065297999234, "heading_deg": 264.12358938487625}]},
+        "environment": {"air_density_kg_m3": 1.2, "wind_speed_mps": 4.855218199796496, "wind_from_deg": 250},
+        "limits": {"mean_power_w": 219.89961332242808, "max_power_w": 439.4975635706495},
+        "options": {"include_profile": false}}"#;
+    let p = parse(doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = optimal(&p);
+    let (ride, _) = evaluate(&p, &PowerProfile::per_interval(p.options.cue_interval_m, &powers(&plan))).unwrap();
+    let cue_m = p.options.cue_interval_m;
+    let at_cues: Vec<_> = ride.steps.iter().filter(|s| ((s.end_m / cue_m).round() * cue_m - s.end_m).abs() < 1e-6).collect();
+    assert!(at_cues.len() > 50, "{} cue ends", at_cues.len());
+    for s in at_cues {
+        assert!(s.end_speed_mps > SPEED_FLOOR_MPS - 1e-6, "{} m/s at {} m", s.end_speed_mps, s.end_m);
+    }
+    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+}

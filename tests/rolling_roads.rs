@@ -1,6 +1,7 @@
 //! Property: on any rolling road — bends, U-turns, grades to ±15 %, wind —
-//! under any feasible set of limits, the optimiser converges to a plan that
-//! keeps every limit and beats both baselines.
+//! under any feasible set of limits, with the corners taken at the practical
+//! limit or lean-limited, the optimiser converges to a plan that keeps every
+//! limit and beats both baselines.
 
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
@@ -40,7 +41,9 @@ fn limits() -> impl Strategy<Value = LimitSet> {
         })
 }
 
-fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64) -> String {
+/// The request; `lean_limited` takes the bends at the 40° lean (8.2 m/s²)
+/// instead of the practical default of 1.27 m/s².
+fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64, lean_limited: bool) -> String {
     let mut heading = 0.0;
     let course: Vec<String> = segs
         .iter()
@@ -54,11 +57,9 @@ fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64) -> S
     limits.extend(set.max_w.map(|m| format!(r#""max_power_w": {m}"#)));
     limits.extend(set.peak_30s_w.map(|p| format!(r#""peak_30s_w": {p}"#)));
     limits.extend(set.cp_w_prime.map(|(cp, w)| format!(r#""cp_w": {cp}, "w_prime_j": {w}"#)));
-    // The corners are lean-limited (40°, 8.2 m/s²); at the practical
-    // default of 1.27 m/s² one of these 48 roads does not converge
-    // (docs/real-roads.md, "Still open").
+    let corners = if lean_limited { r#", "max_lateral_accel_mps2": 20"# } else { "" };
     format!(
-        r#"{{"rider": {{"mass_kg": 76, "cda_m2": 0.27, "max_lateral_accel_mps2": 20}}, "course": {{"segments": [{}]}},
+        r#"{{"rider": {{"mass_kg": 76, "cda_m2": 0.27{corners}}}, "course": {{"segments": [{}]}},
             "environment": {{"air_density_kg_m3": 1.2, "wind_speed_mps": {wind}, "wind_from_deg": 250}},
             "limits": {{{}}}, "options": {{"include_profile": false}}}}"#,
         course.join(", "),
@@ -72,8 +73,8 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 48, rng_seed: RngSeed::Fixed(2026), ..ProptestConfig::default() })]
 
     #[test]
-    fn any_rolling_road_converges(segs in segments(), limits in limits(), wind in 0.0..6.0f64) {
-        let doc = request(&segs, limits, wind);
+    fn any_rolling_road_converges(segs in segments(), limits in limits(), wind in 0.0..6.0f64, lean_limited in prop::bool::weighted(0.25)) {
+        let doc = request(&segs, limits, wind, lean_limited);
         let problem = parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
         let plan = match plan(&problem) {
             // Limits no plan can keep (a climb too steep for the ceiling, W′

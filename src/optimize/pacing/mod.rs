@@ -34,7 +34,8 @@ pub(crate) use wprime::{Branch, Kink};
 /// Power variables are in units of this many watts.
 pub(crate) const POWER_SCALE_W: f64 = 100.0;
 /// No plan has the rider slower than this at a change of gradient or a
-/// cue (or than its starting plan, where that is slower). The pacing problem's
+/// cue (or than its starting plan, where that is slower and the interval's
+/// own power limits could not lift the rider clear of it). The pacing problem's
 /// time-weighted mean power pays for every second of crawling with power
 /// to spend elsewhere, so over a steep crest or up a finishing ramp its
 /// optimum creeps towards the stall at 0.5 m/s, where the model ends and no
@@ -192,9 +193,11 @@ impl<'a> PacingNlp<'a> {
 
     /// Has the next point evaluated (the starting plan of the next run) set
     /// each interval's speed floor: [`SPEED_FLOOR_MPS`], or just under the
-    /// interval's lowest speed there where that is slower, so that a climb
-    /// the limits only let the rider crawl up stays feasible. (Taken from
-    /// that point's own rides, which the run needs anyway.)
+    /// interval's lowest speed there where that is slower and the interval
+    /// ridden at its power ceiling would be too ([`PacingNlp::clears_floor`]),
+    /// so that a climb the limits only let the rider crawl up stays
+    /// feasible. (Taken from that point's own rides, which the run needs
+    /// anyway.)
     pub(crate) fn fit_speed_floors(&mut self) {
         self.fit_floors = true;
         self.last = None;
@@ -344,14 +347,46 @@ impl<'a> PacingNlp<'a> {
             .collect()
     }
 
+    /// Whether interval `i`, entered at `entry_mps` and ridden at the most
+    /// power its limits allow it alone (`max_power_w`, `peak_30s_w`; without
+    /// either, any), stays clear of the speed floor. Then a starting plan
+    /// that crawls there below the floor is only a poor guess, and the floor
+    /// stays where it is: lowered under 1 m/s it would let the SQP's path
+    /// run along the propulsive force's cap there, a kink on which its line
+    /// search stalls (a starting plan that coasts into a hairpin at the
+    /// foot of a climb, and crawls up from it at 41 W).
+    fn clears_floor(&self, i: usize, entry_mps: f64) -> bool {
+        let Some(ceiling_w) = [self.limits.max_power_w, self.limits.peak_30s_w].into_iter().flatten().reduce(f64::min) else {
+            return true;
+        };
+        let mut speed_mps = entry_mps;
+        for p in self.shooter.pieces_of(i) {
+            let Ok(map) = self.shooter.piece_map(p, speed_mps, ceiling_w) else {
+                return false;
+            };
+            if map.lowest_speed_mps - FLOOR_MARGIN_MPS < SPEED_FLOOR_MPS {
+                return false;
+            }
+            let piece = &self.shooter.pieces()[p];
+            // A node's end speed is the unbraked arrival; the next piece starts braked.
+            speed_mps = if piece.node_end { map.end_speed_mps.min(piece.end_cap_mps) } else { map.end_speed_mps };
+        }
+        true
+    }
+
     /// Values and derivatives at `x`; `None` where the rider stalls.
     fn evaluate(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
         let pt = self.unpack(x);
         let maps = self.ride_maps(&pt, true)?;
         self.lowest_piece = self.lowest_pieces(&maps);
         if std::mem::take(&mut self.fit_floors) {
-            for (floor, &p) in self.speed_floors_mps.iter_mut().zip(&self.lowest_piece) {
-                *floor = SPEED_FLOOR_MPS.min(maps[p].lowest_speed_mps - FLOOR_MARGIN_MPS);
+            for (i, &p) in self.lowest_piece.iter().enumerate() {
+                let lowest_mps = maps[p].lowest_speed_mps;
+                self.speed_floors_mps[i] = if lowest_mps - FLOOR_MARGIN_MPS >= SPEED_FLOOR_MPS || self.clears_floor(i, pt.speeds_mps[i]) {
+                    SPEED_FLOOR_MPS
+                } else {
+                    lowest_mps - FLOOR_MARGIN_MPS
+                };
             }
         }
         let mut constraints = Vec::with_capacity(self.rows.len());
