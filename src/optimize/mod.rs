@@ -38,6 +38,12 @@ const POLISH_FEASIBLE: f64 = 1e-4;
 /// press across CP: the rounds before the last need not converge fully
 /// (the last one, with no branch left to flip, does).
 const FLIP_TOLERANCE: f64 = 1e-2;
+/// After the first (loose) W′ branch round, when more than this share of
+/// the intervals press across CP, the smooth model takes over from there
+/// ([`smooth_from`]): the optimum trades W′ at CP over much of the ride,
+/// which flips reach only round by round (and the branch optimum then
+/// needs the smooth polish all the same).
+const SMOOTH_EARLY_SHARE: f64 = 0.5;
 /// How often one optimisation re-reads its 30 s windows where they lie
 /// ([`PacingNlp::relayout`]); past that it reads them where they lie at
 /// every point ([`PacingNlp::free_windows`]) for a last run from there.
@@ -275,6 +281,7 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
     // Branch rounds stop early to flip, but a resumed solve's branches are
     // an optimum's already.
     let mut loose = limits.w_prime.is_some() && !warm;
+    let mut first_round = true;
     let (outcome, stuck) = loop {
         let tolerance = if loose { FLIP_TOLERANCE } else { KKT_TOLERANCE };
         let outcome = run_to(&mut nlp, x, MAX_ITERATIONS, iterations, warm, tolerance)?;
@@ -292,6 +299,14 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
             // to its fixed point; later rounds follow it step by step.
             nlp.set_start_speed(shooter.flat_steady_speed_mps(nlp.unpack(&outcome.x).mean_power_w()));
             nlp.settle_start();
+        }
+        let share = pressing.len() as f64 / shooter.interval_count() as f64;
+        if std::mem::take(&mut first_round) && loose && share > SMOOTH_EARLY_SHARE {
+            match smooth_from(shooter, &nlp, limits, &outcome, (iterations, qp_iterations))? {
+                Ok(optimum) => return Ok(optimum),
+                // It stopped short: the branch rounds go on, its iterations counted.
+                Err(spent) => (iterations, qp_iterations) = (iterations + spent.0, qp_iterations + spent.1),
+            }
         }
         // 30 s windows whose ends have moved into other intervals: run again
         // with them read where they lie now.
@@ -358,6 +373,23 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
         _ => probe,
     };
     let slower = smooth.unpack(&polished.x).times_s[shooter.interval_count()] > branch_time_s;
+    if polished.status != sqp::Status::Converged {
+        // A polish that stops short but rode a plan that keeps every limit
+        // and is faster than the branch optimum shows that optimum is none
+        // of the model's problem: it is not to be handed out as one. The
+        // faster plan, uncertified, is the answer's candidate.
+        let faster = polished
+            .best_feasible
+            .as_ref()
+            .map(|x| smooth.unpack(x))
+            .filter(|pt| pt.times_s[shooter.interval_count()] < branch_time_s - POLISH_GAIN * branch_time_s);
+        if let Some(pt) = faster {
+            let totals = (polish_before.0 + polished.iterations, polish_before.1 + polished.qp_iterations);
+            let report = report(&smooth, polished.status, totals, polished.kkt_residual);
+            let candidates_w = vec![pt.powers_w, branch_point.powers_w];
+            return Err(OptimizeError::NotConverged(Box::new(Unfinished { report, candidates_w })));
+        }
+    }
     if polished.status != sqp::Status::Converged || slower {
         // The smooth model's SQP can stall far from an optimum (its free
         // recovery directions), its linearised rows can look inconsistent
@@ -367,6 +399,32 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
         return branched(outcome, spent, true);
     }
     finish(&smooth, polished, BranchState::default(), polish_before)
+}
+
+/// The smooth model's optimum ([`Kink::Smooth`]) from the point where a
+/// branch run (of `branch`) ended, at its start speed and speed floors,
+/// if that SQP converges; `before` (SQP, QP) iterations went first.
+/// Otherwise the (SQP, QP) iterations it spent.
+fn smooth_from(
+    shooter: &Shooter,
+    branch: &PacingNlp<'_>,
+    limits: &Limits,
+    outcome: &sqp::Outcome,
+    before: (usize, u32),
+) -> Result<Result<Optimum, (usize, u32)>, OptimizeError> {
+    let mut smooth = PacingNlp::new(shooter, branch.start_speed_mps(), *limits, Kink::Smooth);
+    smooth.set_speed_floors(branch.speed_floors_mps());
+    let start = smooth.pack(&smooth.consistent_point(&branch.unpack(&outcome.x).powers_w)?);
+    smooth.relayout(&start);
+    match run(&mut smooth, start, MAX_ITERATIONS, before.0, true) {
+        Ok(polished) if polished.status == sqp::Status::Converged => finish(&smooth, polished, BranchState::default(), before).map(Ok),
+        Ok(stopped) => Ok(Err((stopped.iterations, stopped.qp_iterations))),
+        Err(OptimizeError::Cancelled) => Err(OptimizeError::Cancelled),
+        Err(OptimizeError::NotConverged(unfinished) | OptimizeError::Infeasible { unfinished, .. }) => {
+            Ok(Err((unfinished.report.iterations.saturating_sub(before.0), 0)))
+        }
+        Err(other) => Err(other),
+    }
 }
 
 /// One SQP run of at most `max_iterations`, `warm` if `x` lies near the
