@@ -24,7 +24,7 @@ use super::qp::Triplets;
 pub(crate) struct Augmented {
     pub(crate) upper: Triplets,
     pub(crate) rho: f64,
-    /// The shift on the controls' diagonal ([`augment_shifted`]; 0: none).
+    /// The shift on the controls' diagonal ([`Envelope::augment_shifted`]; 0: none).
     pub(crate) shift: f64,
 }
 

@@ -300,8 +300,8 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
             nlp.set_start_speed(shooter.flat_steady_speed_mps(nlp.unpack(&outcome.x).mean_power_w()));
             nlp.settle_start();
         }
-        let share = pressing.len() as f64 / shooter.interval_count() as f64;
-        if std::mem::take(&mut first_round) && loose && share > SMOOTH_EARLY_SHARE {
+        let most_press = pressing.len() as f64 > SMOOTH_EARLY_SHARE * shooter.interval_count() as f64;
+        if std::mem::take(&mut first_round) && loose && most_press {
             match smooth_from(shooter, &nlp, limits, &outcome, (iterations, qp_iterations))? {
                 Ok(optimum) => return Ok(optimum),
                 // It stopped short: the branch rounds go on, its iterations counted.
@@ -344,10 +344,7 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
     // model can: a few of its iterations show whether that is worth much.
     let branch_point = nlp.unpack(&outcome.x);
     let branch_time_s = branch_point.times_s[shooter.interval_count()];
-    let mut smooth = PacingNlp::new(shooter, nlp.start_speed_mps(), *limits, Kink::Smooth);
-    smooth.set_speed_floors(nlp.speed_floors_mps());
-    let start = smooth.pack(&smooth.consistent_point(&branch_point.powers_w)?);
-    smooth.relayout(&start);
+    let (mut smooth, start) = smooth_model(shooter, &nlp, limits, &branch_point.powers_w)?;
     let probe = match run(&mut smooth, start, POLISH_PROBE, iterations, true) {
         Ok(probe) => probe,
         Err(OptimizeError::Cancelled) => return Err(OptimizeError::Cancelled),
@@ -401,10 +398,25 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
     finish(&smooth, polished, BranchState::default(), polish_before)
 }
 
-/// The smooth model's optimum ([`Kink::Smooth`]) from the point where a
-/// branch run (of `branch`) ended, at its start speed and speed floors,
-/// if that SQP converges; `before` (SQP, QP) iterations went first.
-/// Otherwise the (SQP, QP) iterations it spent.
+/// The smooth model ([`Kink::Smooth`]) of `branch`'s problem, at its start
+/// speed and speed floors, and its point for `powers_w` (states ridden).
+fn smooth_model<'a>(
+    shooter: &'a Shooter,
+    branch: &PacingNlp<'_>,
+    limits: &Limits,
+    powers_w: &[f64],
+) -> Result<(PacingNlp<'a>, Vec<f64>), OptimizeError> {
+    let mut smooth = PacingNlp::new(shooter, branch.start_speed_mps(), *limits, Kink::Smooth);
+    smooth.set_speed_floors(branch.speed_floors_mps());
+    let start = smooth.pack(&smooth.consistent_point(powers_w)?);
+    smooth.relayout(&start);
+    Ok((smooth, start))
+}
+
+/// The smooth model's optimum from the point where a branch run (of
+/// `branch`) ended, if that SQP converges; `before` (SQP, QP) iterations
+/// went first. Otherwise the (SQP, QP) iterations it spent (none counted
+/// for a run that left the model's domain, as the polish does).
 fn smooth_from(
     shooter: &Shooter,
     branch: &PacingNlp<'_>,
@@ -412,18 +424,12 @@ fn smooth_from(
     outcome: &sqp::Outcome,
     before: (usize, u32),
 ) -> Result<Result<Optimum, (usize, u32)>, OptimizeError> {
-    let mut smooth = PacingNlp::new(shooter, branch.start_speed_mps(), *limits, Kink::Smooth);
-    smooth.set_speed_floors(branch.speed_floors_mps());
-    let start = smooth.pack(&smooth.consistent_point(&branch.unpack(&outcome.x).powers_w)?);
-    smooth.relayout(&start);
+    let (mut smooth, start) = smooth_model(shooter, branch, limits, &branch.unpack(&outcome.x).powers_w)?;
     match run(&mut smooth, start, MAX_ITERATIONS, before.0, true) {
         Ok(polished) if polished.status == sqp::Status::Converged => finish(&smooth, polished, BranchState::default(), before).map(Ok),
         Ok(stopped) => Ok(Err((stopped.iterations, stopped.qp_iterations))),
         Err(OptimizeError::Cancelled) => Err(OptimizeError::Cancelled),
-        Err(OptimizeError::NotConverged(unfinished) | OptimizeError::Infeasible { unfinished, .. }) => {
-            Ok(Err((unfinished.report.iterations.saturating_sub(before.0), 0)))
-        }
-        Err(other) => Err(other),
+        Err(_) => Ok(Err((0, 0))),
     }
 }
 
