@@ -71,13 +71,13 @@ fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64, lean
 }
 
 /// The roads of the sample whose plan the optimiser could not certify.
-/// Two of the 48 are CP/W′ roads whose W′ branch optimum is not the
-/// optimum — the smooth polish rides a feasible plan faster than it (on
-/// one by 12.5 s, 1.4 %) — and whose polish stalls short of certifying its
-/// own (docs/real-roads.md, "Still open"): each answers that faster plan,
-/// uncertified. A third fails the test.
+/// One of the 48 is a CP/W′ road whose W′ branch optimum is not the
+/// optimum — the smooth polish rides a feasible plan 12.5 s (1.4 %) faster
+/// than it — and whose polish stalls short of certifying its own
+/// (docs/real-roads.md, "Still open"): it answers that faster plan,
+/// uncertified. A second fails the test.
 static UNCERTIFIED: Mutex<BTreeSet<String>> = Mutex::new(BTreeSet::new());
-const UNCERTIFIED_AT_MOST: usize = 2;
+const UNCERTIFIED_AT_MOST: usize = 1;
 
 proptest! {
     // A fixed sample (the same 48 roads every run), so that CI is

@@ -273,12 +273,6 @@ const MAX_EXPANSION: f64 = 64.0;
 const STUCK_WINDOW: usize = 20;
 const STUCK_TINY: usize = 15;
 const TINY_STEP: f64 = 1e-4;
-/// A run is also stuck when its KKT residual made no new low below
-/// `STALE_GAIN` of the one before in its last `STALE_WINDOW` iterations,
-/// whatever its steps: a run whose full steps (a rescue's, say) go back and
-/// forth without progress is caught here, not only at the iteration limit.
-const STALE_WINDOW: usize = 40;
-const STALE_GAIN: f64 = 0.9;
 
 /// Whether a run whose residual at each iteration was `residuals` and whose
 /// accepted step lengths were `steps` is stuck (see [`STUCK_WINDOW`]).
@@ -288,12 +282,7 @@ fn stuck(residuals: &[f64], steps: &[f64]) -> bool {
     };
     let low = |r: &[f64]| r.iter().fold(f64::INFINITY, |m, &v| m.min(v));
     let tiny = steps[steps.len().saturating_sub(STUCK_WINDOW)..].iter().filter(|&&a| a < TINY_STEP).count();
-    let stale = residuals
-        .len()
-        .checked_sub(STALE_WINDOW)
-        .filter(|&s| s > 0)
-        .is_some_and(|s| low(&residuals[s..]) > STALE_GAIN * low(&residuals[..s]));
-    stale || (tiny >= STUCK_TINY && low(&residuals[split..]) > 0.5 * low(&residuals[..split]))
+    tiny >= STUCK_TINY && low(&residuals[split..]) > 0.5 * low(&residuals[..split])
 }
 
 /// Runs the SQP from `x0`, which must lie in the model's domain.
@@ -882,7 +871,7 @@ mod tests {
     /// Stuck: 15 of the last 20 steps cut below 10⁻⁴ and no residual low by
     /// half in that time. Full steps, a new low, or too short a run are not.
     #[test]
-    fn a_run_whose_steps_are_cut_to_nothing_is_stuck_when_its_residual_stays() {
+    fn a_run_is_stuck_only_when_its_steps_are_cut_to_nothing_and_its_residual_stays() {
         let flat = vec![1e-2; 30];
         let tiny = [vec![1.0; 10], vec![1e-9; 20]].concat();
         assert!(stuck(&flat, &tiny));
@@ -891,15 +880,5 @@ mod tests {
         let falling = [vec![1e-2; 10], vec![4e-3; 20]].concat();
         assert!(!stuck(&falling, &tiny), "a new low by more than half");
         assert!(!stuck(&flat[..20], &tiny[..20]), "nothing before the window to compare with");
-    }
-
-    #[test]
-    fn a_run_is_stuck_when_its_residual_makes_no_new_low_for_long_whatever_its_steps() {
-        let full = vec![1.0; 50];
-        let flat = [vec![1e-2; 10], vec![9.5e-3; 40]].concat();
-        assert!(stuck(&flat, &full));
-        let creeping: Vec<f64> = (0..50).map(|k| 1e-2 * 0.99_f64.powi(k)).collect();
-        assert!(!stuck(&creeping, &full), "1 % a step is progress");
-        assert!(!stuck(&flat[..40], &full[..40]), "nothing before the window to compare with");
     }
 }
