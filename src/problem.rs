@@ -50,6 +50,12 @@ impl Limits {
         self.mean_power_w.is_some() || self.work_j.is_some() || self.peak_30s_w.is_some() || self.normalized_power_w.is_some()
     }
 
+    /// Whether CP/W′ is the only limit on the total effort: no mean, work or
+    /// NP limit (a power bound or the 30 s peak limits it only locally).
+    pub(crate) fn w_prime_is_the_only_budget(&self) -> bool {
+        self.w_prime.is_some() && self.mean_power_w.is_none() && self.work_j.is_none() && self.normalized_power_w.is_none()
+    }
+
     /// The floor and the ceiling on every cue's power, W (∞ without a max).
     pub fn power_bounds_w(&self) -> (f64, f64) {
         (self.min_power_w, self.max_power_w.unwrap_or(f64::INFINITY))

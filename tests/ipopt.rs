@@ -6,8 +6,12 @@
 //! The two CP/W′ problems are ones where W′ is traded between intervals at
 //! CP: on `rolling-wind-w-prime` the branch model alone stopped 1.1 % slower
 //! than IPOPT, which is what the smooth polish in `optimize` is for. Two
-//! problems limit NP and the 30 s peak, and three are a real road: the
-//! first 12 km of the Poreč GPS course, smoothed, as 10 m segments.
+//! problems limit NP and the 30 s peak, and six are a real road: the
+//! first 12 km of the Poreč GPS course, smoothed, as 10 m segments, under
+//! mean + max, a 30 s peak, NP, CP/W′ alone (where the plan started from
+//! constant power stopped 0.35 % slower than IPOPT, at a local optimum
+//! that holds CP and spends W′ only on the last climb), CP/W′ with a mean
+//! limit, and every limit at once.
 
 use std::path::Path;
 use velopace::request::parse;
@@ -29,6 +33,9 @@ fn ipopt_finds_no_faster_plan() {
         "porec-12km-segments-mean-max",
         "porec-12km-segments-peak-30s",
         "porec-12km-segments-np",
+        "porec-12km-segments-w-prime",
+        "porec-12km-segments-w-prime-mean",
+        "porec-12km-segments-every-limit",
     ];
     for name in names {
         let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();

@@ -26,7 +26,18 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
     // optimum's do, where constant power puts every interval on one side
     // (and the branch rounds take longer, or end at a slower branch optimum).
     let steady_w = baselines.steady.as_ref().ok().map(|steady| steady_speed_powers(problem, steady.target_mps));
+    // With the W′ pair the only budget of effort, the steady-speed plan is
+    // the start even where constant power is faster: a constant plan draws
+    // W′ down evenly and never recovers, and from there the SQP settles on
+    // a local optimum that holds CP and spends W′ only at the end, where
+    // one that spends it on each climb and wins it back on the descents
+    // after is faster (0.35 % on 12 km of Poreč, docs/real-roads.md). The
+    // steady-speed plan has the optimum's shape: above CP up hills, below
+    // it down them. A mean, work or NP limit gives the descents' power a
+    // price of its own, and the two starts reach the same optimum.
+    let w_prime_only = problem.limits.w_prime_is_the_only_budget();
     let constant_faster = match (&baselines.constant, &baselines.steady) {
+        (Ok(_), Ok(_)) if w_prime_only => false,
         (Ok(constant), Ok(steady)) => constant.ride.time_s() < steady.ride.time_s(),
         (Ok(_), Err(_)) => true,
         (Err(_), _) => false,
