@@ -5,6 +5,7 @@
 //! sample, which must say so and keep the limits all the same).
 
 use proptest::prelude::*;
+use proptest::test_runner::TestCaseError;
 use proptest::test_runner::RngSeed;
 use std::collections::BTreeSet;
 use std::sync::Mutex;
@@ -20,10 +21,11 @@ fn segments() -> impl Strategy<Value = Vec<(f64, f64, f64, Option<f64>)>> {
     )
 }
 
-/// A mean-power limit and, optionally, a max, a 30 s peak and CP with W′.
+/// A mean-power limit (or none, with CP/W′) and, optionally, a max, a 30 s
+/// peak and CP with W′.
 #[derive(Debug, Clone, Copy)]
 struct LimitSet {
-    mean_w: f64,
+    mean_w: Option<f64>,
     max_w: Option<f64>,
     peak_30s_w: Option<f64>,
     cp_w_prime: Option<(f64, f64)>,
@@ -37,7 +39,7 @@ fn limits() -> impl Strategy<Value = LimitSet> {
         prop::option::of((0.95..1.15f64, 6_000.0..25_000.0f64)),
     )
         .prop_map(|(mean_w, max, peak, wp)| LimitSet {
-            mean_w,
+            mean_w: Some(mean_w),
             max_w: max.map(|m| mean_w + m),
             peak_30s_w: peak.map(|p| mean_w + p),
             cp_w_prime: wp.map(|(cp, w)| (cp * mean_w, w)),
@@ -56,7 +58,7 @@ fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64, lean
             format!(r#"{{"length_m": {length_m}, "grade": {grade}, "heading_deg": {heading}{corner}}}"#)
         })
         .collect();
-    let mut limits = vec![format!(r#""mean_power_w": {}"#, set.mean_w)];
+    let mut limits: Vec<String> = set.mean_w.map(|m| format!(r#""mean_power_w": {m}"#)).into_iter().collect();
     limits.extend(set.max_w.map(|m| format!(r#""max_power_w": {m}"#)));
     limits.extend(set.peak_30s_w.map(|p| format!(r#""peak_30s_w": {p}"#)));
     limits.extend(set.cp_w_prime.map(|(cp, w)| format!(r#""cp_w": {cp}, "w_prime_j": {w}"#)));
@@ -79,6 +81,52 @@ fn request(segs: &[(f64, f64, f64, Option<f64>)], set: LimitSet, wind: f64, lean
 static UNCERTIFIED: Mutex<BTreeSet<String>> = Mutex::new(BTreeSet::new());
 const UNCERTIFIED_AT_MOST: usize = 1;
 
+/// The plan for `doc` converges, keeps every limit and beats both baselines
+/// (or, for at most `allowed` roads counted in `uncertified`, says it is no
+/// certified optimum and keeps the limits all the same).
+fn plan_holds(doc: &str, uncertified: &Mutex<BTreeSet<String>>, allowed: usize) -> Result<(), TestCaseError> {
+    let problem = parse(doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = match plan(&problem) {
+        // Limits no plan can keep (a climb too steep for the ceiling, W′
+        // too small for the course) are the rider's, not the solver's.
+        Err(PlanError::Infeasible { .. }) => return Ok(()),
+        other => other.unwrap_or_else(|e| panic!("{doc}: {e}")),
+    };
+    let solver = plan.solver.as_ref().unwrap();
+    if !solver.converged {
+        // Counted by road: proptest may run a road more than once.
+        let count = {
+            let mut roads = uncertified.lock().unwrap();
+            roads.insert(doc.to_owned());
+            roads.len()
+        };
+        prop_assert!(count <= allowed, "{doc}: {solver:?}");
+        prop_assert!(plan.warnings.iter().any(|w| w.contains("not a certified optimum")), "{doc}: {:?}", plan.warnings);
+    }
+    for check in &plan.limits {
+        prop_assert!(check.satisfied, "{doc}: {check:?}");
+    }
+    for baseline in &plan.baselines {
+        prop_assert!(baseline.time_saved_s >= -1e-9 * plan.predicted_time_s, "{doc}: {baseline:?}");
+    }
+    Ok(())
+}
+
+/// CP/W′ as the only budget: CP, W′ and, optionally, a max and a 30 s peak
+/// above CP (the optimiser's start is then the steady-speed plan).
+fn w_prime_limits() -> impl Strategy<Value = LimitSet> {
+    (150.0..300.0f64, 6_000.0..25_000.0f64, prop::option::of(60.0..250.0f64), prop::option::of(30.0..120.0f64)).prop_map(
+        |(cp_w, w_prime_j, max, peak)| LimitSet {
+            mean_w: None,
+            max_w: max.map(|m| cp_w + m),
+            peak_30s_w: peak.map(|p| cp_w + p),
+            cp_w_prime: Some((cp_w, w_prime_j)),
+        },
+    )
+}
+
+static UNCERTIFIED_W_PRIME_ALONE: Mutex<BTreeSet<String>> = Mutex::new(BTreeSet::new());
+
 proptest! {
     // A fixed sample (the same 48 roads every run), so that CI is
     // deterministic; docs/real-roads.md says what random samples find. A
@@ -87,30 +135,18 @@ proptest! {
 
     #[test]
     fn any_rolling_road_converges(segs in segments(), limits in limits(), wind in 0.0..6.0f64, lean_limited in prop::bool::weighted(0.25)) {
-        let doc = request(&segs, limits, wind, lean_limited);
-        let problem = parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
-        let plan = match plan(&problem) {
-            // Limits no plan can keep (a climb too steep for the ceiling, W′
-            // too small for the course) are the rider's, not the solver's.
-            Err(PlanError::Infeasible { .. }) => return Ok(()),
-            other => other.unwrap_or_else(|e| panic!("{doc}: {e}")),
-        };
-        let solver = plan.solver.as_ref().unwrap();
-        if !solver.converged {
-            // Counted by road: proptest may run a road more than once.
-            let count = {
-                let mut roads = UNCERTIFIED.lock().unwrap();
-                roads.insert(doc.clone());
-                roads.len()
-            };
-            prop_assert!(count <= UNCERTIFIED_AT_MOST, "{doc}: {solver:?}");
-            prop_assert!(plan.warnings.iter().any(|w| w.contains("not a certified optimum")), "{doc}: {:?}", plan.warnings);
-        }
-        for check in &plan.limits {
-            prop_assert!(check.satisfied, "{doc}: {check:?}");
-        }
-        for baseline in &plan.baselines {
-            prop_assert!(baseline.time_saved_s >= -1e-9 * plan.predicted_time_s, "{doc}: {baseline:?}");
-        }
+        plan_holds(&request(&segs, limits, wind, lean_limited), &UNCERTIFIED, UNCERTIFIED_AT_MOST)?;
+    }
+}
+
+proptest! {
+    // A fixed sample of 24 roads, as above.
+    #![proptest_config(ProptestConfig { cases: 24, rng_seed: RngSeed::Fixed(2026), max_shrink_iters: 0, ..ProptestConfig::default() })]
+
+    #[test]
+    fn any_rolling_road_converges_under_cp_w_prime_alone(
+        segs in segments(), limits in w_prime_limits(), wind in 0.0..6.0f64, lean_limited in prop::bool::weighted(0.25),
+    ) {
+        plan_holds(&request(&segs, limits, wind, lean_limited), &UNCERTIFIED_W_PRIME_ALONE, 0)?;
     }
 }

@@ -383,7 +383,9 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
         if let Some(pt) = faster {
             let totals = (polish_before.0 + polished.iterations, polish_before.1 + polished.qp_iterations);
             let report = report(&smooth, polished.status, totals, polished.kkt_residual);
-            let candidates_w = vec![pt.powers_w, branch_point.powers_w];
+            // Where the polish stood goes last: a rerun with more bends as
+            // nodes starts there ([`Unfinished`]).
+            let candidates_w = vec![pt.powers_w, branch_point.powers_w, smooth.unpack(&polished.x).powers_w];
             return Err(OptimizeError::NotConverged(Box::new(Unfinished { report, candidates_w })));
         }
     }
