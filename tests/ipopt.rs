@@ -3,15 +3,16 @@
 //! its answers are committed in tests/data/ipopt/*.ipopt.json). IPOPT must
 //! not find a plan more than 0.05 % faster — here the two agree to 10⁻⁵ —
 //! and IPOPT's own plan, ridden in velopace's engine, is no faster than ours.
-//! The two CP/W′ problems are ones where W′ is traded between intervals at
+//! The research and rolling CP/W′ problems are ones where W′ is traded at
 //! CP: on `rolling-wind-w-prime` the branch model alone stopped 1.1 % slower
 //! than IPOPT, which is what the smooth polish in `optimize` is for. Two
-//! problems limit NP and the 30 s peak, and six are a real road: the
+//! problems limit NP and the 30 s peak, and seven are a real road: the
 //! first 12 km of the Poreč GPS course, smoothed, as 10 m segments, under
 //! mean + max, a 30 s peak, NP, CP/W′ alone (where the plan started from
 //! constant power stopped 0.35 % slower than IPOPT, at a local optimum
-//! that holds CP and spends W′ only on the last climb), CP/W′ with a mean
-//! limit, and every limit at once.
+//! that holds CP and spends W′ only on the last climb), CP/W′ with a 30 s
+//! peak (there 0.24 % slower), CP/W′ with a mean limit, and every limit at
+//! once.
 
 use std::path::Path;
 use velopace::request::parse;
@@ -34,6 +35,7 @@ fn ipopt_finds_no_faster_plan() {
         "porec-12km-segments-peak-30s",
         "porec-12km-segments-np",
         "porec-12km-segments-w-prime",
+        "porec-12km-segments-w-prime-30s",
         "porec-12km-segments-w-prime-mean",
         "porec-12km-segments-every-limit",
     ];

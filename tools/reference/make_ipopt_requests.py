@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Writes the NP / peak-30 s request documents of tests/data/ipopt/:
 
-- porec-12km-segments-{mean-max,peak-30s,np,w-prime,w-prime-mean,every-limit}.json:
-  the first 12 000 m of the real GPS track tests/data/porec-70.3-bike.gpx as a segments course. The
-  track is cut at 12 000 m (great-circle distance, the last point
-  interpolated) and put through course_check.py's pipeline — resampled into
+- porec-12km-segments-{mean-max,peak-30s,np,w-prime,w-prime-30s,w-prime-mean,
+  every-limit}.json: the first 12 000 m of the real GPS track
+  tests/data/porec-70.3-bike.gpx as a segments course. The track is cut at
+  12 000 m (great-circle distance, the last point interpolated) and put through course_check.py's pipeline — resampled into
   1200 steps of exactly 10 m, Gaussian elevation smoothing (sigma 50 m,
   renormalised at the ends), gradient clipped to ±30 % — one segment per
   step, its heading the initial great-circle bearing between the step's two
@@ -76,6 +76,7 @@ def main():
         ('porec-12km-segments-peak-30s', {'mean_power_w': 230, 'max_power_w': 450, 'peak_30s_w': 350}),
         ('porec-12km-segments-np', {'normalized_power_w': 235, 'max_power_w': 400}),
         ('porec-12km-segments-w-prime', {'cp_w': 240, 'w_prime_j': 18000, 'max_power_w': 450}),
+        ('porec-12km-segments-w-prime-30s', {'cp_w': 240, 'w_prime_j': 18000, 'max_power_w': 450, 'peak_30s_w': 350}),
         ('porec-12km-segments-w-prime-mean', {'mean_power_w': 230, 'max_power_w': 450, 'cp_w': 240, 'w_prime_j': 18000}),
         ('porec-12km-segments-every-limit',
          {'mean_power_w': 230, 'max_power_w': 450, 'peak_30s_w': 350, 'cp_w': 240, 'w_prime_j': 18000}),
