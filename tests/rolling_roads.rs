@@ -5,8 +5,8 @@
 //! sample, which must say so and keep the limits all the same).
 
 use proptest::prelude::*;
-use proptest::test_runner::TestCaseError;
 use proptest::test_runner::RngSeed;
+use proptest::test_runner::TestCaseError;
 use std::collections::BTreeSet;
 use std::sync::Mutex;
 use velopace::request::parse;

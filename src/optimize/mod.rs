@@ -244,9 +244,13 @@ pub enum OptimizeError {
 /// ([`Kink::Smooth`]) from there — kept only if that converges.
 pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, from: Start<'_>) -> Result<Optimum, OptimizeError> {
     let start_speed_mps = start_speed.initial();
+    let tied = matches!(start_speed, StartSpeed::Settling { .. });
     if let Start::Resume(resume) = from {
         if resume.kink == Kink::Smooth {
             let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Smooth);
+            if tied {
+                nlp.tie_start();
+            }
             nlp.set_speed_floors(&resume.speed_floors_mps);
             nlp.warm_multipliers(resume.multipliers.clone());
             nlp.relayout(&resume.x);
@@ -255,6 +259,9 @@ pub fn optimize(shooter: &Shooter, start_speed: StartSpeed, limits: &Limits, fro
         }
     }
     let mut nlp = PacingNlp::new(shooter, start_speed_mps, *limits, Kink::Branches);
+    if tied {
+        nlp.tie_start();
+    }
     let mut flips = vec![0_u8; shooter.interval_count()];
     let mut declined = false;
     let mut x = match from {
@@ -410,6 +417,7 @@ fn smooth_model<'a>(
 ) -> Result<(PacingNlp<'a>, Vec<f64>), OptimizeError> {
     let mut smooth = PacingNlp::new(shooter, branch.start_speed_mps(), *limits, Kink::Smooth);
     smooth.set_speed_floors(branch.speed_floors_mps());
+    smooth.tie_start_as(branch);
     let start = smooth.pack(&smooth.consistent_point(powers_w)?);
     smooth.relayout(&start);
     Ok((smooth, start))

@@ -65,9 +65,10 @@ pub(crate) trait Nlp {
         None
     }
     /// Updates the problem's parameters that follow the solution, at an
-    /// accepted point `x` (the SQP then asks for the values and derivatives
-    /// at `x`, which must be those of the updated problem).
-    fn refresh(&mut self, _x: &[f64]) {}
+    /// accepted point `x` whose multipliers the step's QP estimates as
+    /// `multipliers` (the SQP then asks for the values and derivatives at
+    /// `x`, which must be those of the updated problem).
+    fn refresh(&mut self, _x: &[f64], _multipliers: &[f64]) {}
     /// Whether inequality row `row` is local — it bounds a few neighbouring
     /// variables — so that leaving it out of a QP while it has slack cannot
     /// free the whole step (see `screened_qp`). Whole-ride rows are not.
@@ -587,7 +588,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
             break (next, qp, taken);
         };
         steps.push(taken);
-        nlp.refresh(&next);
+        nlp.refresh(&next, &qp.multipliers);
         let Some(evaluated) = nlp.derivatives(&next) else {
             tracing::debug!(target: "velopace::sqp", iteration, "accepted point left the model's domain");
             return Some(outcome(Status::LeftDomain, x, multipliers, values, iteration, qp_iterations, residual, best));

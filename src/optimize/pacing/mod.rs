@@ -14,6 +14,7 @@ mod hessian;
 mod layout;
 mod np;
 mod rows;
+mod start;
 mod terms;
 mod windows;
 mod wprime;
@@ -28,6 +29,7 @@ pub(crate) use layout::{Point, Var};
 use np::interval_integral;
 pub(crate) use rows::Row;
 use rows::rows_for;
+use start::MeanPowerPrice;
 use wprime::balance_step;
 pub(crate) use wprime::{Branch, Kink};
 
@@ -111,6 +113,15 @@ pub(crate) struct PacingNlp<'a> {
     speed_floors_mps: Vec<f64>,
     /// Whether the next point evaluated sets the floors ([`PacingNlp::fit_speed_floors`]).
     fit_floors: bool,
+    /// Whether the start speed is the default one, tied to the plan's mean
+    /// power ([`PacingNlp::tie_start`]).
+    tied: bool,
+    /// Then the objective's price on mean power ([`start`]); `None` until
+    /// the first point is evaluated.
+    price: Option<MeanPowerPrice>,
+    /// How the rows move with the start speed at the last point evaluated:
+    /// (row, ∂c/∂v₀ in the row's scaled units per m/s).
+    start_partials: Vec<(usize, f64)>,
 }
 
 impl<'a> PacingNlp<'a> {
@@ -159,7 +170,37 @@ impl<'a> PacingNlp<'a> {
             rows_psd: None,
             window_intervals: Vec::new(),
             windows_free: false,
+            tied: false,
+            price: None,
+            start_partials: Vec::new(),
         }
+    }
+
+    /// The start speed is the default one, the flat steady speed at the
+    /// plan's own mean power: the objective prices mean power by what it
+    /// gains through the start ([`start`]), repriced at every accepted point.
+    /// The first price is set at the first point evaluated, under the
+    /// multipliers the run starts from.
+    pub(crate) fn tie_start(&mut self) {
+        self.tied = true;
+    }
+
+    /// Ties the start as `other` does, at `other`'s price.
+    pub(crate) fn tie_start_as(&mut self, other: &PacingNlp<'_>) {
+        (self.tied, self.price) = (other.tied, other.price);
+    }
+
+    /// The objective at `pt` and its gradient.
+    fn objective(&self, pt: &Point) -> (f64, Vec<f64>) {
+        match self.price {
+            Some(price) => (price.objective(pt), price.gradient(pt, &self.layout)),
+            None => (pt.times_s[self.intervals], MeanPowerPrice::default().gradient(pt, &self.layout)),
+        }
+    }
+
+    /// The price on mean power at `pt` under `multipliers` ([`start`]).
+    fn priced(&self, pt: &Point, multipliers: &[f64]) -> MeanPowerPrice {
+        MeanPowerPrice::at(pt.mean_power_w(), &self.start_partials, multipliers, |p| self.shooter.flat_steady_speed_mps(p))
     }
 
     /// Rides from `start_speed_mps` from now on (the variables keep their
@@ -392,6 +433,7 @@ impl<'a> PacingNlp<'a> {
         let mut constraints = Vec::with_capacity(self.rows.len());
         let mut jacobian = Triplets::default();
         let mut second = Vec::new();
+        self.start_partials.clear();
         for (r, &row) in self.rows.iter().enumerate() {
             let terms = self.row_terms(row, &pt, &maps);
             let scale = row.scale(self.layout.np_scale());
@@ -399,6 +441,8 @@ impl<'a> PacingNlp<'a> {
             for (var, partial) in terms.grad {
                 if let Some(c) = self.layout.col(var) {
                     jacobian.push(r, c, partial * self.layout.unit(var) / scale);
+                } else if var == Var::Speed(0) {
+                    self.start_partials.push((r, partial / scale));
                 }
             }
             for (a, b, partial) in terms.hess {
@@ -407,11 +451,11 @@ impl<'a> PacingNlp<'a> {
                 }
             }
         }
-        let values = Values { objective: pt.times_s[self.intervals], constraints };
-        let mut gradient = vec![0.0; self.dimension()];
-        if let Some(c) = self.layout.col(Var::Time(self.intervals)) {
-            gradient[c] = 1.0;
+        if self.tied && self.price.is_none() {
+            self.price = Some(self.priced(&pt, &self.initial_multipliers()));
         }
+        let (objective, gradient) = self.objective(&pt);
+        let values = Values { objective, constraints };
         self.maps = maps;
         self.second = second;
         Some((values, Derivatives { gradient, jacobian }))
@@ -459,12 +503,14 @@ impl Nlp for PacingNlp<'_> {
         let scale = self.layout.np_scale();
         let constraints = self.rows.iter().map(|&row| self.row_terms(row, &pt, &maps).value / row.scale(scale)).collect();
         self.lowest_piece = kept;
-        Some(Values { objective: pt.times_s[self.intervals], constraints })
+        Some(Values { objective: self.objective(&pt).0, constraints })
     }
 
     fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
-        if let Some((at, values, derivs)) = self.last.take() {
+        if let Some((at, mut values, mut derivs)) = self.last.take() {
             if at == x {
+                // Priced again since: the objective moves with the price.
+                (values.objective, derivs.gradient) = self.objective(&self.unpack(x));
                 return Some((values, derivs));
             }
         }
@@ -475,12 +521,17 @@ impl Nlp for PacingNlp<'_> {
     /// for the mean power at `x`, if it moved by `SETTLE_STEP_MPS` or more
     /// (each move costs the point's derivatives again). The states at `x`
     /// then miss the new start by a little, which the next step's equality
-    /// rows take up.
-    fn refresh(&mut self, x: &[f64]) {
+    /// rows take up. With the start tied to the mean power, the price on
+    /// mean power is set again at `x` under `multipliers` ([`start`]).
+    fn refresh(&mut self, x: &[f64], multipliers: &[f64]) {
+        let pt = self.unpack(x);
+        if self.tied {
+            self.price = Some(self.priced(&pt, multipliers));
+        }
         if !self.settle {
             return;
         }
-        let start = self.shooter.flat_steady_speed_mps(self.unpack(x).mean_power_w());
+        let start = self.shooter.flat_steady_speed_mps(pt.mean_power_w());
         if start.is_finite() && (start - self.start_speed_mps).abs() >= SETTLE_STEP_MPS {
             self.set_start_speed(start);
         }
@@ -520,7 +571,11 @@ impl Nlp for PacingNlp<'_> {
 
     /// The exact Hessian of the Lagrangian ([`PacingNlp::exact_hessian`]).
     fn hessian(&mut self, x: &[f64], multipliers: &[f64]) -> Triplets {
-        self.exact_hessian(x, multipliers)
+        let mut h = self.exact_hessian(x, multipliers);
+        if let Some(price) = self.price {
+            price.add_hessian(&self.unpack(x), &self.layout, &mut h);
+        }
+        h
     }
 
     /// The last Hessian's interval blocks as they are, with each row's own
