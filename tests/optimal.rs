@@ -430,3 +430,36 @@ fn a_start_that_crawls_where_the_limits_need_not_leaves_the_floor_in_place() {
     }
     assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
 }
+
+/// Under CP/W′ alone the plan's mean power is free, and with it the default
+/// start, the flat steady speed at that mean: the optimum is the optimum
+/// with the start tied in. Held only at its own start's fixed point, the
+/// plan of this random road's W′ budget was certified 0.044 s slower than
+/// constant power (its mean 3.4 W lower, its start slower). It must beat
+/// constant power, and no feasible ±2 W change of one interval, ridden from
+/// its own default start, may beat it.
+#[test]
+fn under_cp_w_prime_alone_the_optimum_weighs_what_its_mean_does_to_the_start() {
+    let doc = r#"{"rider": {"mass_kg": 76, "cda_m2": 0.27}, "course": {"segments": [
+            {"length_m": 268.6, "grade": 0.1444, "heading_deg": 323.9}, {"length_m": 427.5, "grade": -0.0277, "heading_deg": 316.6},
+            {"length_m": 93.4, "grade": 0.1448, "heading_deg": 316.6, "corner_radius_m": 31.5}, {"length_m": 644.3, "grade": -0.0421, "heading_deg": 136.6},
+            {"length_m": 229.2, "grade": -0.1378, "heading_deg": 140.0}, {"length_m": 85.5, "grade": -0.1176, "heading_deg": 150.8, "corner_radius_m": 7.7},
+            {"length_m": 486.5, "grade": -0.1116, "heading_deg": 205.5}, {"length_m": 889.9, "grade": 0.0349, "heading_deg": 25.5, "corner_radius_m": 24.3}]},
+        "environment": {"air_density_kg_m3": 1.2, "wind_speed_mps": 5.7, "wind_from_deg": 250},
+        "limits": {"peak_30s_w": 238.4, "cp_w": 195.9, "w_prime_j": 19330}, "options": {"include_profile": false}}"#;
+    let p = parse(doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = optimal(&p);
+    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
+    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+    let best = powers(&plan);
+    let wp = p.limits.w_prime.unwrap();
+    let judge = |powers: &[f64]| {
+        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
+        let m = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), Some(&wp));
+        (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.max_30s_power_w <= 238.4 + 1e-9, ride.time_s())
+    };
+    let (_, t_best) = judge(&best);
+    assert!((t_best - plan.predicted_time_s).abs() < 1e-6 * t_best, "{t_best} against {}", plan.predicted_time_s);
+    let tried = no_single_change_is_faster(&best, 2000.0, t_best, t_best * 1e-7, judge);
+    assert!(tried > 20, "only {tried} feasible changes");
+}
