@@ -43,6 +43,23 @@ fn ride(problem: &Problem, powers: &[f64]) -> RideMetrics {
     RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), None)
 }
 
+/// The problem of request `doc` and its optimal plan, which keeps every
+/// limit and beats both baselines.
+fn optimal_that_keeps_and_beats(doc: &str) -> (Problem, Plan) {
+    let p = parse(doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
+    let plan = optimal(&p);
+    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
+    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+    (p, plan)
+}
+
+/// A per-interval plan of a CP/W′ problem ridden from its own default
+/// start: its figures, W′ balance included, and its time.
+fn ridden_with_w_prime(problem: &Problem, powers: &[f64]) -> (RideMetrics, f64) {
+    let (ride, _) = evaluate(problem, &PowerProfile::per_interval(problem.options.cue_interval_m, powers)).unwrap();
+    (RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), problem.limits.w_prime.as_ref()), ride.time_s())
+}
+
 /// Asserts that no ±2 W change of one interval of `best` (kept within
 /// 0..=`max_w`) that `judge` finds feasible rides faster than `t_best_s`
 /// less `slack_s`; `judge` gives (feasible, time). Returns how many were feasible.
@@ -334,12 +351,9 @@ fn the_polished_w_prime_plan_is_one_no_single_change_beats() {
     let plan = optimal(&p);
     assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
     let best = powers(&plan);
-    let wp = p.limits.w_prime.unwrap();
     let judge = |powers: &[f64]| {
-        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
-        let m = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), Some(&wp));
-        let ok = m.min_w_prime_balance_j.unwrap() >= 0.0 && m.mean_power_w <= 300.0 + 1e-9 && m.max_30s_power_w <= 340.0 + 1e-9;
-        (ok, ride.time_s())
+        let (m, time_s) = ridden_with_w_prime(&p, powers);
+        (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.mean_power_w <= 300.0 + 1e-9 && m.max_30s_power_w <= 340.0 + 1e-9, time_s)
     };
     let (_, t_best) = judge(&best);
     let tried = no_single_change_is_faster(&best, 400.0, t_best, t_best * 1e-6, judge);
@@ -360,17 +374,11 @@ fn the_np_and_w_prime_plan_on_40_km_holds_and_no_single_change_beats_it() {
             "options": {{"include_profile": false}}}}"#,
         include_str!("../courses/flat-40km-out-and-back.json")
     );
-    let p = parse(&doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
-    let plan = optimal(&p);
-    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
-    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+    let (p, plan) = optimal_that_keeps_and_beats(&doc);
     let best = powers(&plan);
-    let wp = p.limits.w_prime.unwrap();
     let judge = |powers: &[f64]| {
-        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
-        let m = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), Some(&wp));
-        let ok = m.min_w_prime_balance_j.unwrap() >= 0.0 && m.normalized_power_w <= 305.0 + 1e-9;
-        (ok, ride.time_s())
+        let (m, time_s) = ridden_with_w_prime(&p, powers);
+        (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.normalized_power_w <= 305.0 + 1e-9, time_s)
     };
     let (_, t_best) = judge(&best);
     let tried = no_single_change_is_faster(&best, 400.0, t_best, t_best * 1e-6, judge);
@@ -447,16 +455,11 @@ fn under_cp_w_prime_alone_the_optimum_weighs_what_its_mean_does_to_the_start() {
             {"length_m": 486.5, "grade": -0.1116, "heading_deg": 205.5}, {"length_m": 889.9, "grade": 0.0349, "heading_deg": 25.5, "corner_radius_m": 24.3}]},
         "environment": {"air_density_kg_m3": 1.2, "wind_speed_mps": 5.7, "wind_from_deg": 250},
         "limits": {"peak_30s_w": 238.4, "cp_w": 195.9, "w_prime_j": 19330}, "options": {"include_profile": false}}"#;
-    let p = parse(doc).unwrap().into_problem(&|_| Err("no files".into())).unwrap();
-    let plan = optimal(&p);
-    assert!(plan.limits.iter().all(|l| l.satisfied), "{:?}", plan.limits);
-    assert!(plan.baselines.iter().all(|b| b.time_saved_s > 0.0), "{:?}", plan.baselines);
+    let (p, plan) = optimal_that_keeps_and_beats(doc);
     let best = powers(&plan);
-    let wp = p.limits.w_prime.unwrap();
     let judge = |powers: &[f64]| {
-        let (ride, _) = evaluate(&p, &PowerProfile::per_interval(80.0, powers)).unwrap();
-        let m = RideMetrics::of(&ride, &PowerTrace::from_ride(&ride), Some(&wp));
-        (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.max_30s_power_w <= 238.4 + 1e-9, ride.time_s())
+        let (m, time_s) = ridden_with_w_prime(&p, powers);
+        (m.min_w_prime_balance_j.unwrap() >= 0.0 && m.max_30s_power_w <= 238.4 + 1e-9, time_s)
     };
     let (_, t_best) = judge(&best);
     assert!((t_best - plan.predicted_time_s).abs() < 1e-6 * t_best, "{t_best} against {}", plan.predicted_time_s);
