@@ -12,7 +12,8 @@
 //! constant power stopped 0.35 % slower than IPOPT, at a local optimum
 //! that holds CP and spends W′ only on the last climb), CP/W′ with a 30 s
 //! peak (there 0.24 % slower), CP/W′ with a mean limit, and every limit at
-//! once.
+//! once; an eighth, hillier (−7 % to +11 %), is km 20–32 of the Ardennes
+//! ride under CP/W′ alone.
 
 use std::path::Path;
 use velopace::request::parse;
@@ -38,6 +39,7 @@ fn ipopt_finds_no_faster_plan() {
         "porec-12km-segments-w-prime-30s",
         "porec-12km-segments-w-prime-mean",
         "porec-12km-segments-every-limit",
+        "ardennes-km20-32-segments-w-prime",
     ];
     for name in names {
         let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();

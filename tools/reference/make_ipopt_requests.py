@@ -10,6 +10,10 @@
   step, its heading the initial great-circle bearing between the step's two
   resampled positions (positions interpolated linearly along the track like
   the elevation). Rider 78 kg, CdA 0.27; air 1.2 kg/m³, wind 3 m/s from 250°.
+- ardennes-km20-32-segments-w-prime.json: km 20 to 32 of the recorded ride
+  tests/data/ardennes-4078723797.gpx (−7 % to +11 %), cut at both ends the same
+  way and put through the same pipeline, under CP 240 W, W′ 18 kJ and max
+  450 W, with the rider, air and start of the Poreč requests.
 - research-np.json, research-peak-30s.json: the research course of
   research-mean-bounds.json under NP / peak-30 s limits.
 
@@ -35,13 +39,31 @@ def bearing(a, b):
     return math.degrees(math.atan2(y, x)) % 360.0
 
 
+def point_at(kept, cum, d):
+    """The index of the first track point past distance d, and the point at d
+    (position and elevation interpolated linearly in distance)."""
+    j = next(i for i, c in enumerate(cum) if c > d)
+    t = (d - cum[j - 1]) / (cum[j] - cum[j - 1])
+    a, b = kept[j - 1], kept[j]
+    return j, tuple(a[q] + t * (b[q] - a[q]) for q in range(3))
+
+
 def porec_segments():
     kept, cum = cc.track(cc.gpx_points('tests/data/porec-70.3-bike.gpx'))
-    j = next(i for i, c in enumerate(cum) if c > CUT_M)
-    t = (CUT_M - cum[j - 1]) / (cum[j] - cum[j - 1])
-    a, b = kept[j - 1], kept[j]
-    last = tuple(a[q] + t * (b[q] - a[q]) for q in range(3))
-    pts, cum = kept[:j] + [last], cum[:j] + [CUT_M]
+    j, last = point_at(kept, cum, CUT_M)
+    return segments_of(kept[:j] + [last], cum[:j] + [CUT_M])
+
+
+def window_segments(path, start_m, length_m):
+    """The stretch [start_m, start_m + length_m] of a GPX track, as segments."""
+    kept, cum = cc.track(cc.gpx_points(path))
+    j0, first = point_at(kept, cum, start_m)
+    j1, last = point_at(kept, cum, start_m + length_m)
+    pts = [first] + kept[j0:j1] + [last]
+    return segments_of(pts, [0.0] + [c - start_m for c in cum[j0:j1]] + [length_m])
+
+
+def segments_of(pts, cum):
     step, where, _, grades = cc.smoothed_profile(cum, [p[2] for p in pts])
     assert len(grades) == 1200 and step == 10.0, (len(grades), step)
     pos = []
@@ -82,6 +104,8 @@ def main():
          {'mean_power_w': 230, 'max_power_w': 450, 'peak_30s_w': 350, 'cp_w': 240, 'w_prime_j': 18000}),
     ]:
         write(name, dict(base, limits=limits))
+    ardennes = dict(base, course={'segments': window_segments('tests/data/ardennes-4078723797.gpx', 20000.0, CUT_M)})
+    write('ardennes-km20-32-segments-w-prime', dict(ardennes, limits={'cp_w': 240, 'w_prime_j': 18000, 'max_power_w': 450}))
     research = json.load(open(f'{OUT}/research-mean-bounds.json'))
     research['options'] = dict(research['options'], strategy='optimal')
     for name, limits in [
