@@ -31,19 +31,19 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
     // W′ down evenly and never recovers, and from there the SQP settles on
     // a local optimum that holds CP and spends W′ only at the end, where
     // one that spends it on each climb and wins it back on the descents
-    // after is faster (0.35 % on 12 km of Poreč, docs/real-roads.md). The
+    // after is faster (0.35 % on 12 km of Poreč, docs/optimiser.md). The
     // steady-speed plan has the optimum's shape: above CP up hills, below
     // it down them. A mean, work or NP limit gives the descents' power a
     // price of its own, and the two starts reach the same optimum.
     let w_prime_only = problem.limits.w_prime_is_the_only_budget();
-    let constant_faster = match (&baselines.constant, &baselines.steady) {
+    let start_from_constant = match (&baselines.constant, &baselines.steady) {
         (Ok(_), Ok(_)) if w_prime_only => false,
         (Ok(constant), Ok(steady)) => constant.ride.time_s() < steady.ride.time_s(),
         (Ok(_), Err(_)) => true,
         (Err(_), _) => false,
     };
     let mut warm = match (&baselines.constant, &steady_w) {
-        (Ok(constant), _) if constant_faster => vec![constant.power_w; count],
+        (Ok(constant), _) if start_from_constant => vec![constant.power_w; count],
         (_, Some(powers)) => powers.clone(),
         (Ok(constant), None) => vec![constant.power_w; count],
         (Err(constant_err), None) => return Err(constant_err.clone()),
@@ -54,7 +54,7 @@ pub(super) fn optimal_plan(problem: &Problem, baselines: &Baselines) -> Result<P
     // The bends whose braking caps the optimiser takes as nodes: those
     // within reach of the starting plan's speeds.
     let start_ride = match (&baselines.constant, &baselines.steady) {
-        (Ok(constant), _) if constant_faster => Some(&constant.ride),
+        (Ok(constant), _) if start_from_constant => Some(&constant.ride),
         (_, Ok(steady)) => Some(&steady.ride),
         (Ok(constant), Err(_)) => Some(&constant.ride),
         (Err(_), Err(_)) => None,
