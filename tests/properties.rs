@@ -72,6 +72,11 @@ proptest! {
             // The same bytes behind gzip's magic number, as a broken gzip stream.
             let _ = format.read(&[&[0x1f, 0x8b][..], &bytes].concat());
         }
+        // Behind a well-formed FIT header, so that garbage reaches the
+        // message decoder, not only the header check.
+        let size = u32::try_from(bytes.len()).unwrap_or(u32::MAX).to_le_bytes();
+        let header = [14, 0x20, 0x08, 0x08, size[0], size[1], size[2], size[3], b'.', b'F', b'I', b'T', 0, 0];
+        let _ = FileFormat::Fit.read(&[&header[..], &bytes].concat());
     }
 
     #[test]

@@ -50,26 +50,56 @@ fn position(message: &FitDataMessage) -> Option<Recorded> {
     Some(Recorded { lat_deg: lat * DEG_PER_SEMICIRCLE, lon_deg: lon * DEG_PER_SEMICIRCLE, elevation_m })
 }
 
+/// The smallest FIT file header (the 14-byte one adds a CRC).
+const MIN_HEADER_BYTES: usize = 12;
+
+/// Why `bytes` cannot start a FIT file, if they cannot: the header's
+/// first byte is its own size, at least 12, and all of it must be there
+/// with the `.FIT` tag in bytes 8–11.
+///
+/// Checked here because the parser miscounts the bytes it still needs
+/// when a header is cut short.
+fn bad_header(bytes: &[u8]) -> Option<String> {
+    let size = usize::from(*bytes.first()?);
+    if size < MIN_HEADER_BYTES {
+        return Some(format!("a file header of {size} bytes (at least {MIN_HEADER_BYTES})"));
+    }
+    if bytes.len() < size {
+        return Some(format!("the file header needs {size} bytes, {} given", bytes.len()));
+    }
+    (&bytes[8..12] != b".FIT").then(|| "no \".FIT\" tag in the file header".to_owned())
+}
+
 /// Streams the `record` messages of a FIT file (or of chained ones) to
 /// `take`, one at a time, decoding on the way the developer field
 /// definitions they may need; stops at `take`'s first error.
 pub(crate) fn for_each_record<E>(
     mut bytes: &[u8],
-    unreadable: impl Fn(fitparser::Error) -> E,
+    unreadable: impl Fn(String) -> E,
     mut take: impl FnMut(&FitDataMessage) -> Result<(), E>,
 ) -> Result<(), E> {
     let mut processor = FitStreamProcessor::new();
+    let mut at_header = true;
     while !bytes.is_empty() {
-        let (rest, object) = processor.deserialize_next(bytes).map_err(&unreadable)?;
+        if at_header {
+            if let Some(why) = bad_header(bytes) {
+                return Err(unreadable(why));
+            }
+            at_header = false;
+        }
+        let (rest, object) = processor.deserialize_next(bytes).map_err(|e| unreadable(e.to_string()))?;
         bytes = rest;
         match object {
             // The end of one FIT file of a chained stream.
-            FitObject::Crc(_) => processor.reset(),
+            FitObject::Crc(_) => {
+                processor.reset();
+                at_header = true;
+            }
             FitObject::DataMessage(message) => match message.global_message_number() {
                 RECORD => take(&message)?,
                 // Developer field definitions: needed to read the fields they define.
                 FIELD_DESCRIPTION | DEVELOPER_DATA_ID => {
-                    processor.decode_message(message).map_err(&unreadable)?;
+                    processor.decode_message(message).map_err(|e| unreadable(e.to_string()))?;
                 }
                 _ => {}
             },
@@ -105,5 +135,17 @@ mod tests {
     #[test]
     fn garbage_is_unreadable() {
         assert!(matches!(read(b"not a fit file at all", 10), Err(CourseError::Unreadable(_))));
+    }
+
+    /// A header cut short, or claiming fewer bytes than a header has, is
+    /// refused with what is wrong (the parser itself overflowed on these).
+    #[test]
+    fn a_short_or_undersized_header_is_unreadable() {
+        for bytes in [&[0u8, 0][..], &[14, 0x20, 0, 0][..], &[3, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12][..]] {
+            match read(bytes, 10) {
+                Err(CourseError::Unreadable(why)) => assert!(why.contains("header"), "{why}"),
+                other => panic!("{bytes:?}: {other:?}"),
+            }
+        }
     }
 }
