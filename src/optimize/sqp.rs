@@ -377,7 +377,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                 })
                 .collect();
             let mut attempts = 0;
-            let (mut qp, rho) = loop {
+            let (mut qp, rho, hessian) = loop {
                 let (hessian, rho) = if rescue > 0 {
                     let mut damped = stand_in.get_or_insert_with(|| nlp.stand_in(&multipliers)).clone();
                     for c in 0..n {
@@ -443,7 +443,7 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                     Vec::new()
                 };
                 if left.is_empty() {
-                    break (qp, rho);
+                    break (qp, rho, hessian);
                 }
                 for r in left {
                     augmented[r] = false;
@@ -492,9 +492,14 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
             let mut alpha = 1.0;
             // How many full steps an accepted full step was stretched to.
             let mut stretch = 1.0;
+            // The rows' values at the full step, for its second-order correction.
+            let mut at_full: Option<Vec<f64>> = None;
             let accepted = loop {
                 let trial: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + alpha * di).collect();
                 if let Some(v) = nlp.values(&trial) {
+                    if alpha == 1.0 {
+                        at_full = Some(v.constraints.clone());
+                    }
                     let at_trial = merit(&v);
                     let (worst, by) = worst_violation(n_eq, &v.constraints);
                     tracing::trace!(
@@ -527,6 +532,31 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                         .filter(|c| nlp.values(c).is_some_and(|v| in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)));
                     if corrected.is_some() {
                         break corrected;
+                    }
+                    // The full step's second-order correction, as it is and re-ridden.
+                    let full = at_full.take();
+                    let soc = full.and_then(|full| second_order_correction(n, &hessian, &derivs, &full, &jd, n_eq, &kept)).and_then(|qp| {
+                        qp_iterations += qp.iterations;
+                        let point: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + di).collect();
+                        let reridden = nlp.corrected(&point);
+                        [Some(point), reridden].into_iter().flatten().find(|point| {
+                            nlp.values(point).is_some_and(|v| {
+                                let (worst, by) = worst_violation(n_eq, &v.constraints);
+                                tracing::trace!(
+                                    target: "velopace::sqp",
+                                    gain = v.objective - values.objective,
+                                    violation = violation_l1(n_eq, &v.constraints),
+                                    worst = %nlp.row_label(worst),
+                                    by,
+                                    merit = merit(&v) - here,
+                                    "second-order correction"
+                                );
+                                in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)
+                            })
+                        })
+                    });
+                    if soc.is_some() {
+                        break soc;
                     }
                 }
                 alpha *= 0.5;
@@ -646,6 +676,27 @@ fn expanded(nlp: &mut impl Nlp, x: &[f64], step: &[f64], trial: Vec<f64>, at_one
         (best, best_merit, stretch) = (longer, m, alpha);
     }
     (best, stretch)
+}
+
+/// The full step's second-order correction: the same QP with each row's
+/// value at `x` replaced by its value at the full step less the step's
+/// linear change (`full` − `jd`), so that the corrected step also makes up
+/// the rows' curvature along the step. Re-riding the states from the new
+/// powers ([`Nlp::corrected`]) restores the dynamics but can leave active
+/// inequalities slack (a W′ balance floor: W′ left unspent, a loss the
+/// merit function sees in full); the corrected QP moves the powers to take
+/// them up again. `None` where the QP gives no step.
+fn second_order_correction(
+    n: usize,
+    hessian: &Triplets,
+    derivs: &Derivatives,
+    full: &[f64],
+    jd: &[f64],
+    n_eq: usize,
+    kept: &[bool],
+) -> Option<qp::QpSolution> {
+    let rhs: Vec<f64> = full.iter().zip(jd).map(|(c, j)| j - c).collect();
+    screened_qp(n, hessian, derivs, &rhs, n_eq, &mut kept.to_vec()).ok()
 }
 
 /// The augmented inequality rows a QP step leaves (its linearisation more
@@ -851,6 +902,67 @@ mod tests {
         assert!((out.x[0] - 0.788742).abs() < 1e-5 && (out.x[1] - 0.614724).abs() < 1e-5, "{:?}", out.x);
         assert!(out.multipliers[0] > 0.0);
         assert!(out.kkt_residual < 1e-6);
+    }
+
+    /// The Maratos example (Nocedal & Wright, Example 15.4): min
+    /// 2(x² + y² − 1) − x on the unit circle, optimum (1, 0) with multiplier
+    /// −3/2, where the Lagrangian's Hessian is the identity. From a point on
+    /// the circle the full Newton step gains and yet raises the merit
+    /// function (the circle's curvature adds violation of the step's square);
+    /// its second-order correction is taken, and so every step is full.
+    struct Circle;
+
+    impl Nlp for Circle {
+        fn dimension(&self) -> usize {
+            2
+        }
+        fn equality_count(&self) -> usize {
+            1
+        }
+        fn inequality_count(&self) -> usize {
+            0
+        }
+        fn initial_multipliers(&self) -> Vec<f64> {
+            vec![-1.5]
+        }
+        fn values(&mut self, x: &[f64]) -> Option<Values> {
+            let c = x[0] * x[0] + x[1] * x[1] - 1.0;
+            Some(Values { objective: 2.0 * c - x[0], constraints: vec![c] })
+        }
+        fn derivatives(&mut self, x: &[f64]) -> Option<(Values, Derivatives)> {
+            let gradient = vec![4.0 * x[0] - 1.0, 4.0 * x[1]];
+            let jacobian = [(0, 0, 2.0 * x[0]), (0, 1, 2.0 * x[1])].into_iter().collect();
+            Some((self.values(x)?, Derivatives { gradient, jacobian }))
+        }
+        fn band_position(&self) -> Vec<usize> {
+            vec![0, 1]
+        }
+        fn stand_in(&mut self, _multipliers: &[f64]) -> Triplets {
+            [(0, 0, 1.0), (1, 1, 1.0)].into_iter().collect()
+        }
+        fn hessian(&mut self, _x: &[f64], z: &[f64]) -> Triplets {
+            let h = 4.0 + 2.0 * z[0];
+            [(0, 0, h), (1, 1, h)].into_iter().collect()
+        }
+    }
+
+    #[test]
+    fn a_full_step_the_merit_function_refuses_is_taken_corrected() {
+        let start = vec![0.8_f64.cos(), 0.8_f64.sin()];
+        let mut circle = Circle;
+        // The full step from the start: it gains, and the merit function, at any
+        // weight on the circle's row, still rises.
+        let (values, derivs) = circle.derivatives(&start).expect("domain");
+        let hessian = circle.hessian(&start, &[-1.5]);
+        let qp = qp::solve(2, &hessian, &derivs.gradient, &derivs.jacobian, &[-values.constraints[0]], 1).expect("qp");
+        let full: Vec<f64> = start.iter().zip(&qp.step).map(|(x, d)| x + d).collect();
+        let at_full = circle.values(&full).expect("domain");
+        assert!(at_full.objective > values.objective && at_full.constraints[0] > 1e-2, "{at_full:?}");
+        // Corrected, it is taken: Newton's quadratic convergence, one step an iteration.
+        let out = solve(&mut circle, start, &Settings::default()).expect("domain");
+        assert_eq!(out.status, Status::Converged, "{out:?}");
+        assert!((out.x[0] - 1.0).abs() < 1e-7 && out.x[1].abs() < 1e-7, "{:?}", out.x);
+        assert!(out.iterations <= 6, "{} iterations", out.iterations);
     }
 
     /// A warm start at a KKT point is an answer as it stands: a step from
