@@ -527,34 +527,40 @@ pub(crate) fn solve(nlp: &mut impl Nlp, x0: Vec<f64>, settings: &Settings) -> Op
                     }
                 }
                 if alpha == 1.0 {
-                    let corrected = nlp
-                        .corrected(&trial)
-                        .filter(|c| nlp.values(c).is_some_and(|v| in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)));
+                    // A corrected full step is taken on the full step's own test.
+                    let sufficient = |v: &Values| in_noise(v) || merit(v) <= here + ARMIJO * slope.min(0.0);
+                    let corrected = nlp.corrected(&trial).filter(|c| nlp.values(c).is_some_and(|v| sufficient(&v)));
                     if corrected.is_some() {
                         break corrected;
                     }
-                    // The full step's second-order correction, as it is and re-ridden.
-                    let full = at_full.take();
-                    let soc = full.and_then(|full| second_order_correction(n, &hessian, &derivs, &full, &jd, n_eq, &kept)).and_then(|qp| {
-                        qp_iterations += qp.iterations;
-                        let point: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + di).collect();
-                        let reridden = nlp.corrected(&point);
-                        [Some(point), reridden].into_iter().flatten().find(|point| {
-                            nlp.values(point).is_some_and(|v| {
-                                let (worst, by) = worst_violation(n_eq, &v.constraints);
-                                tracing::trace!(
-                                    target: "velopace::sqp",
-                                    gain = v.objective - values.objective,
-                                    violation = violation_l1(n_eq, &v.constraints),
-                                    worst = %nlp.row_label(worst),
-                                    by,
-                                    merit = merit(&v) - here,
-                                    "second-order correction"
-                                );
-                                in_noise(&v) || merit(&v) <= here + ARMIJO * slope.min(0.0)
-                            })
-                        })
-                    });
+                    // The full step's second-order correction, as it is and, only
+                    // if that fails, re-ridden.
+                    let soc = at_full
+                        .take()
+                        .and_then(|full| second_order_correction(n, &hessian, &derivs, &full, &jd, n_eq, &kept))
+                        .and_then(|qp| {
+                            qp_iterations += qp.iterations;
+                            let point: Vec<f64> = x.iter().zip(&qp.step).map(|(xi, di)| xi + di).collect();
+                            let takes = |nlp: &mut _, point: &[f64]| {
+                                Nlp::values(nlp, point).is_some_and(|v| {
+                                    let (worst, by) = worst_violation(n_eq, &v.constraints);
+                                    tracing::trace!(
+                                        target: "velopace::sqp",
+                                        gain = v.objective - values.objective,
+                                        violation = violation_l1(n_eq, &v.constraints),
+                                        worst = %Nlp::row_label(nlp, worst),
+                                        by,
+                                        merit = merit(&v) - here,
+                                        "second-order correction"
+                                    );
+                                    sufficient(&v)
+                                })
+                            };
+                            if takes(nlp, &point) {
+                                return Some(point);
+                            }
+                            nlp.corrected(&point).filter(|reridden| takes(nlp, reridden))
+                        });
                     if soc.is_some() {
                         break soc;
                     }
